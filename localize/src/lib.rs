@@ -1,0 +1,18 @@
+//! koala-localize: the KOALA localization framework.
+//!
+//! This crate works on images, calibrations and poses only. It never depends on the simulator,
+//! so that it runs on a robot with real images. Its main types are [`Pose2`] and
+//! [`PixelCalibration`].
+//!
+//! ```
+//! use koala_localize::PixelCalibration;
+//!
+//! let cal = PixelCalibration::paper();
+//! let p = cal.pixel_to_camera([cal.cx_px, cal.cy_px]);
+//! assert!(p[0].abs() < 1e-12 && p[1].abs() < 1e-12);
+//! ```
+#![deny(missing_docs)]
+
+mod calibration;
+
+pub use calibration::{PixelCalibration, Pose2};

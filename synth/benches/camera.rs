@@ -1,0 +1,2 @@
+//! Camera throughput bench (filled in by the camera owner).
+fn main() {}

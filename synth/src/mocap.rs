@@ -1,0 +1,3 @@
+//! Simulated motion capture.
+//!
+//! CONTRACT placeholder: the trajectory owner replaces this file.
