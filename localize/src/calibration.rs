@@ -47,7 +47,10 @@ impl PixelCalibration {
 
     /// Metres in the camera floor frame to a pixel (column, row).
     pub fn camera_to_pixel(&self, point_in_camera: [f64; 2]) -> [f64; 2] {
-        [point_in_camera[0] / self.m_per_px_x + self.cx_px, -point_in_camera[1] / self.m_per_px_y + self.cy_px]
+        [
+            point_in_camera[0] / self.m_per_px_x + self.cx_px,
+            -point_in_camera[1] / self.m_per_px_y + self.cy_px,
+        ]
     }
 }
 

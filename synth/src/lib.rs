@@ -31,6 +31,8 @@ pub mod trajectory;
 
 pub use camera::{Calibration, Camera, CameraConfig, Frame, FrameRequest};
 pub use error::{Result, SynthError};
-pub use floor::{Floor, FloorClass, FloorRaster, FloorRecipe, FloorSample, FloorWindow, Granule, TileCache, WearRecipe};
+pub use floor::{
+    Floor, FloorClass, FloorRaster, FloorRecipe, FloorSample, FloorWindow, Granule, TileCache, WearRecipe,
+};
 pub use pose::{ConstantVelocity, Motion, RobotPose};
 pub use trajectory::Trajectory;
