@@ -1,0 +1,688 @@
+//! The derived floor model: granules per hashed cell, the matrix texture and the wear marks.
+//!
+//! Everything here is a pure function of (seed, recipe, cell / lattice index).
+
+use std::f64::consts::{PI, TAU};
+
+use rand::Rng;
+use rand_distr::StandardNormal;
+
+use super::shape::{self, MAX_VERTICES};
+use super::{FloorClass, FloorRecipe, WearRecipe};
+use crate::rng::{ChaCha8Rng, derive_seed, hash_unit, mix64, stream_rng};
+
+/// Side of a granule cell when the density is moderate, metres.
+const GRANULE_CELL_MAX_M: f64 = 5e-3;
+/// Largest mean number of granules per cell: denser floors use smaller cells, so that the
+/// Poisson draw stays exact in f64.
+const MAX_GRANULES_PER_CELL: f64 = 20.0;
+/// Hard cap on a Poisson draw (far beyond any cell mean allowed above).
+const POISSON_MAX_COUNT: u32 = 256;
+/// Side of a dust cell, metres.
+const DUST_CELL_M: f64 = 5e-3;
+/// Side of a scratch cell, metres.
+const SCRATCH_CELL_M: f64 = 20e-3;
+/// Scratch widths vary uniformly in [1 − this, 1 + this] × the recipe's width.
+const SCRATCH_WIDTH_JITTER: f64 = 0.5;
+/// Clip of the per-granule brightness factor, in standard deviations.
+const BRIGHTNESS_CLIP_SIGMA: f64 = 3.0;
+
+/// One coloured granule (internal form: fixed-size vertex array, bounding box).
+#[derive(Clone, Debug)]
+pub(super) struct Grain {
+    pub id: u64,
+    pub class: FloorClass,
+    pub reflectance: [f32; 3],
+    pub n: usize,
+    pub v: [[f64; 2]; MAX_VERTICES],
+    pub min: [f64; 2],
+    pub max: [f64; 2],
+    /// The seed point (inside the granule's cell); read by the tests of the radius bound.
+    #[cfg_attr(not(test), allow(dead_code))]
+    pub seed_m: [f64; 2],
+}
+
+impl Grain {
+    #[inline]
+    pub fn vertices(&self) -> &[[f64; 2]] {
+        &self.v[..self.n]
+    }
+}
+
+/// A wear mark on the matrix: a dust speck (disc) or a scratch (capsule).
+#[derive(Clone, Copy, Debug)]
+pub(super) enum Mark {
+    /// Disc of centre `c` and radius `r`.
+    Dust { c: [f64; 2], r: f64 },
+    /// Capsule around the segment `a → b` of half width `hw`.
+    Scratch { a: [f64; 2], b: [f64; 2], hw: f64 },
+}
+
+impl Mark {
+    /// Bounding box of the mark.
+    pub fn bounds(&self) -> ([f64; 2], [f64; 2]) {
+        match *self {
+            Mark::Dust { c, r } => ([c[0] - r, c[1] - r], [c[0] + r, c[1] + r]),
+            Mark::Scratch { a, b, hw } => {
+                ([a[0].min(b[0]) - hw, a[1].min(b[1]) - hw], [a[0].max(b[0]) + hw, a[1].max(b[1]) + hw])
+            }
+        }
+    }
+
+    /// Whether the point is covered.
+    #[inline]
+    pub fn covers(&self, p: [f64; 2]) -> bool {
+        match *self {
+            Mark::Dust { c, r } => {
+                let d = [p[0] - c[0], p[1] - c[1]];
+                d[0] * d[0] + d[1] * d[1] <= r * r
+            }
+            Mark::Scratch { a, b, hw } => shape::segment_distance2(p, a, b) <= hw * hw,
+        }
+    }
+}
+
+/// One matrix rubber grain (a Worley feature point and its brightness factor).
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Feature {
+    pub p: [f64; 2],
+    pub brightness: f32,
+}
+
+/// The derived wear layer.
+#[derive(Clone, Debug)]
+pub(super) struct WearModel {
+    pub seed: u64,
+    pub recipe: WearRecipe,
+    dust_cell_mean: f64,
+    scratch_cell_mean: f64,
+    dust_margin_m: f64,
+    scratch_margin_m: f64,
+}
+
+impl WearModel {
+    pub fn new(seed: u64, recipe: WearRecipe) -> Self {
+        let dust_cell_mean = recipe.dust_density_per_m2 * DUST_CELL_M * DUST_CELL_M;
+        let scratch_cell_mean = recipe.scratch_density_per_m2 * SCRATCH_CELL_M * SCRATCH_CELL_M;
+        let dust_margin_m = recipe.dust_radius_max_m;
+        let scratch_margin_m =
+            0.5 * recipe.scratch_length_max_m + 0.5 * recipe.scratch_width_m * (1.0 + SCRATCH_WIDTH_JITTER);
+        Self { seed, recipe, dust_cell_mean, scratch_cell_mean, dust_margin_m, scratch_margin_m }
+    }
+
+    /// Whether this layer changes anything at all.
+    pub fn is_noop(&self) -> bool {
+        let r = &self.recipe;
+        r.dust_density_per_m2 == 0.0
+            && r.scratch_density_per_m2 == 0.0
+            && r.faded_fraction == 0.0
+            && r.missing_fraction == 0.0
+    }
+
+    /// Whether the matrix marks (dust, scratches) exist.
+    pub fn has_marks(&self) -> bool {
+        self.dust_cell_mean > 0.0 || self.scratch_cell_mean > 0.0
+    }
+
+    /// The two per-granule wear decisions: (missing, faded).
+    fn granule_fate(&self, id: u64) -> (bool, bool) {
+        let h = derive_seed(self.seed, "floor-wear-granules", &[id]);
+        let missing = hash_unit(h) < self.recipe.missing_fraction;
+        let faded = hash_unit(mix64(h ^ 0x5f0e_d000_0000_0001)) < self.recipe.faded_fraction;
+        (missing, faded)
+    }
+
+    /// Applies the wear to a granule: `None` when it is missing.
+    pub fn apply(&self, mut g: Grain) -> Option<Grain> {
+        let (missing, faded) = self.granule_fate(g.id);
+        if missing {
+            return None;
+        }
+        if faded {
+            let r = &self.recipe;
+            let lum = (g.reflectance[0] + g.reflectance[1] + g.reflectance[2]) / 3.0;
+            for c in &mut g.reflectance {
+                *c = ((lum + (*c - lum) * (1.0 - r.fade_saturation_loss)) * (1.0 - r.fade_brightness_loss))
+                    .clamp(0.0, 1.0);
+            }
+        }
+        Some(g)
+    }
+
+    /// Every mark whose bounding box may touch `[min, max]`, in a global order (dust before
+    /// scratches, cells row-major, marks in draw order), so that compositing is order-stable.
+    pub fn marks_in(&self, min: [f64; 2], max: [f64; 2]) -> Vec<Mark> {
+        let mut out = Vec::new();
+        let r = &self.recipe;
+        if self.dust_cell_mean > 0.0 {
+            for_cells(min, max, self.dust_margin_m, DUST_CELL_M, |ix, iy| {
+                let mut rng = stream_rng(self.seed, "floor-wear-dust", &[ix as u64, iy as u64]);
+                let n = poisson(&mut rng, self.dust_cell_mean);
+                for _ in 0..n {
+                    let c = [
+                        (ix as f64 + rng.random::<f64>()) * DUST_CELL_M,
+                        (iy as f64 + rng.random::<f64>()) * DUST_CELL_M,
+                    ];
+                    let radius = r.dust_radius_min_m
+                        + (r.dust_radius_max_m - r.dust_radius_min_m) * rng.random::<f64>();
+                    out.push(Mark::Dust { c, r: radius });
+                }
+            });
+        }
+        if self.scratch_cell_mean > 0.0 {
+            for_cells(min, max, self.scratch_margin_m, SCRATCH_CELL_M, |ix, iy| {
+                let mut rng = stream_rng(self.seed, "floor-wear-scratches", &[ix as u64, iy as u64]);
+                let n = poisson(&mut rng, self.scratch_cell_mean);
+                for _ in 0..n {
+                    let mid = [
+                        (ix as f64 + rng.random::<f64>()) * SCRATCH_CELL_M,
+                        (iy as f64 + rng.random::<f64>()) * SCRATCH_CELL_M,
+                    ];
+                    let len = r.scratch_length_min_m
+                        + (r.scratch_length_max_m - r.scratch_length_min_m) * rng.random::<f64>();
+                    let angle = PI * rng.random::<f64>();
+                    let width =
+                        r.scratch_width_m * (1.0 + SCRATCH_WIDTH_JITTER * (2.0 * rng.random::<f64>() - 1.0));
+                    let h = [0.5 * len * angle.cos(), 0.5 * len * angle.sin()];
+                    out.push(Mark::Scratch {
+                        a: [mid[0] - h[0], mid[1] - h[1]],
+                        b: [mid[0] + h[0], mid[1] + h[1]],
+                        hw: 0.5 * width,
+                    });
+                }
+            });
+        }
+        out.retain(|m| {
+            let (lo, hi) = m.bounds();
+            lo[0] <= max[0] && hi[0] >= min[0] && lo[1] <= max[1] && hi[1] >= min[1]
+        });
+        out
+    }
+
+    /// Composites one mark of coverage `coverage` (0..1) over a matrix value.
+    #[inline]
+    pub fn composite(&self, mark: &Mark, value: [f32; 3], coverage: f32) -> [f32; 3] {
+        let r = &self.recipe;
+        let (grey, opacity) = match mark {
+            Mark::Dust { .. } => (r.dust_reflectance, r.dust_opacity),
+            Mark::Scratch { .. } => (r.scratch_reflectance, r.scratch_opacity),
+        };
+        let a = opacity * coverage;
+        [value[0] * (1.0 - a) + grey * a, value[1] * (1.0 - a) + grey * a, value[2] * (1.0 - a) + grey * a]
+    }
+}
+
+/// Calls `f(ix, iy)` for every cell of side `cell_m` whose seed points can reach
+/// `[min, max]` grown by `margin_m`, row-major.
+pub(super) fn for_cells(
+    min: [f64; 2],
+    max: [f64; 2],
+    margin_m: f64,
+    cell_m: f64,
+    mut f: impl FnMut(i64, i64),
+) {
+    let ix0 = ((min[0] - margin_m) / cell_m).floor() as i64;
+    let ix1 = ((max[0] + margin_m) / cell_m).floor() as i64;
+    let iy0 = ((min[1] - margin_m) / cell_m).floor() as i64;
+    let iy1 = ((max[1] + margin_m) / cell_m).floor() as i64;
+    let mut iy = iy0;
+    while iy <= iy1 {
+        let mut ix = ix0;
+        while ix <= ix1 {
+            f(ix, iy);
+            ix = match ix.checked_add(1) {
+                Some(v) => v,
+                None => break,
+            };
+        }
+        iy = match iy.checked_add(1) {
+            Some(v) => v,
+            None => break,
+        };
+    }
+}
+
+/// Poisson draw by sequential inversion of one uniform (exact for means ≤ ~700; callers keep
+/// the mean ≤ [`MAX_GRANULES_PER_CELL`]).
+pub(super) fn poisson(rng: &mut ChaCha8Rng, mean: f64) -> u32 {
+    if mean <= 0.0 {
+        return 0;
+    }
+    let u: f64 = rng.random();
+    let mut p = (-mean).exp();
+    let mut cdf = p;
+    let mut k = 0;
+    while u > cdf && k < POISSON_MAX_COUNT {
+        k += 1;
+        p *= mean / k as f64;
+        cdf += p;
+        if p == 0.0 {
+            break;
+        }
+    }
+    k
+}
+
+/// Standard normal CDF (erfc by Chebyshev fit, |relative error| < 1.2e-7).
+pub(super) fn normal_cdf(x: f64) -> f64 {
+    let z = (x / std::f64::consts::SQRT_2).abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let poly = -z * z - 1.265_512_23
+        + t * (1.000_023_68
+            + t * (0.374_091_96
+                + t * (0.096_784_18
+                    + t * (-0.186_288_06
+                        + t * (0.278_868_07
+                            + t * (-1.135_203_98
+                                + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
+    let erfc = t * poly.exp();
+    if x >= 0.0 { 1.0 - 0.5 * erfc } else { 0.5 * erfc }
+}
+
+/// Inverse standard normal CDF (Acklam, |relative error| < 1.2e-9).
+pub(super) fn normal_inv_cdf(p: f64) -> f64 {
+    const A: [f64; 6] = [
+        -3.969_683_028_665_376e1,
+        2.209_460_984_245_205e2,
+        -2.759_285_104_469_687e2,
+        1.383_577_518_672_69e2,
+        -3.066_479_806_614_716e1,
+        2.506_628_277_459_239,
+    ];
+    const B: [f64; 5] = [
+        -5.447_609_879_822_406e1,
+        1.615_858_368_580_409e2,
+        -1.556_989_798_598_866e2,
+        6.680_131_188_771_972e1,
+        -1.328_068_155_288_572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784_894_002_430_293e-3,
+        -3.223_964_580_411_365e-1,
+        -2.400_758_277_161_838,
+        -2.549_732_539_343_734,
+        4.374_664_141_464_968,
+        2.938_163_982_698_783,
+    ];
+    const D: [f64; 4] =
+        [7.784_695_709_041_462e-3, 3.224_671_290_700_398e-1, 2.445_134_137_142_996, 3.754_408_661_907_416];
+    const P_LOW: f64 = 0.024_25;
+    let p = p.clamp(1e-300, 1.0 - 1e-16);
+    if p < P_LOW {
+        let q = (-2.0 * p.ln()).sqrt();
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    } else if p <= 1.0 - P_LOW {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    } else {
+        let q = (-2.0 * (1.0 - p).ln()).sqrt();
+        -(((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    }
+}
+
+/// Statistics of the log-normal diameter truncated to the sieve grade.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct SieveLogNormal {
+    pub mu: f64,
+    pub sigma: f64,
+    pub cdf_lo: f64,
+    pub cdf_hi: f64,
+    pub min_m: f64,
+    pub max_m: f64,
+}
+
+impl SieveLogNormal {
+    pub fn new(median_m: f64, sigma: f64, min_m: f64, max_m: f64) -> Self {
+        let mu = median_m.ln();
+        let cdf_lo = normal_cdf((min_m.ln() - mu) / sigma);
+        let cdf_hi = normal_cdf((max_m.ln() - mu) / sigma);
+        Self { mu, sigma, cdf_lo, cdf_hi, min_m, max_m }
+    }
+
+    /// Probability mass of the log-normal inside the sieve grade.
+    pub fn mass(&self) -> f64 {
+        self.cdf_hi - self.cdf_lo
+    }
+
+    /// E[d²] of the truncated distribution, m².
+    pub fn mean_d2(&self) -> f64 {
+        let s2 = self.sigma * self.sigma;
+        let shift = 2.0 * s2;
+        let a = normal_cdf((self.min_m.ln() - self.mu - shift) / self.sigma);
+        let b = normal_cdf((self.max_m.ln() - self.mu - shift) / self.sigma);
+        (2.0 * self.mu + 2.0 * s2).exp() * (b - a) / self.mass()
+    }
+
+    /// Inverse-CDF draw from one uniform in [0, 1).
+    pub fn draw(&self, u: f64) -> f64 {
+        let p = self.cdf_lo + u * (self.cdf_hi - self.cdf_lo);
+        (self.mu + self.sigma * normal_inv_cdf(p)).exp().clamp(self.min_m, self.max_m)
+    }
+}
+
+/// The derived model of a floor.
+#[derive(Clone, Debug)]
+pub(super) struct Model {
+    pub seed: u64,
+    pub recipe: FloorRecipe,
+    /// Granule seed density, per m².
+    pub lambda_per_m2: f64,
+    /// Granule cell side, metres.
+    pub cell_m: f64,
+    cell_mean: f64,
+    /// Upper bound on the distance from a granule's seed point to any of its vertices, metres.
+    pub max_radius_m: f64,
+    sieve: SieveLogNormal,
+    class_cdf: [f64; 4],
+    matrix_seed: u64,
+    noise_seed: u64,
+    /// The wear layer, `None` when absent or a no-op.
+    pub wear: Option<WearModel>,
+}
+
+impl Model {
+    /// The derived model; the recipe must be validated.
+    pub fn new(seed: u64, recipe: FloorRecipe) -> Self {
+        let sieve = SieveLogNormal::new(
+            recipe.granule_median_diameter_m,
+            recipe.granule_diameter_log_sigma,
+            recipe.granule_sieve_min_m,
+            recipe.granule_sieve_max_m,
+        );
+        let mean_area_m2 = 0.25 * PI * sieve.mean_d2();
+        let lambda_per_m2 = if recipe.coloured_fraction > 0.0 {
+            -(1.0 - recipe.coloured_fraction).ln() / mean_area_m2
+        } else {
+            0.0
+        };
+        let cell_m = if lambda_per_m2 > 0.0 {
+            GRANULE_CELL_MAX_M.min((MAX_GRANULES_PER_CELL / lambda_per_m2).sqrt())
+        } else {
+            GRANULE_CELL_MAX_M
+        };
+        let cell_mean = lambda_per_m2 * cell_m * cell_m;
+        let max_radius_m = max_radius_bound(&recipe);
+        let total: f64 = recipe.colour_weights.iter().sum();
+        let mut class_cdf = [1.0; 4];
+        if total > 0.0 {
+            let mut acc = 0.0;
+            for (c, w) in class_cdf.iter_mut().zip(recipe.colour_weights) {
+                acc += w / total;
+                *c = acc;
+            }
+            class_cdf[3] = 1.0;
+        }
+        Self {
+            seed,
+            lambda_per_m2,
+            cell_m,
+            cell_mean,
+            max_radius_m,
+            sieve,
+            class_cdf,
+            matrix_seed: derive_seed(seed, "floor-matrix", &[]),
+            noise_seed: derive_seed(seed, "floor-matrix-noise", &[]),
+            wear: None,
+            recipe,
+        }
+    }
+
+    /// The granules of one cell, before wear, in index order.
+    pub fn cell_grains(&self, ix: i64, iy: i64, out: &mut Vec<Grain>) {
+        if self.cell_mean <= 0.0 {
+            return;
+        }
+        let r = &self.recipe;
+        let mut rng = stream_rng(self.seed, "floor-granules", &[ix as u64, iy as u64]);
+        let count = poisson(&mut rng, self.cell_mean);
+        let aspect_span = r.granule_max_aspect - 1.0;
+        for k in 0..count {
+            let seed_m = [
+                (ix as f64 + rng.random::<f64>()) * self.cell_m,
+                (iy as f64 + rng.random::<f64>()) * self.cell_m,
+            ];
+            let diameter_m = self.sieve.draw(rng.random::<f64>());
+            let n = rng.random_range(r.granule_vertices_min..=r.granule_vertices_max) as usize;
+            let stretch = (1.0 + aspect_span * rng.random::<f64>()).sqrt();
+            let rotation = TAU * rng.random::<f64>();
+            let (sin_r, cos_r) = rotation.sin_cos();
+            let mut local = [[0.0f64; 2]; MAX_VERTICES];
+            for (q, l) in local.iter_mut().enumerate().take(n) {
+                let radius = 1.0 + r.granule_radial_jitter * (2.0 * rng.random::<f64>() - 1.0);
+                let theta = (q as f64 + r.granule_angular_jitter * (2.0 * rng.random::<f64>() - 1.0)) * TAU
+                    / n as f64;
+                let (s, c) = theta.sin_cos();
+                let e = [radius * c * stretch, radius * s / stretch];
+                *l = [e[0] * cos_r - e[1] * sin_r, e[0] * sin_r + e[1] * cos_r];
+            }
+            let (unit_area, _) = shape::area_centroid(&local[..n]);
+            let scale = (0.25 * PI * diameter_m * diameter_m / unit_area.max(f64::MIN_POSITIVE)).sqrt();
+            let mut v = [[0.0f64; 2]; MAX_VERTICES];
+            let mut min = [f64::INFINITY; 2];
+            let mut max = [f64::NEG_INFINITY; 2];
+            for q in 0..n {
+                let p = [seed_m[0] + scale * local[q][0], seed_m[1] + scale * local[q][1]];
+                min = [min[0].min(p[0]), min[1].min(p[1])];
+                max = [max[0].max(p[0]), max[1].max(p[1])];
+                v[q] = p;
+            }
+            let u_class: f64 = rng.random();
+            let class_index = self.class_cdf.iter().position(|&c| u_class < c).unwrap_or(3);
+            let class =
+                [FloorClass::Red, FloorClass::Green, FloorClass::Blue, FloorClass::White][class_index];
+            let g: f64 = rng.sample(StandardNormal);
+            let brightness = 1.0
+                + r.granule_brightness_jitter as f64 * g.clamp(-BRIGHTNESS_CLIP_SIGMA, BRIGHTNESS_CLIP_SIGMA);
+            let base = r.granule_reflectance[class_index];
+            let mut reflectance = [0.0f32; 3];
+            for (ch, out_c) in reflectance.iter_mut().enumerate() {
+                let c: f64 = rng.sample(StandardNormal);
+                let chroma = 1.0
+                    + r.granule_chroma_jitter as f64 * c.clamp(-BRIGHTNESS_CLIP_SIGMA, BRIGHTNESS_CLIP_SIGMA);
+                *out_c = ((base[ch] as f64) * brightness.max(0.0) * chroma.max(0.0)).clamp(0.0, 1.0) as f32;
+            }
+            let id = match derive_seed(self.seed, "floor-granule-id", &[ix as u64, iy as u64, k as u64]) {
+                0 => 1,
+                h => h,
+            };
+            out.push(Grain { id, class, reflectance, n, v, min, max, seed_m });
+        }
+    }
+
+    /// Every surviving (worn) granule whose bounding box touches `[min, max]`, sorted by id.
+    pub fn grains_near(&self, min: [f64; 2], max: [f64; 2]) -> Vec<Grain> {
+        let mut all = Vec::new();
+        if self.cell_mean <= 0.0 {
+            return all;
+        }
+        for_cells(min, max, self.max_radius_m, self.cell_m, |ix, iy| self.cell_grains(ix, iy, &mut all));
+        all.retain(|g| g.min[0] <= max[0] && g.max[0] >= min[0] && g.min[1] <= max[1] && g.max[1] >= min[1]);
+        if let Some(w) = &self.wear {
+            all = all.into_iter().filter_map(|g| w.apply(g)).collect();
+        }
+        all.sort_by_key(|g| g.id);
+        all
+    }
+
+    /// The matrix rubber grain (Worley feature) of a matrix cell.
+    #[inline]
+    pub fn feature(&self, cx: i64, cy: i64) -> Feature {
+        let h =
+            mix64(self.matrix_seed ^ mix64((cx as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ (cy as u64)));
+        let h2 = mix64(h ^ 0x2545_f491_4f6c_dd1d);
+        let s = self.recipe.matrix_grain_size_m;
+        let p = [(cx as f64 + hash_unit(h)) * s, (cy as f64 + hash_unit(h2)) * s];
+        let g = (2.0 * hash_unit(mix64(h2 ^ 0x1234_5678_9abc_def1)) - 1.0) * 3f64.sqrt();
+        Feature { p, brightness: (1.0 + self.recipe.matrix_texture_contrast as f64 * g).max(0.0) as f32 }
+    }
+
+    /// Fine-noise lattice value in [−1, 1].
+    #[inline]
+    pub fn noise_value(&self, kx: i64, ky: i64) -> f32 {
+        let h = mix64(self.noise_seed ^ mix64((kx as u64).wrapping_mul(0xd6e8_feb8_6659_fd93) ^ (ky as u64)));
+        (2.0 * hash_unit(h) - 1.0) as f32
+    }
+
+    /// Whether the matrix texture is perfectly uniform.
+    pub fn matrix_is_uniform(&self) -> bool {
+        self.recipe.matrix_texture_contrast == 0.0
+    }
+
+    /// The matrix texture factor at a point (1 = base reflectance). `feature` and `noise` give
+    /// the same values as [`Self::feature`] and [`Self::noise_value`] (possibly from a cache).
+    #[inline]
+    pub fn texture_at(
+        &self,
+        p: [f64; 2],
+        feature: impl Fn(i64, i64) -> Feature,
+        noise: impl Fn(i64, i64) -> f32,
+    ) -> f32 {
+        let r = &self.recipe;
+        let inv_s = 1.0 / r.matrix_grain_size_m;
+        let cx = (p[0] * inv_s).floor() as i64;
+        let cy = (p[1] * inv_s).floor() as i64;
+        let mut best = (f64::INFINITY, [0.0; 2], 1.0f32);
+        let mut second = (f64::INFINITY, [0.0; 2]);
+        for dy in -1..=1 {
+            for dx in -1..=1 {
+                let f = feature(cx.wrapping_add(dx), cy.wrapping_add(dy));
+                let d = [p[0] - f.p[0], p[1] - f.p[1]];
+                let d2 = d[0] * d[0] + d[1] * d[1];
+                if d2 < best.0 {
+                    second = (best.0, best.1);
+                    best = (d2, f.p, f.brightness);
+                } else if d2 < second.0 {
+                    second = (d2, f.p);
+                }
+            }
+        }
+        let mut value = best.2;
+        // Seam between two rubber grains: distance to their bisector.
+        let sep = [second.1[0] - best.1[0], second.1[1] - best.1[1]];
+        let sep_len = (sep[0] * sep[0] + sep[1] * sep[1]).sqrt();
+        if sep_len > 0.0 && r.matrix_seam_width_m > 0.0 {
+            let dist = (second.0 - best.0) / (2.0 * sep_len);
+            let t = 1.0 - dist / r.matrix_seam_width_m;
+            if t > 0.0 {
+                value *= 1.0 - r.matrix_seam_darkening * r.matrix_texture_contrast * t as f32;
+            }
+        }
+        // Fine value noise (smoothstep-bilinear).
+        let inv_n = 1.0 / r.matrix_fine_noise_scale_m;
+        let gx = p[0] * inv_n;
+        let gy = p[1] * inv_n;
+        let fx = gx.floor();
+        let fy = gy.floor();
+        let (kx, ky) = (fx as i64, fy as i64);
+        let tx = (gx - fx) as f32;
+        let ty = (gy - fy) as f32;
+        let sx = tx * tx * (3.0 - 2.0 * tx);
+        let sy = ty * ty * (3.0 - 2.0 * ty);
+        let n00 = noise(kx, ky);
+        let n10 = noise(kx.wrapping_add(1), ky);
+        let n01 = noise(kx, ky.wrapping_add(1));
+        let n11 = noise(kx.wrapping_add(1), ky.wrapping_add(1));
+        let n0 = n00 + (n10 - n00) * sx;
+        let n1 = n01 + (n11 - n01) * sx;
+        let n = n0 + (n1 - n0) * sy;
+        value *= 1.0 + r.matrix_fine_noise_ratio * r.matrix_texture_contrast * n;
+        value.max(0.0)
+    }
+
+    /// The matrix reflectance at a point, with wear marks (point-sampled).
+    pub fn matrix_at(&self, p: [f64; 2]) -> [f32; 3] {
+        let base = self.recipe.matrix_reflectance;
+        let mut value = if self.matrix_is_uniform() {
+            base
+        } else {
+            let t = self.texture_at(p, |x, y| self.feature(x, y), |x, y| self.noise_value(x, y));
+            [base[0] * t, base[1] * t, base[2] * t]
+        };
+        if let Some(w) = self.wear.as_ref().filter(|w| w.has_marks()) {
+            for m in w.marks_in(p, p) {
+                if m.covers(p) {
+                    value = w.composite(&m, value, 1.0);
+                }
+            }
+        }
+        value
+    }
+}
+
+/// Upper bound on the seed-to-vertex distance of any granule of this recipe, metres.
+///
+/// The stretch has determinant 1, so the unit polygon's area is that of the unstretched star
+/// polygon, at least ½ (1 − J)² Σ sin Δθ ≥ ½ (1 − J)² · 2π · sin(θmax)/θmax (sin is concave on
+/// [0, π]); the scale that sets the area to π d²/4 is then bounded, and the farthest vertex is
+/// at most (1 + J) · √aspect away in unit coordinates.
+pub(super) fn max_radius_bound(r: &FloorRecipe) -> f64 {
+    let j = r.granule_radial_jitter;
+    let theta_max = (1.0 + 2.0 * r.granule_angular_jitter) * TAU / r.granule_vertices_min.max(3) as f64;
+    let min_unit_area = 0.5 * (1.0 - j) * (1.0 - j) * TAU * theta_max.sin() / theta_max;
+    let max_scale = 0.5 * r.granule_sieve_max_m * (PI / min_unit_area).sqrt();
+    // 1 % slack for rounding.
+    1.01 * max_scale * (1.0 + j) * r.granule_max_aspect.sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn normal_cdf_and_inverse_agree() {
+        for &x in &[-3.0, -1.2, -0.3, 0.0, 0.4, 1.7, 2.9] {
+            let p = normal_cdf(x);
+            assert!((normal_inv_cdf(p) - x).abs() < 2e-6, "x = {x}");
+        }
+        assert!((normal_cdf(1.0) - 0.841_344_746).abs() < 1e-6);
+    }
+
+    #[test]
+    fn poisson_mean_is_right() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let n = 20_000;
+        let sum: u32 = (0..n).map(|_| poisson(&mut rng, 2.5)).sum();
+        let mean = sum as f64 / n as f64;
+        assert!((mean - 2.5).abs() < 0.05, "mean {mean}");
+    }
+
+    #[test]
+    fn truncated_lognormal_stays_in_grade_and_matches_mean_d2() {
+        let s = SieveLogNormal::new(2e-3, 0.35, 1e-3, 3e-3);
+        let n = 20_000;
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let mut acc = 0.0;
+        for _ in 0..n {
+            let d = s.draw(rng.random());
+            assert!((1e-3..=3e-3).contains(&d));
+            acc += d * d;
+        }
+        let measured = acc / n as f64;
+        assert!((measured / s.mean_d2() - 1.0).abs() < 0.01, "{measured} vs {}", s.mean_d2());
+    }
+
+    #[test]
+    fn radius_bound_holds() {
+        let recipe = FloorRecipe { coloured_fraction: 0.5, ..FloorRecipe::default() };
+        let model = Model::new(11, recipe);
+        let mut grains = Vec::new();
+        for ix in 0..40 {
+            model.cell_grains(ix, 3, &mut grains);
+        }
+        assert!(grains.len() > 100);
+        let mut farthest: f64 = 0.0;
+        for g in &grains {
+            for v in g.vertices() {
+                farthest = farthest.max((v[0] - g.seed_m[0]).hypot(v[1] - g.seed_m[1]));
+            }
+        }
+        assert!(farthest <= model.max_radius_m, "{farthest} > {}", model.max_radius_m);
+        // The bound is not absurdly loose either (it sets how many cells a window enumerates).
+        assert!(farthest > 0.3 * model.max_radius_m, "{farthest} vs {}", model.max_radius_m);
+    }
+}

@@ -1,0 +1,322 @@
+//! The camera's hot path: a per-worker cache of fixed-resolution floor tiles.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use rayon::prelude::*;
+
+use super::{Floor, FloorClass, FloorWindow};
+
+/// Smallest tile side, texels.
+const MIN_TILE_PX: usize = 8;
+/// Largest tile side, texels.
+const MAX_TILE_PX: usize = 4096;
+/// Texel size used when the caller passes a non-finite or non-positive one, metres.
+const FALLBACK_M_PER_PX: f64 = 30e-6;
+/// Key of "no tile".
+const NO_KEY: (i64, i64) = (i64::MIN, i64::MIN);
+
+/// One tile: `tile_px + 1` texels per side (a one-texel apron on the +x and +y sides, so that a
+/// bilinear lookup never needs the neighbouring tile), planar reflectance and labels.
+struct Tile {
+    key: (i64, i64),
+    planes: [Vec<f32>; 3],
+    /// Index into `labels` per texel.
+    label_index: Vec<u16>,
+    /// (class, granule id) of each distinct label of the tile; entry 0 is the matrix.
+    labels: Vec<(FloorClass, u64)>,
+    last_used: u64,
+}
+
+/// A per-worker cache of fixed-resolution floor tiles, for fast repeated sampling by the camera.
+/// Consecutive frames overlap by > 80 %, so most tiles are reused. Not shared between threads:
+/// each worker owns one.
+///
+/// Texel `(i, j)` of the global grid has its centre at `((i + 0.5), (j + 0.5)) · m_per_px`, as in
+/// [`FloorWindow`]; tile `(tx, ty)` holds texels `tx · tile_px ..= (tx + 1) · tile_px` (the last one
+/// is the apron). Tiles are drawn by [`Floor::render`] on windows aligned to that grid, so a
+/// texel equals the pixel of any grid-aligned `render` bit for bit.
+pub struct TileCache {
+    floor: Arc<Floor>,
+    m_per_px: f64,
+    inv_m_per_px: f64,
+    tile_px: usize,
+    stride: usize,
+    capacity: usize,
+    slots: Vec<Tile>,
+    index: HashMap<(i64, i64), usize>,
+    last_key: (i64, i64),
+    last_slot: usize,
+    tick: u64,
+    tiles_drawn: u64,
+}
+
+impl std::fmt::Debug for TileCache {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TileCache")
+            .field("m_per_px", &self.m_per_px)
+            .field("tile_px", &self.tile_px)
+            .field("capacity", &self.capacity)
+            .field("tiles", &self.slots.len())
+            .field("tiles_drawn", &self.tiles_drawn)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Where a point falls: slot, texel index of the lower-left bilinear neighbour, fractions.
+struct Hit {
+    slot: usize,
+    index: usize,
+    fx: f32,
+    fy: f32,
+}
+
+impl TileCache {
+    /// A cache over `floor` with tiles of `tile_px`² texels at `m_per_px`, keeping at most
+    /// `capacity_tiles` tiles.
+    ///
+    /// Out-of-range arguments are clamped, never refused: `tile_px` to [8, 4096],
+    /// `capacity_tiles` to at least 1, and a non-finite or non-positive `m_per_px` becomes 30 µm.
+    pub fn new(floor: Arc<Floor>, m_per_px: f64, tile_px: usize, capacity_tiles: usize) -> Self {
+        let m_per_px = if m_per_px.is_finite() && m_per_px > 0.0 { m_per_px } else { FALLBACK_M_PER_PX };
+        let tile_px = tile_px.clamp(MIN_TILE_PX, MAX_TILE_PX);
+        Self {
+            floor,
+            m_per_px,
+            inv_m_per_px: 1.0 / m_per_px,
+            tile_px,
+            stride: tile_px + 1,
+            capacity: capacity_tiles.max(1),
+            slots: Vec::new(),
+            index: HashMap::new(),
+            last_key: NO_KEY,
+            last_slot: 0,
+            tick: 0,
+            tiles_drawn: 0,
+        }
+    }
+
+    /// Makes sure every tile that covers `[min_m, max_m]` is drawn, evicting the least recently
+    /// used ones. After this, the `sample_*` calls inside the rectangle do not draw (as long as
+    /// the rectangle needs no more tiles than the capacity). Missing tiles are drawn in parallel.
+    pub fn prefetch(&mut self, min_m: [f64; 2], max_m: [f64; 2]) {
+        let t = self.tile_px as i64;
+        let lo = [self.texel_floor(min_m[0] - self.m_per_px), self.texel_floor(min_m[1] - self.m_per_px)];
+        let hi = [self.texel_floor(max_m[0] + self.m_per_px), self.texel_floor(max_m[1] + self.m_per_px)];
+        let (tx0, tx1) = (lo[0].div_euclid(t), hi[0].div_euclid(t));
+        let (ty0, ty1) = (lo[1].div_euclid(t), hi[1].div_euclid(t));
+        let mut wanted = Vec::new();
+        let mut ty = ty0;
+        while ty <= ty1 {
+            let mut tx = tx0;
+            while tx <= tx1 {
+                wanted.push((tx, ty));
+                if wanted.len() > self.capacity {
+                    break;
+                }
+                tx += 1;
+            }
+            if wanted.len() > self.capacity {
+                break;
+            }
+            ty += 1;
+        }
+        wanted.truncate(self.capacity);
+        // Stamp the tiles already present so that they are not evicted below.
+        for key in &wanted {
+            if let Some(&slot) = self.index.get(key) {
+                self.tick += 1;
+                self.slots[slot].last_used = self.tick;
+            }
+        }
+        let missing: Vec<(i64, i64)> =
+            wanted.iter().copied().filter(|k| !self.index.contains_key(k)).collect();
+        let drawn: Vec<Tile> = missing.par_iter().map(|&key| self.draw(key)).collect();
+        for tile in drawn {
+            self.insert(tile);
+        }
+    }
+
+    /// Bilinearly interpolated linear reflectance of one channel (0 = R, 1 = G, 2 = B; larger
+    /// values read B).
+    #[inline]
+    pub fn sample_channel(&mut self, point_m: [f64; 2], channel: usize) -> f32 {
+        let hit = self.locate(point_m);
+        let plane = &self.slots[hit.slot].planes[channel.min(2)];
+        bilinear(plane, hit.index, self.stride, hit.fx, hit.fy)
+    }
+
+    /// Bilinearly interpolated linear RGB reflectance.
+    #[inline]
+    pub fn sample_rgb(&mut self, point_m: [f64; 2]) -> [f32; 3] {
+        let hit = self.locate(point_m);
+        let tile = &self.slots[hit.slot];
+        let s = self.stride;
+        [
+            bilinear(&tile.planes[0], hit.index, s, hit.fx, hit.fy),
+            bilinear(&tile.planes[1], hit.index, s, hit.fx, hit.fy),
+            bilinear(&tile.planes[2], hit.index, s, hit.fx, hit.fy),
+        ]
+    }
+
+    /// Nearest-texel class and granule id (the texel that contains the point).
+    pub fn sample_label(&mut self, point_m: [f64; 2]) -> (FloorClass, u64) {
+        let kx = self.texel_floor(point_m[0]);
+        let ky = self.texel_floor(point_m[1]);
+        let (slot, index) = self.texel(kx, ky);
+        let tile = &self.slots[slot];
+        tile.labels[tile.label_index[index] as usize]
+    }
+
+    /// Texel size, metres.
+    pub fn m_per_px(&self) -> f64 {
+        self.m_per_px
+    }
+
+    /// Tile side, texels (without the apron).
+    pub fn tile_px(&self) -> usize {
+        self.tile_px
+    }
+
+    /// How many tiles this cache has drawn so far (a measure of its hit rate).
+    pub fn tiles_drawn(&self) -> u64 {
+        self.tiles_drawn
+    }
+
+    #[inline]
+    fn texel_floor(&self, x_m: f64) -> i64 {
+        (x_m * self.inv_m_per_px).floor() as i64
+    }
+
+    #[inline]
+    fn locate(&mut self, p: [f64; 2]) -> Hit {
+        let u = p[0] * self.inv_m_per_px - 0.5;
+        let v = p[1] * self.inv_m_per_px - 0.5;
+        let fu = u.floor();
+        let fv = v.floor();
+        let (slot, index) = self.texel(fu as i64, fv as i64);
+        Hit { slot, index, fx: (u - fu) as f32, fy: (v - fv) as f32 }
+    }
+
+    /// Slot and in-tile index of global texel `(kx, ky)`.
+    #[inline]
+    fn texel(&mut self, kx: i64, ky: i64) -> (usize, usize) {
+        let t = self.tile_px as i64;
+        let key = (kx.div_euclid(t), ky.div_euclid(t));
+        let lx = kx.rem_euclid(t) as usize;
+        let ly = ky.rem_euclid(t) as usize;
+        let slot = if key == self.last_key { self.last_slot } else { self.slot_for(key) };
+        (slot, ly * self.stride + lx)
+    }
+
+    /// The slot of a tile, drawing it if needed; also the new fast-path tile.
+    fn slot_for(&mut self, key: (i64, i64)) -> usize {
+        let slot = match self.index.get(&key) {
+            Some(&slot) => slot,
+            None => {
+                let tile = self.draw(key);
+                self.insert(tile)
+            }
+        };
+        self.tick += 1;
+        self.slots[slot].last_used = self.tick;
+        self.last_key = key;
+        self.last_slot = slot;
+        slot
+    }
+
+    /// Stores a drawn tile, evicting the least recently used one when full.
+    fn insert(&mut self, mut tile: Tile) -> usize {
+        self.tick += 1;
+        tile.last_used = self.tick;
+        self.tiles_drawn += 1;
+        let slot = if self.slots.len() < self.capacity {
+            self.slots.push(tile);
+            self.slots.len() - 1
+        } else {
+            let mut victim = 0;
+            for (i, s) in self.slots.iter().enumerate() {
+                if s.last_used < self.slots[victim].last_used {
+                    victim = i;
+                }
+            }
+            let old = std::mem::replace(&mut self.slots[victim], tile);
+            self.index.remove(&old.key);
+            if self.last_key == old.key {
+                self.last_key = NO_KEY;
+            }
+            victim
+        };
+        self.index.insert(self.slots[slot].key, slot);
+        slot
+    }
+
+    /// Draws one tile (with its apron) through `Floor::render`.
+    fn draw(&self, key: (i64, i64)) -> Tile {
+        let t = self.tile_px as i64;
+        let origin =
+            [key.0.saturating_mul(t) as f64 * self.m_per_px, key.1.saturating_mul(t) as f64 * self.m_per_px];
+        let window = FloorWindow {
+            origin_m: origin,
+            width_px: self.stride,
+            height_px: self.stride,
+            m_per_px: self.m_per_px,
+        };
+        let raster = self.floor.render(&window);
+        let n = self.stride * self.stride;
+        let mut planes = [Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n)];
+        for px in &raster.reflectance {
+            planes[0].push(px[0]);
+            planes[1].push(px[1]);
+            planes[2].push(px[2]);
+        }
+        let mut labels: Vec<(FloorClass, u64)> = vec![(FloorClass::Black, 0)];
+        let mut label_index = Vec::with_capacity(n);
+        let mut last = (0u64, 0u16);
+        for (&class, &id) in raster.class.iter().zip(&raster.granule_id) {
+            let index = if id == 0 {
+                0
+            } else if id == last.0 {
+                last.1
+            } else {
+                let found = labels.iter().position(|&(_, g)| g == id);
+                let i = match found {
+                    Some(i) => i,
+                    None if labels.len() < u16::MAX as usize => {
+                        labels.push((class_from_u8(class), id));
+                        labels.len() - 1
+                    }
+                    // More than 65 534 granules in one tile: the rest read as matrix.
+                    None => 0,
+                } as u16;
+                last = (id, i);
+                i
+            };
+            label_index.push(index);
+        }
+        Tile { key, planes, label_index, labels, last_used: 0 }
+    }
+}
+
+/// Bilinear interpolation of a planar texel array.
+#[inline]
+fn bilinear(plane: &[f32], index: usize, stride: usize, fx: f32, fy: f32) -> f32 {
+    let v00 = plane[index];
+    let v10 = plane[index + 1];
+    let v01 = plane[index + stride];
+    let v11 = plane[index + stride + 1];
+    let a = v00 + (v10 - v00) * fx;
+    let b = v01 + (v11 - v01) * fx;
+    a + (b - a) * fy
+}
+
+/// The class of a `FloorClass as u8` (unknown values read as black).
+pub(super) fn class_from_u8(v: u8) -> FloorClass {
+    match v {
+        1 => FloorClass::Red,
+        2 => FloorClass::Green,
+        3 => FloorClass::Blue,
+        4 => FloorClass::White,
+        _ => FloorClass::Black,
+    }
+}
