@@ -1,0 +1,52 @@
+//! The one error type of koala-scenarios.
+
+use std::path::PathBuf;
+
+/// Errors from loading scenarios and running them.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// No built-in scenario has this name and no such file exists.
+    #[error("unknown scenario `{name}`: not a built-in ({known}) and no such file")]
+    Unknown {
+        /// What was asked for.
+        name: String,
+        /// The built-in names, comma-separated.
+        known: String,
+    },
+    /// The scenario file could not be read.
+    #[error("{}: {source}", path.display())]
+    Read {
+        /// The scenario file.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// The TOML does not parse into a scenario: a syntax error, an unknown field or a wrong
+    /// type. `message` names the field and the line.
+    #[error("{}: {message}", path.display())]
+    Parse {
+        /// The scenario file (or `builtin:NAME`).
+        path: PathBuf,
+        /// The parser's message, naming the key and position.
+        message: String,
+    },
+    /// A value is out of range or inconsistent.
+    #[error("{}: invalid value for `{field}`: {reason}", path.display())]
+    Invalid {
+        /// The scenario file (or `builtin:NAME`).
+        path: PathBuf,
+        /// Dotted path of the field, e.g. `camera.timing.exposure_s`.
+        field: String,
+        /// Why it is refused.
+        reason: String,
+    },
+    /// `--runs` or `--shard` asks for something the scenario does not have.
+    #[error("{0}")]
+    Selection(String),
+    /// An error from the simulator or the dataset I/O.
+    #[error(transparent)]
+    Synth(#[from] koala_synth::SynthError),
+}
+
+/// Result alias for koala-scenarios.
+pub type Result<T, E = ScenarioError> = std::result::Result<T, E>;

@@ -1,0 +1,106 @@
+//! `koala render`: one frame, its masks, or the ideal floor, at a pose.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::{Context, bail};
+use koala_synth::camera::{Camera, FrameRequest};
+use koala_synth::rng::{derive_seed, mix64};
+use koala_synth::{ConstantVelocity, Floor, RobotPose};
+
+use crate::cli::RenderArgs;
+
+/// Display colours of the class mask: black, red, green, blue, white.
+const CLASS_COLOURS: [[u8; 3]; 5] =
+    [[20, 20, 20], [230, 40, 40], [40, 200, 70], [50, 90, 240], [245, 245, 245]];
+
+pub fn run(args: &RenderArgs, json: bool) -> anyhow::Result<()> {
+    let scenario = koala_scenarios::load(&args.scenario)?;
+    let pose = parse_pose(&args.pose)?;
+    let config = if args.clean { scenario.camera.clean() } else { scenario.camera.clone() };
+    let camera = Camera::new(config).context("camera configuration")?;
+    let mut floor = Floor::new(scenario.floor_seed(), scenario.floor.clone())?;
+    if args.worn {
+        floor = floor.with_wear(scenario.wear_seed(), scenario.wear.clone())?;
+    }
+    let mut cache = camera.tile_cache(Arc::new(floor));
+    let motion =
+        ConstantVelocity { start: pose, velocity_m_s: [0.0, 0.0], yaw_rate_rad_s: 0.0, duration_s: 1e6 };
+    let request = FrameRequest {
+        index: args.frame,
+        noise_seed: derive_seed(scenario.seed, "render-noise", &[args.frame]),
+        labels: args.labels,
+    };
+    let frame = camera.render(&mut cache, &motion, &request);
+    let (w, h) = (frame.width_px, frame.height_px);
+    let mut written = vec![args.out.clone()];
+    save_rgb(&args.out, w, h, frame.rgb)?;
+    if let (Some(class), Some(ids)) = (frame.class_mask, frame.id_mask) {
+        let class_rgb: Vec<u8> = class.iter().flat_map(|&c| CLASS_COLOURS[usize::from(c.min(4))]).collect();
+        let id_rgb: Vec<u8> = ids.iter().flat_map(|&id| id_colour(id)).collect();
+        let class_path = sibling(&args.out, "class");
+        let id_path = sibling(&args.out, "ids");
+        save_rgb(&class_path, w, h, class_rgb)?;
+        save_rgb(&id_path, w, h, id_rgb)?;
+        written.extend([class_path, id_path]);
+    }
+    if json {
+        let out = serde_json::json!({
+            "files": written,
+            "t_s": frame.t_s,
+            "world_from_camera": frame.world_from_camera,
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        for p in &written {
+            eprintln!("wrote {}", p.display());
+        }
+    }
+    Ok(())
+}
+
+/// `x,y,yaw` in metres and degrees.
+fn parse_pose(text: &str) -> anyhow::Result<RobotPose> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    let [x, y, yaw] = parts.as_slice() else {
+        bail!("--pose `{text}`: expected x,y,yaw (metres, metres, degrees), e.g. 1.0,2.5,30");
+    };
+    let num = |s: &str, what: &str| -> anyhow::Result<f64> {
+        let v: f64 = s.parse().with_context(|| format!("--pose: {what} `{s}` is not a number"))?;
+        if !v.is_finite() {
+            bail!("--pose: {what} `{s}` must be finite");
+        }
+        Ok(v)
+    };
+    Ok(RobotPose::planar(num(x, "x")?, num(y, "y")?, num(yaw, "yaw")?.to_radians()))
+}
+
+fn id_colour(id: u64) -> [u8; 3] {
+    if id == 0 {
+        return [0, 0, 0];
+    }
+    let h = mix64(id);
+    [(h & 0xff) as u8 | 0x40, ((h >> 8) & 0xff) as u8 | 0x40, ((h >> 16) & 0xff) as u8 | 0x40]
+}
+
+/// `frame.png` → `frame.class.png`.
+fn sibling(path: &Path, tag: &str) -> PathBuf {
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "frame".into());
+    path.with_file_name(format!("{stem}.{tag}.png"))
+}
+
+/// Writes a PNG atomically: a temporary sibling, then a rename.
+fn save_rgb(path: &Path, w: u32, h: u32, rgb: Vec<u8>) -> anyhow::Result<()> {
+    let img =
+        image::RgbImage::from_raw(w, h, rgb).context("frame buffer size does not match its dimensions")?;
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.partial"));
+    img.save_with_format(&tmp, image::ImageFormat::Png)
+        .with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    Ok(())
+}
