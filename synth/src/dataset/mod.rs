@@ -793,4 +793,35 @@ mod tests {
             DatasetWriter::create(&dir.path().join("y"), DatasetFormat::Mcap, &meta(ImageFormat::Png), &mc);
         assert!(matches!(r, Err(SynthError::InvalidParameter { field, .. }) if field == "mocap[2].t_s"));
     }
+
+    /// Runs `scripts/check_mcap.py` with the reference Python readers on one file per image
+    /// format. Needs the venv of `scripts/requirements.txt` at `$KOALA_PYREF` (default
+    /// `/tmp/pyref/bin/python`); skipped, with a notice, where it is absent.
+    #[test]
+    fn python_reference_readers_decode_every_channel() {
+        let python = std::env::var("KOALA_PYREF").unwrap_or_else(|_| "/tmp/pyref/bin/python".into());
+        if !Path::new(&python).exists() {
+            eprintln!("skipped: no reference Python at {python}");
+            return;
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let mut paths = Vec::new();
+        for format in [ImageFormat::Png, ImageFormat::Jpeg { quality: 90 }, ImageFormat::Raw] {
+            let path = dir.path().join(format!("run-{}.mcap", format.extension()));
+            write(&path, DatasetFormat::Mcap, &meta(format), &mocap(30), &frames(format, 4, true));
+            paths.push(path);
+        }
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/check_mcap.py");
+        let out = std::process::Command::new(&python).arg(&script).args(&paths).output().unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+        assert!(stdout.contains("/labels/id_table"), "{stdout}");
+        assert_eq!(stdout.matches(": ok, 57 messages").count(), 3, "{stdout}");
+        // And a broken file fails the check.
+        let bytes = std::fs::read(&paths[0]).unwrap();
+        let cut = dir.path().join("cut.mcap");
+        std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+        let out = std::process::Command::new(&python).arg(&script).arg(&cut).output().unwrap();
+        assert!(!out.status.success());
+    }
 }
