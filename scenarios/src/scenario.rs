@@ -194,7 +194,7 @@ impl Scenario {
 
     /// The fully resolved TOML: every default filled in.
     pub fn to_toml(&self) -> Result<String> {
-        toml::to_string_pretty(self).map_err(|e| ScenarioError::Parse {
+        toml::to_string(self).map_err(|e| ScenarioError::Parse {
             path: PathBuf::from(format!("scenario `{}`", self.name)),
             message: format!("cannot serialise: {e}"),
         })
