@@ -264,3 +264,231 @@ pub fn interpolate_pose_within(samples: &[MocapSample], t_s: f64, max_gap_s: f64
         wrap_angle_rad(a.yaw_rad + u * dyaw),
     ))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pose::ConstantVelocity;
+    use crate::trajectory::{EvalSpec, Trajectory};
+
+    fn straight(duration_s: f64) -> ConstantVelocity {
+        ConstantVelocity {
+            start: RobotPose::planar(1.0, 2.0, 0.3),
+            velocity_m_s: [0.3, 0.0],
+            yaw_rate_rad_s: 0.2,
+            duration_s,
+        }
+    }
+
+    fn mean_std(values: &[f64]) -> (f64, f64) {
+        let n = values.len() as f64;
+        let mean = values.iter().sum::<f64>() / n;
+        let var = values.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / (n - 1.0);
+        (mean, var.sqrt())
+    }
+
+    #[test]
+    fn samples_at_the_rate_strictly_increasing() {
+        let config = MocapConfig::default();
+        let samples = simulate_mocap(&straight(10.0), &config, 1).unwrap();
+        let expected = ((10.0 + 2.0 * config.lead_s) * config.rate_hz).round() as usize + 1;
+        assert_eq!(samples.len(), expected);
+        let gaps: Vec<f64> = samples.windows(2).map(|w| w[1].t_s - w[0].t_s).collect();
+        assert!(gaps.iter().all(|&g| g > 0.0));
+        let (mean, _) = mean_std(&gaps);
+        assert!((mean - 1.0 / 200.0).abs() < 1e-6, "{mean}");
+        let span = samples.last().unwrap().t_s - samples[0].t_s;
+        assert!((span - 10.2).abs() < 0.002, "{span}");
+        // Huge jitter is clamped and never reorders the stream.
+        let wild = MocapConfig { time_jitter_s: 0.05, ..config };
+        let samples = simulate_mocap(&straight(10.0), &wild, 1).unwrap();
+        assert!(samples.windows(2).all(|w| w[1].t_s > w[0].t_s));
+    }
+
+    #[test]
+    fn noise_statistics_match_sigma() {
+        let config = MocapConfig {
+            jump_probability: 0.0,
+            flip_probability: 0.0,
+            time_offset_s: 0.0,
+            time_jitter_s: 0.0,
+            ..MocapConfig::default()
+        };
+        let motion = straight(100.0);
+        let samples = simulate_mocap(&motion, &config, 7).unwrap();
+        let mut dx = Vec::new();
+        let mut dy = Vec::new();
+        let mut dyaw = Vec::new();
+        for s in &samples {
+            let truth = motion.pose_at(s.t_s);
+            dx.push(s.x_m - truth.x_m);
+            dy.push(s.y_m - truth.y_m);
+            dyaw.push(wrap_angle_rad(s.yaw_rad - truth.yaw_rad));
+            assert!(!s.outlier);
+        }
+        for (values, sigma) in
+            [(&dx, config.position_noise_m), (&dy, config.position_noise_m), (&dyaw, config.yaw_noise_rad)]
+        {
+            let (mean, std) = mean_std(values);
+            assert!(mean.abs() < 4.0 * sigma / (values.len() as f64).sqrt(), "mean {mean}");
+            assert!((std / sigma - 1.0).abs() < 0.03, "std {std} vs {sigma}");
+        }
+    }
+
+    #[test]
+    fn injected_outlier_rates_match() {
+        let config = MocapConfig {
+            jump_probability: 0.01,
+            flip_probability: 0.005,
+            time_offset_s: 0.0,
+            time_jitter_s: 0.0,
+            ..MocapConfig::default()
+        };
+        let motion = straight(200.0);
+        let samples = simulate_mocap(&motion, &config, 3).unwrap();
+        let n = samples.len() as f64;
+        let (mut jumps, mut flips) = (0.0, 0.0);
+        for s in samples.iter().filter(|s| s.outlier) {
+            let truth = motion.pose_at(s.t_s);
+            if wrap_angle_rad(s.yaw_rad - truth.yaw_rad).abs() > 3.0 {
+                flips += 1.0;
+            }
+            if (s.x_m - truth.x_m).hypot(s.y_m - truth.y_m) > 0.003 {
+                jumps += 1.0;
+            }
+        }
+        // Flagged flips really are off by π; jumps really moved (all but the ~1 % of tiny jumps).
+        for (count, p, tol) in [(flips, config.flip_probability, 0.0), (jumps, config.jump_probability, 0.02)]
+        {
+            let expected = n * p * (1.0 - tol);
+            let sd = (n * p * (1.0 - p)).sqrt();
+            assert!((count - expected).abs() < 4.0 * sd, "{count} vs {expected} ± {sd}");
+        }
+        let flagged = samples.iter().filter(|s| s.outlier).count() as f64;
+        let p_any = 1.0 - (1.0 - config.jump_probability) * (1.0 - config.flip_probability);
+        assert!((flagged - n * p_any).abs() < 4.0 * (n * p_any).sqrt(), "{flagged}");
+        // Unflagged samples are within noise.
+        for s in samples.iter().filter(|s| !s.outlier) {
+            let truth = motion.pose_at(s.t_s);
+            assert!((s.x_m - truth.x_m).hypot(s.y_m - truth.y_m) < 8.0 * config.position_noise_m);
+        }
+    }
+
+    #[test]
+    fn noise_free_interpolation_is_exact() {
+        let ideal = MocapConfig::default().ideal();
+        // Linear motion: exact everywhere between samples.
+        let motion = straight(5.0);
+        let samples = simulate_mocap(&motion, &ideal, 1).unwrap();
+        for i in 0..1000 {
+            let t = 0.0049 * i as f64 + 0.0007;
+            let got = interpolate_pose(&samples, t).unwrap();
+            let want = motion.pose_at(t);
+            assert!((got.x_m - want.x_m).abs() < 1e-12 && (got.y_m - want.y_m).abs() < 1e-12, "t {t}");
+            assert!(wrap_angle_rad(got.yaw_rad - want.yaw_rad).abs() < 1e-12, "t {t}");
+        }
+        // A curved trajectory: exact at the sample times.
+        let traj = Trajectory::evaluation(&EvalSpec { duration_s: 10.0, ..EvalSpec::default() }, 5).unwrap();
+        let samples = simulate_mocap(&traj, &ideal, 1).unwrap();
+        for s in samples.iter().step_by(7) {
+            let got = interpolate_pose(&samples, s.t_s).unwrap();
+            let want = traj.pose_at(s.t_s);
+            assert!((got.x_m - want.x_m).abs() < 1e-12 && (got.y_m - want.y_m).abs() < 1e-12);
+            assert!(wrap_angle_rad(got.yaw_rad - want.yaw_rad).abs() < 1e-12);
+        }
+        // Every frame time of the run has recorded truth; outside the span there is none.
+        assert!(
+            interpolate_pose(&samples, 0.0).is_some()
+                && interpolate_pose(&samples, traj.duration_s()).is_some()
+        );
+        assert!(interpolate_pose(&samples, -0.2).is_none() && interpolate_pose(&samples, 10.5).is_none());
+        assert!(interpolate_pose(&[], 0.0).is_none());
+    }
+
+    #[test]
+    fn time_offset_shifts_the_recorded_pose_by_velocity_times_offset() {
+        let motion = straight(5.0);
+        for (offset, jitter) in [(0.002, 0.0), (-0.004, 0.0), (0.002, 0.0002)] {
+            let config = MocapConfig {
+                time_offset_s: offset,
+                time_jitter_s: jitter,
+                ..MocapConfig::default().ideal()
+            };
+            let samples = simulate_mocap(&motion, &config, 2).unwrap();
+            let shifts: Vec<f64> = (0..2000)
+                .map(|i| {
+                    let t = 0.1 + i as f64 * 0.0023;
+                    interpolate_pose(&samples, t).unwrap().x_m - motion.pose_at(t).x_m
+                })
+                .collect();
+            let (mean, _) = mean_std(&shifts);
+            let expected = -motion.velocity_m_s[0] * offset;
+            // Jitter adds zero-mean noise of ≈ v·σ_jitter / √samples to the mean shift.
+            let tol = if jitter > 0.0 { 1.5e-5 } else { 1e-9 };
+            assert!((mean - expected).abs() < tol, "offset {offset}: {mean} vs {expected}");
+        }
+    }
+
+    #[test]
+    fn dropouts_leave_gaps() {
+        let config =
+            MocapConfig { dropout_probability: 0.01, dropout_mean_s: 0.05, ..MocapConfig::default() };
+        let full = simulate_mocap(&straight(30.0), &MocapConfig::default(), 4).unwrap();
+        let holey = simulate_mocap(&straight(30.0), &config, 4).unwrap();
+        let missing = 1.0 - holey.len() as f64 / full.len() as f64;
+        // Each dropout hides ≈ 10 samples after ≈ 100 present ones.
+        assert!(missing > 0.04 && missing < 0.15, "{missing}");
+        let gap = holey.windows(2).find(|w| w[1].t_s - w[0].t_s > 0.02).unwrap();
+        let mid = 0.5 * (gap[0].t_s + gap[1].t_s);
+        assert!(interpolate_pose(&holey, mid).is_some());
+        assert!(interpolate_pose_within(&holey, mid, 0.02).is_none());
+        assert!(interpolate_pose_within(&holey, holey[0].t_s + 0.001, 0.02).is_some());
+    }
+
+    #[test]
+    fn deterministic_per_seed() {
+        let config = MocapConfig::default();
+        let a = simulate_mocap(&straight(5.0), &config, 9).unwrap();
+        let b = simulate_mocap(&straight(5.0), &config, 9).unwrap();
+        let c = simulate_mocap(&straight(5.0), &config, 10).unwrap();
+        assert_eq!(a, b);
+        assert_ne!(a, c);
+    }
+
+    #[test]
+    fn shortest_arc_yaw_interpolation() {
+        let s = |t_s: f64, yaw_rad: f64| MocapSample { t_s, x_m: 0.0, y_m: 0.0, yaw_rad, outlier: false };
+        let samples = [s(0.0, PI - 0.1), s(1.0, -PI + 0.1)];
+        let mid = interpolate_pose(&samples, 0.5).unwrap().yaw_rad;
+        assert!((mid.abs() - PI).abs() < 1e-12, "{mid}");
+        assert!((wrap_angle_rad(3.0 * PI) - PI).abs() < 1e-12);
+        assert!((wrap_angle_rad(-PI) - PI).abs() < 1e-12);
+        assert!((wrap_angle_rad(0.5 - TAU) - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn validate_names_the_field() {
+        let field = |c: MocapConfig, prefix: &str| match c.validate_at(prefix) {
+            Err(SynthError::InvalidParameter { field, .. }) => field,
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(field(MocapConfig { rate_hz: 0.0, ..MocapConfig::default() }, ""), "rate_hz");
+        assert_eq!(
+            field(MocapConfig { jump_probability: 1.5, ..MocapConfig::default() }, "mocap"),
+            "mocap.jump_probability"
+        );
+        assert_eq!(
+            field(MocapConfig { position_noise_m: -1e-3, ..MocapConfig::default() }, ""),
+            "position_noise_m"
+        );
+        assert_eq!(
+            field(MocapConfig { time_offset_s: f64::NAN, ..MocapConfig::default() }, ""),
+            "time_offset_s"
+        );
+        assert!(MocapConfig::default().validate().is_ok());
+        assert!(
+            simulate_mocap(&straight(1.0), &MocapConfig { dropout_mean_s: 0.0, ..MocapConfig::default() }, 0)
+                .is_err()
+        );
+    }
+}

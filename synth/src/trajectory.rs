@@ -502,17 +502,12 @@ impl EvalSpec {
             }
         }
         if let Some(start) = self.start_m {
-            for axis in 0..2 {
-                if !(start[axis].is_finite()
-                    && start[axis] >= self.min_m[axis]
-                    && start[axis] <= self.max_m[axis])
-                {
+            for (axis, &value) in start.iter().enumerate() {
+                let (lo, hi) = (self.min_m[axis], self.max_m[axis]);
+                if !(value.is_finite() && value >= lo && value <= hi) {
                     return Err(SynthError::invalid(
                         field_path(prefix, &format!("start_m[{axis}]")),
-                        format!(
-                            "must lie in [{}, {}], got {}",
-                            self.min_m[axis], self.max_m[axis], start[axis]
-                        ),
+                        format!("must lie in [{lo}, {hi}], got {value}"),
                     ));
                 }
             }
@@ -1097,8 +1092,7 @@ impl Trajectory {
 
     fn clamp_time(&self, t_s: f64) -> f64 {
         let end = self.duration_s();
-        // `!(t > 0)` also catches NaN.
-        if !(t_s > 0.0) {
+        if t_s.is_nan() || t_s <= 0.0 {
             0.0
         } else if t_s > end {
             end
