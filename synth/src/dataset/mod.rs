@@ -348,8 +348,8 @@ pub(crate) fn encode_labels(frame: &FrameRecord) -> Result<EncodedLabels> {
 }
 
 enum WriterInner {
-    Mcap(mcap_io::McapRunWriter),
-    Folder(folder::FolderRunWriter),
+    Mcap(Box<mcap_io::McapRunWriter>),
+    Folder(Box<folder::FolderRunWriter>),
 }
 
 /// Writes one run to an MCAP file or a folder, atomically (see the module docs).
@@ -376,8 +376,12 @@ impl DatasetWriter {
             ));
         }
         let inner = match format {
-            DatasetFormat::Mcap => WriterInner::Mcap(mcap_io::McapRunWriter::create(path, meta, mocap)?),
-            DatasetFormat::Folder => WriterInner::Folder(folder::FolderRunWriter::create(path, meta, mocap)?),
+            DatasetFormat::Mcap => {
+                WriterInner::Mcap(Box::new(mcap_io::McapRunWriter::create(path, meta, mocap)?))
+            }
+            DatasetFormat::Folder => {
+                WriterInner::Folder(Box::new(folder::FolderRunWriter::create(path, meta, mocap)?))
+            }
         };
         Ok(Self { inner, meta: meta.clone(), checker: FrameChecker::default() })
     }
@@ -513,10 +517,10 @@ impl Iterator for Frames<'_> {
 mod tests {
     use super::*;
 
-    const W: u32 = 24;
-    const H: u32 = 16;
+    pub(super) const W: u32 = 24;
+    pub(super) const H: u32 = 16;
 
-    fn calibration() -> Calibration {
+    pub(super) fn calibration() -> Calibration {
         Calibration {
             width_px: W,
             height_px: H,
@@ -532,7 +536,7 @@ mod tests {
         }
     }
 
-    fn meta(format: ImageFormat) -> RunMeta {
+    pub(super) fn meta(format: ImageFormat) -> RunMeta {
         RunMeta {
             run_name: "eval-test".into(),
             run_kind: RunKind::Evaluation,
@@ -546,11 +550,11 @@ mod tests {
         }
     }
 
-    fn rgb(i: u64) -> Vec<u8> {
+    pub(super) fn rgb(i: u64) -> Vec<u8> {
         (0..W * H * 3).map(|k| ((k as u64 * 13 + i * 31 + (k as u64 / 7) * i) % 256) as u8).collect()
     }
 
-    fn frames(format: ImageFormat, n: u64, labels: bool) -> Vec<FrameRecord> {
+    pub(super) fn frames(format: ImageFormat, n: u64, labels: bool) -> Vec<FrameRecord> {
         (0..n)
             .map(|i| {
                 let t_s = 0.01 + i as f64 / 60.0;
@@ -577,7 +581,7 @@ mod tests {
             .collect()
     }
 
-    fn mocap(n: usize) -> Vec<MocapRecord> {
+    pub(super) fn mocap(n: usize) -> Vec<MocapRecord> {
         (0..n)
             .map(|k| {
                 let t_s = k as f64 * 0.005;
@@ -586,7 +590,7 @@ mod tests {
             .collect()
     }
 
-    fn write(
+    pub(super) fn write(
         path: &Path,
         format: DatasetFormat,
         meta: &RunMeta,
@@ -823,5 +827,74 @@ mod tests {
         std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
         let out = std::process::Command::new(&python).arg(&script).arg(&cut).output().unwrap();
         assert!(!out.status.success());
+    }
+
+    /// Reads a dataset completely: open, mocap and every frame.
+    pub(super) fn read_everything(path: &Path) -> Result<(RunMeta, Vec<MocapRecord>, Vec<FrameRecord>)> {
+        let r = DatasetReader::open(path)?;
+        let frames = r.frames().collect::<Result<Vec<_>>>()?;
+        Ok((r.meta().clone(), r.mocap()?, frames))
+    }
+
+    pub(super) fn dataset_reason(r: Result<impl std::fmt::Debug>) -> String {
+        match r {
+            Err(SynthError::Dataset { reason, .. }) => reason,
+            other => panic!("expected a Dataset error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn truncated_mcap_is_refused_at_every_cut() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("full.mcap");
+        write(
+            &path,
+            DatasetFormat::Mcap,
+            &meta(ImageFormat::Png),
+            &mocap(40),
+            &frames(ImageFormat::Png, 4, true),
+        );
+        let bytes = std::fs::read(&path).unwrap();
+        let cut_path = dir.path().join("cut.mcap");
+        let step = (bytes.len() / 300).max(1);
+        let cuts = (0..bytes.len()).step_by(step).chain(bytes.len() - 20..bytes.len());
+        for cut in cuts {
+            std::fs::write(&cut_path, &bytes[..cut]).unwrap();
+            let reason = dataset_reason(read_everything(&cut_path));
+            assert!(reason.contains("MCAP"), "cut at {cut}: {reason}");
+        }
+    }
+
+    #[test]
+    fn corrupt_mcap_bytes_are_detected_or_harmless() {
+        use rand::Rng;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("good.mcap");
+        write(
+            &path,
+            DatasetFormat::Mcap,
+            &meta(ImageFormat::Png),
+            &mocap(40),
+            &frames(ImageFormat::Png, 4, true),
+        );
+        let good = read_everything(&path).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let bad_path = dir.path().join("bad.mcap");
+        let mut rng = crate::rng::stream_rng(11, "dataset-corruption-test", &[]);
+        let mut detected = 0;
+        let trials = 400;
+        for _ in 0..trials {
+            let mut b = bytes.clone();
+            let at = rng.random_range(0..b.len());
+            b[at] ^= rng.random_range(1..=255u8);
+            std::fs::write(&bad_path, &b).unwrap();
+            match read_everything(&bad_path) {
+                Err(SynthError::Dataset { .. }) => detected += 1,
+                Err(other) => panic!("byte {at}: not a Dataset error: {other:?}"),
+                // Undetected corruption must not change what is read.
+                Ok(read) => assert_eq!(read, good, "byte {at} corrupted silently"),
+            }
+        }
+        assert!(detected > trials * 9 / 10, "only {detected} of {trials} corruptions detected");
     }
 }

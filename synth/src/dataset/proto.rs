@@ -169,7 +169,7 @@ mod tests {
 
     #[test]
     fn yaw_survives_the_quaternion_within_rounding() {
-        for yaw in [-3.1, -1.0, 0.0, 0.3, 2.0, 3.14] {
+        for yaw in [-3.1, -1.0, 0.0, 0.3, 2.0, 3.1] {
             let back = quaternion_yaw(yaw_quaternion(yaw));
             assert!((back - yaw).abs() < 1e-14, "{yaw} -> {back}");
         }
