@@ -702,7 +702,7 @@ fn mapping_geometry(spec: &MappingSpec, seed: u64) -> Vec<GeomKnot> {
     let mut knots = Vec::with_capacity(lanes.len() * (intervals + TURN_KNOT_INTERVALS));
     let mut s0 = 0.0;
     for (k, &lane_y) in lanes.iter().enumerate() {
-        let dir = if k % 2 == 0 { 1.0 } else { -1.0 };
+        let dir = if k.is_multiple_of(2) { 1.0 } else { -1.0 };
         let x0 = if dir > 0.0 { spec.min_m[0] } else { spec.max_m[0] };
         let yaw0 = if dir > 0.0 { 0.0 } else { PI };
         let mut rng = stream_rng(seed, "trajectory-mapping-wobble", &[k as u64]);
@@ -1311,7 +1311,7 @@ mod tests {
             let k = ((pose.y_m - spec.min_m[1]) / spec.effective_lane_spacing_m()).round() as usize;
             assert!((pose.y_m - ys[k]).abs() < 0.001, "t {t}: y {} far from lane {k}", pose.y_m);
             let ([vx, _], _) = traj.velocity_at(t);
-            assert_eq!(vx > 0.0, k % 2 == 0, "lane {k} driven the wrong way");
+            assert_eq!(vx > 0.0, k.is_multiple_of(2), "lane {k} driven the wrong way");
             visits[k] += 1;
         }
         assert!(visits.iter().all(|&v| v > 100), "{visits:?}");
