@@ -299,9 +299,13 @@ fn write_run(
         image_format: scenario.dataset.image_format(),
         calibration: camera.calibration(),
     };
+    // The mocap stream starts a little before the camera (`mocap.lead_s`); a dataset's time axis
+    // starts at 0, so the samples before it are not written (the recorded per-frame poses were
+    // interpolated from the whole stream).
     let mocap: Vec<MocapRecord> = run
         .mocap
         .iter()
+        .filter(|s| s.t_s >= 0.0)
         .map(|s| MocapRecord { t_s: s.t_s, x_m: s.x_m, y_m: s.y_m, yaw_rad: s.yaw_rad })
         .collect();
     let total = run.frame_indices.len() as u64;
