@@ -380,6 +380,8 @@ pub(super) struct Model {
     class_cdf: [f64; 4],
     matrix_seed: u64,
     noise_seed: u64,
+    inv_grain_m: f64,
+    inv_noise_m: f64,
     /// The wear layer, `None` when absent or a no-op.
     pub wear: Option<WearModel>,
 }
@@ -426,6 +428,8 @@ impl Model {
             class_cdf,
             matrix_seed: derive_seed(seed, "floor-matrix", &[]),
             noise_seed: derive_seed(seed, "floor-matrix-noise", &[]),
+            inv_grain_m: 1.0 / recipe.matrix_grain_size_m,
+            inv_noise_m: 1.0 / recipe.matrix_fine_noise_scale_m,
             wear: None,
             recipe,
         }
@@ -532,62 +536,74 @@ impl Model {
         self.recipe.matrix_texture_contrast == 0.0
     }
 
-    /// The matrix texture factor at a point (1 = base reflectance). `feature` and `noise` give
-    /// the same values as [`Self::feature`] and [`Self::noise_value`] (possibly from a cache).
+    /// The matrix cell of a point (the centre of its 3 × 3 Worley neighbourhood).
     #[inline]
-    pub fn texture_at(
-        &self,
-        p: [f64; 2],
-        feature: impl Fn(i64, i64) -> Feature,
-        noise: impl Fn(i64, i64) -> f32,
-    ) -> f32 {
+    pub fn matrix_cell(&self, p: [f64; 2]) -> (i64, i64) {
+        (shape::floor_i64(p[0] * self.inv_grain_m), shape::floor_i64(p[1] * self.inv_grain_m))
+    }
+
+    /// The fine-noise lattice cell of a point.
+    #[inline]
+    pub fn noise_cell(&self, p: [f64; 2]) -> (i64, i64) {
+        (shape::floor_i64(p[0] * self.inv_noise_m), shape::floor_i64(p[1] * self.inv_noise_m))
+    }
+
+    /// The 9 features around a matrix cell, row-major from (−1, −1).
+    pub fn features_around(&self, c: (i64, i64), feature: impl Fn(i64, i64) -> Feature) -> [Feature; 9] {
+        let mut out = [Feature { p: [0.0; 2], brightness: 0.0 }; 9];
+        for (k, f) in out.iter_mut().enumerate() {
+            *f = feature(c.0.wrapping_add(k as i64 % 3 - 1), c.1.wrapping_add(k as i64 / 3 - 1));
+        }
+        out
+    }
+
+    /// The 4 noise lattice values of a noise cell: [n00, n10, n01, n11].
+    pub fn noise_around(&self, k: (i64, i64), noise: impl Fn(i64, i64) -> f32) -> [f32; 4] {
+        let (x1, y1) = (k.0.wrapping_add(1), k.1.wrapping_add(1));
+        [noise(k.0, k.1), noise(x1, k.1), noise(k.0, y1), noise(x1, y1)]
+    }
+
+    /// The matrix texture factor at a point (1 = base reflectance), from the features around
+    /// [`Self::matrix_cell`] and the noise values of [`Self::noise_cell`] of that point. The
+    /// point query and the rasteriser both go through here, so they agree bit for bit.
+    #[inline]
+    pub fn texture_from(&self, p: [f64; 2], features: &[Feature; 9], noise: &[f32; 4]) -> f32 {
         let r = &self.recipe;
-        let inv_s = 1.0 / r.matrix_grain_size_m;
-        let cx = (p[0] * inv_s).floor() as i64;
-        let cy = (p[1] * inv_s).floor() as i64;
         let mut best = (f64::INFINITY, [0.0; 2], 1.0f32);
         let mut second = (f64::INFINITY, [0.0; 2]);
-        for dy in -1..=1 {
-            for dx in -1..=1 {
-                let f = feature(cx.wrapping_add(dx), cy.wrapping_add(dy));
-                let d = [p[0] - f.p[0], p[1] - f.p[1]];
-                let d2 = d[0] * d[0] + d[1] * d[1];
-                if d2 < best.0 {
-                    second = (best.0, best.1);
-                    best = (d2, f.p, f.brightness);
-                } else if d2 < second.0 {
-                    second = (d2, f.p);
-                }
+        for f in features {
+            let d = [p[0] - f.p[0], p[1] - f.p[1]];
+            let d2 = d[0] * d[0] + d[1] * d[1];
+            if d2 < best.0 {
+                second = (best.0, best.1);
+                best = (d2, f.p, f.brightness);
+            } else if d2 < second.0 {
+                second = (d2, f.p);
             }
         }
         let mut value = best.2;
         // Seam between two rubber grains: distance to their bisector.
-        let sep = [second.1[0] - best.1[0], second.1[1] - best.1[1]];
-        let sep_len = (sep[0] * sep[0] + sep[1] * sep[1]).sqrt();
-        if sep_len > 0.0 && r.matrix_seam_width_m > 0.0 {
-            let dist = (second.0 - best.0) / (2.0 * sep_len);
-            let t = 1.0 - dist / r.matrix_seam_width_m;
-            if t > 0.0 {
+        if r.matrix_seam_width_m > 0.0 {
+            let sep = [second.1[0] - best.1[0], second.1[1] - best.1[1]];
+            let sep_len2 = sep[0] * sep[0] + sep[1] * sep[1];
+            let gap = second.0 - best.0;
+            // dist = gap / (2 |sep|) < width  ⇔  gap² < 4 width² |sep|² (gap ≥ 0).
+            let w = r.matrix_seam_width_m;
+            if gap * gap < 4.0 * w * w * sep_len2 {
+                let dist = gap / (2.0 * sep_len2.sqrt());
+                let t = 1.0 - dist / w;
                 value *= 1.0 - r.matrix_seam_darkening * r.matrix_texture_contrast * t as f32;
             }
         }
         // Fine value noise (smoothstep-bilinear).
-        let inv_n = 1.0 / r.matrix_fine_noise_scale_m;
-        let gx = p[0] * inv_n;
-        let gy = p[1] * inv_n;
-        let fx = gx.floor();
-        let fy = gy.floor();
-        let (kx, ky) = (fx as i64, fy as i64);
-        let tx = (gx - fx) as f32;
-        let ty = (gy - fy) as f32;
+        let gx = p[0] * self.inv_noise_m;
+        let gy = p[1] * self.inv_noise_m;
+        let tx = (gx - shape::floor_i64(gx) as f64) as f32;
+        let ty = (gy - shape::floor_i64(gy) as f64) as f32;
         let sx = tx * tx * (3.0 - 2.0 * tx);
         let sy = ty * ty * (3.0 - 2.0 * ty);
-        let n00 = noise(kx, ky);
-        let n10 = noise(kx.wrapping_add(1), ky);
-        let n01 = noise(kx, ky.wrapping_add(1));
-        let n11 = noise(kx.wrapping_add(1), ky.wrapping_add(1));
-        let n0 = n00 + (n10 - n00) * sx;
-        let n1 = n01 + (n11 - n01) * sx;
+        let n0 = noise[0] + (noise[1] - noise[0]) * sx;
+        let n1 = noise[2] + (noise[3] - noise[2]) * sx;
         let n = n0 + (n1 - n0) * sy;
         value *= 1.0 + r.matrix_fine_noise_ratio * r.matrix_texture_contrast * n;
         value.max(0.0)
@@ -599,7 +615,9 @@ impl Model {
         let mut value = if self.matrix_is_uniform() {
             base
         } else {
-            let t = self.texture_at(p, |x, y| self.feature(x, y), |x, y| self.noise_value(x, y));
+            let features = self.features_around(self.matrix_cell(p), |x, y| self.feature(x, y));
+            let noise = self.noise_around(self.noise_cell(p), |x, y| self.noise_value(x, y));
+            let t = self.texture_from(p, &features, &noise);
             [base[0] * t, base[1] * t, base[2] * t]
         };
         if let Some(w) = self.wear.as_ref().filter(|w| w.has_marks()) {

@@ -54,18 +54,14 @@ struct MatrixCache<'a> {
 
 impl<'a> MatrixCache<'a> {
     fn new(model: &'a Model, xs: &[f64], ys: &[f64]) -> Self {
-        let r = &model.recipe;
-        let inv_s = 1.0 / r.matrix_grain_size_m;
-        let inv_n = 1.0 / r.matrix_fine_noise_scale_m;
-        let range = |v: &[f64], inv: f64, lo_pad: i64, hi_pad: i64| {
-            let lo = (v[0] * inv).floor() as i64 - lo_pad;
-            let hi = (v[v.len() - 1] * inv).floor() as i64 + hi_pad;
-            (lo, (hi - lo + 1).max(0) as usize)
-        };
-        let (cx0, cw) = range(xs, inv_s, 1, 1);
-        let (cy0, ch) = range(ys, inv_s, 1, 1);
-        let (kx0, kw) = range(xs, inv_n, 0, 1);
-        let (ky0, kh) = range(ys, inv_n, 0, 1);
+        let (first, last) = ([xs[0], ys[0]], [xs[xs.len() - 1], ys[ys.len() - 1]]);
+        let span = |lo: i64, hi: i64| (hi.saturating_sub(lo).saturating_add(1)).max(0) as usize;
+        let (c_lo, c_hi) = (model.matrix_cell(first), model.matrix_cell(last));
+        let (cx0, cy0) = (c_lo.0.saturating_sub(1), c_lo.1.saturating_sub(1));
+        let (cw, ch) = (span(cx0, c_hi.0.saturating_add(1)), span(cy0, c_hi.1.saturating_add(1)));
+        let (k_lo, k_hi) = (model.noise_cell(first), model.noise_cell(last));
+        let (kx0, ky0) = k_lo;
+        let (kw, kh) = (span(kx0, k_hi.0.saturating_add(1)), span(ky0, k_hi.1.saturating_add(1)));
         let mut features = Vec::with_capacity(cw * ch);
         for j in 0..ch {
             for i in 0..cw {
@@ -146,10 +142,26 @@ pub(super) fn render(model: &Model, window: &FloorWindow) -> FloorRaster {
     let mut matrix = vec![base; n];
     if !model.matrix_is_uniform() {
         let cache = MatrixCache::new(model, &xs, &ys);
+        // The Worley neighbourhood and the noise corners change every few pixels only.
+        let mut cell = (i64::MIN, i64::MIN);
+        let mut features = [Feature { p: [0.0; 2], brightness: 0.0 }; 9];
+        let mut noise_cell = (i64::MIN, i64::MIN);
+        let mut noise = [0.0f32; 4];
         for (j, row) in matrix.chunks_exact_mut(w).enumerate() {
             let y = ys[j];
             for (i, px) in row.iter_mut().enumerate() {
-                let t = model.texture_at([xs[i], y], |a, b| cache.feature(a, b), |a, b| cache.noise(a, b));
+                let p = [xs[i], y];
+                let c = model.matrix_cell(p);
+                if c != cell {
+                    cell = c;
+                    features = model.features_around(c, |a, b| cache.feature(a, b));
+                }
+                let k = model.noise_cell(p);
+                if k != noise_cell {
+                    noise_cell = k;
+                    noise = model.noise_around(k, |a, b| cache.noise(a, b));
+                }
+                let t = model.texture_from(p, &features, &noise);
                 *px = [base[0] * t, base[1] * t, base[2] * t];
             }
         }
@@ -206,8 +218,8 @@ pub(super) fn render(model: &Model, window: &FloorWindow) -> FloorRaster {
                 let mut k = 0;
                 while k + 1 < nc {
                     let (a, b) = index_range(&xsub[i0 * SUB..i1 * SUB], xcross[k], xcross[k + 1]);
-                    for s in a..b {
-                        row_masks[s / SUB] |= 1 << (sy * SUB + s % SUB);
+                    if a < b {
+                        fill_span(&mut row_masks, a, b, sy);
                         any = true;
                     }
                     k += 2;
@@ -258,6 +270,24 @@ pub(super) fn render(model: &Model, window: &FloorWindow) -> FloorRaster {
         })
         .collect();
     FloorRaster { window: *window, reflectance, class, granule_id }
+}
+
+/// Sets the coverage bits of subsample row `sy` for subsample columns `[a, b)` of a row.
+#[inline]
+fn fill_span(masks: &mut [u16], a: usize, b: usize, sy: usize) {
+    let row_bits = ((1u16 << SUB) - 1) << (sy * SUB);
+    let (pa, pb) = (a / SUB, (b - 1) / SUB);
+    // Bits of columns [lo, hi) within one pixel (hi ≤ SUB).
+    let bits = |lo: usize, hi: usize| (((1u16 << hi) - 1) & !((1u16 << lo) - 1)) << (sy * SUB);
+    if pa == pb {
+        masks[pa] |= bits(a % SUB, (b - 1) % SUB + 1);
+        return;
+    }
+    masks[pa] |= bits(a % SUB, SUB);
+    for m in &mut masks[pa + 1..pb] {
+        *m |= row_bits;
+    }
+    masks[pb] |= bits(0, (b - 1) % SUB + 1);
 }
 
 /// Pixel columns of one row (subsample rows `y_lo..=y_hi`) that a mark may cover.

@@ -5,6 +5,14 @@
 //! arithmetic, so a pixel centre labelled by the rasteriser is labelled identically by the point
 //! query.
 
+/// `x.floor() as i64` without the libm call (the baseline x86-64 target has no `roundsd`).
+/// Equal to it for every |x| < 2⁶³; NaN gives 0.
+#[inline(always)]
+pub(super) fn floor_i64(x: f64) -> i64 {
+    let k = x as i64;
+    k - ((k as f64) > x) as i64
+}
+
 /// Most vertices a granule polygon may have.
 pub(super) const MAX_VERTICES: usize = 16;
 
@@ -161,6 +169,16 @@ mod tests {
         let diamond = [[1.0, 0.0], [2.0, 1.0], [1.0, 2.0], [0.0, 1.0]];
         // The rectangle's corner region is outside the diamond although the bounding boxes overlap.
         assert!(!intersects_rect(&diamond, [1.7, 1.7], [3.0, 3.0]));
+    }
+
+    #[test]
+    fn fast_floor_matches_floor() {
+        for &x in
+            &[-2.5, -2.0, -1e-300, -0.0, 0.0, 0.3, 1.0, 7.999_999_999, -7.000_000_001, 1e15 + 0.5, -3e17]
+        {
+            assert_eq!(floor_i64(x), x.floor() as i64, "{x}");
+        }
+        assert_eq!(floor_i64(f64::NAN), 0);
     }
 
     #[test]

@@ -5,6 +5,7 @@ use std::sync::Arc;
 
 use rayon::prelude::*;
 
+use super::shape::floor_i64;
 use super::{Floor, FloorClass, FloorWindow};
 
 /// Smallest tile side, texels.
@@ -47,6 +48,8 @@ pub struct TileCache {
     index: HashMap<(i64, i64), usize>,
     last_key: (i64, i64),
     last_slot: usize,
+    /// First global texel of the last tile used.
+    last_base: (i64, i64),
     tick: u64,
     tiles_drawn: u64,
 }
@@ -91,6 +94,7 @@ impl TileCache {
             index: HashMap::new(),
             last_key: NO_KEY,
             last_slot: 0,
+            last_base: (0, 0),
             tick: 0,
             tiles_drawn: 0,
         }
@@ -106,22 +110,14 @@ impl TileCache {
         let (tx0, tx1) = (lo[0].div_euclid(t), hi[0].div_euclid(t));
         let (ty0, ty1) = (lo[1].div_euclid(t), hi[1].div_euclid(t));
         let mut wanted = Vec::new();
-        let mut ty = ty0;
-        while ty <= ty1 {
-            let mut tx = tx0;
-            while tx <= tx1 {
-                wanted.push((tx, ty));
-                if wanted.len() > self.capacity {
-                    break;
+        'rows: for ty in ty0..=ty1 {
+            for tx in tx0..=tx1 {
+                if wanted.len() >= self.capacity {
+                    break 'rows;
                 }
-                tx += 1;
+                wanted.push((tx, ty));
             }
-            if wanted.len() > self.capacity {
-                break;
-            }
-            ty += 1;
         }
-        wanted.truncate(self.capacity);
         // Stamp the tiles already present so that they are not evicted below.
         for key in &wanted {
             if let Some(&slot) = self.index.get(key) {
@@ -185,27 +181,39 @@ impl TileCache {
 
     #[inline]
     fn texel_floor(&self, x_m: f64) -> i64 {
-        (x_m * self.inv_m_per_px).floor() as i64
+        floor_i64(x_m * self.inv_m_per_px)
     }
 
     #[inline]
     fn locate(&mut self, p: [f64; 2]) -> Hit {
         let u = p[0] * self.inv_m_per_px - 0.5;
         let v = p[1] * self.inv_m_per_px - 0.5;
-        let fu = u.floor();
-        let fv = v.floor();
-        let (slot, index) = self.texel(fu as i64, fv as i64);
-        Hit { slot, index, fx: (u - fu) as f32, fy: (v - fv) as f32 }
+        let (ku, kv) = (floor_i64(u), floor_i64(v));
+        let (slot, index) = self.texel(ku, kv);
+        Hit { slot, index, fx: (u - ku as f64) as f32, fy: (v - kv as f64) as f32 }
     }
 
     /// Slot and in-tile index of global texel `(kx, ky)`.
     #[inline]
     fn texel(&mut self, kx: i64, ky: i64) -> (usize, usize) {
+        // Fast path: inside the last tile used (no division, no hashing).
+        let dx = kx.wrapping_sub(self.last_base.0) as u64;
+        let dy = ky.wrapping_sub(self.last_base.1) as u64;
+        let t = self.tile_px as u64;
+        if dx < t && dy < t && self.last_key != NO_KEY {
+            return (self.last_slot, dy as usize * self.stride + dx as usize);
+        }
+        self.texel_slow(kx, ky)
+    }
+
+    #[cold]
+    fn texel_slow(&mut self, kx: i64, ky: i64) -> (usize, usize) {
         let t = self.tile_px as i64;
         let key = (kx.div_euclid(t), ky.div_euclid(t));
         let lx = kx.rem_euclid(t) as usize;
         let ly = ky.rem_euclid(t) as usize;
         let slot = if key == self.last_key { self.last_slot } else { self.slot_for(key) };
+        self.last_base = (kx.wrapping_sub(lx as i64), ky.wrapping_sub(ly as i64));
         (slot, ly * self.stride + lx)
     }
 
