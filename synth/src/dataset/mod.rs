@@ -250,10 +250,11 @@ impl FrameChecker {
                     format!("{} does not follow the previous index {index}", frame.index),
                 ));
             }
-            if frame.t_s <= t_s {
+            // Compared in whole nanoseconds, the resolution of MCAP log times.
+            if t_to_ns(frame.t_s)? <= t_to_ns(t_s)? {
                 return Err(SynthError::invalid(
                     field("t_s"),
-                    format!("{} s is not after the previous frame's {t_s} s", frame.t_s),
+                    format!("{} s is not at least 1 ns after the previous frame's {t_s} s", frame.t_s),
                 ));
             }
         }
@@ -320,7 +321,7 @@ pub(crate) fn check_mocap(mocap: &[MocapRecord]) -> Result<()> {
             return Err(SynthError::invalid(format!("mocap[{i}]"), "pose must be finite"));
         }
         if let Some(t) = last
-            && m.t_s <= t
+            && t_to_ns(m.t_s)? <= t_to_ns(t)?
         {
             return Err(SynthError::invalid(
                 format!("mocap[{i}].t_s"),
@@ -773,6 +774,8 @@ mod tests {
             assert_eq!(field(w.write_frame(&fr[0])), "frame[3].index");
             let mut f = fr[2].clone();
             f.t_s = fr[1].t_s;
+            assert_eq!(field(w.write_frame(&f)), "frame[7].t_s");
+            f.t_s = fr[1].t_s + 1e-10;
             assert_eq!(field(w.write_frame(&f)), "frame[7].t_s");
             let mut f = fr[2].clone();
             f.image = encode_rgb(&vec![0; (W * 2 * H * 3) as usize], W * 2, H, ImageFormat::Png).unwrap();
