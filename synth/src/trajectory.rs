@@ -381,9 +381,10 @@ impl MappingSpec {
 /// The path follows a seeded smooth curvature process (a sum of sinusoids in arc length, peak
 /// `wander_curvature_per_m`, wavelengths around `wander_length_m`). A look-ahead point
 /// `min_turn_radius_m + 0.25 m` ahead is kept inside the area shrunk by `wall_margin_m`: when
-/// it leaves, the robot turns towards the area's centre at the tightest curvature until it is
-/// back. Curvature changes at a bounded rate (clothoid-like). The robot starts from rest,
-/// cruises at `speed_m_s` (slower only where `max_yaw_rate_rad_s` or `max_lateral_accel_m_s2`
+/// it leaves, the robot turns at the tightest curvature until it is back, the way whose
+/// tightest half circle keeps further from the walls. Curvature changes at a bounded rate
+/// (clothoid-like). The robot starts from rest, cruises at `speed_m_s` (slower only where
+/// `max_yaw_rate_rad_s` or `max_lateral_accel_m_s2`
 /// demand it), and stops at the end. A path that still leaves the area is regenerated from the
 /// next seeded sub-stream.
 ///
@@ -422,7 +423,7 @@ pub struct EvalSpec {
     /// Typical wavelength of the random wander, metres. Default 2.0.
     pub wander_length_m: f64,
     /// Start position, metres. Default none: a seeded uniform point inside the area shrunk by
-    /// `wall_margin_m`.
+    /// `wall_margin_m` plus the wall avoidance's look-ahead (`min_turn_radius_m + 0.25 m`).
     pub start_m: Option<[f64; 2]>,
     /// Start heading, radians. Default none: a seeded uniform heading.
     pub start_yaw_rad: Option<f64>,
@@ -765,8 +766,12 @@ struct EvalDraw {
 
 fn eval_draw(spec: &EvalSpec, seed: u64, attempt: u64) -> EvalDraw {
     let mut rng = stream_rng(seed, "trajectory-evaluation", &[attempt]);
-    let lo = [spec.min_m[0] + spec.wall_margin_m, spec.min_m[1] + spec.wall_margin_m];
-    let hi = [spec.max_m[0] - spec.wall_margin_m, spec.max_m[1] - spec.wall_margin_m];
+    // Start where the wall avoidance is not yet looking at a wall (the centre when the area
+    // is too small for that).
+    let inset = spec.wall_margin_m + spec.lookahead_m();
+    let centre = [0.5 * (spec.min_m[0] + spec.max_m[0]), 0.5 * (spec.min_m[1] + spec.max_m[1])];
+    let lo = [(spec.min_m[0] + inset).min(centre[0]), (spec.min_m[1] + inset).min(centre[1])];
+    let hi = [(spec.max_m[0] - inset).max(centre[0]), (spec.max_m[1] - inset).max(centre[1])];
     let drawn_start =
         [lo[0] + (hi[0] - lo[0]) * rng.random::<f64>(), lo[1] + (hi[1] - lo[1]) * rng.random::<f64>()];
     let drawn_yaw = TAU * rng.random::<f64>() - PI;
@@ -821,8 +826,18 @@ fn eval_geometry(spec: &EvalSpec, draw: &EvalDraw, intervals: usize) -> Vec<Geom
         let outside = (0..2).any(|a| ahead[a] < safe_lo[a] || ahead[a] > safe_hi[a]);
         let target = if outside {
             if avoid_sign == 0.0 {
+                // Turn the way whose tightest arc keeps further from the walls; on a tie,
+                // towards the centre.
+                let left = arc_clearance([x, y], yaw, 1.0, spec.min_turn_radius_m, spec.min_m, spec.max_m);
+                let right = arc_clearance([x, y], yaw, -1.0, spec.min_turn_radius_m, spec.min_m, spec.max_m);
                 let cross = yaw.cos() * (centre[1] - y) - yaw.sin() * (centre[0] - x);
-                avoid_sign = if cross >= 0.0 { 1.0 } else { -1.0 };
+                avoid_sign = if (left - right).abs() > ARC_CLEARANCE_TIE_M {
+                    if left > right { 1.0 } else { -1.0 }
+                } else if cross >= 0.0 {
+                    1.0
+                } else {
+                    -1.0
+                };
             }
             avoid_sign * kappa_max
         } else {
@@ -850,6 +865,28 @@ fn eval_geometry(spec: &EvalSpec, draw: &EvalDraw, intervals: usize) -> Vec<Geom
         });
     }
     knots
+}
+
+/// Steps of the half circle that [`arc_clearance`] checks.
+const ARC_CLEARANCE_STEPS: usize = 32;
+/// Clearances closer than this count as a tie, metres.
+const ARC_CLEARANCE_TIE_M: f64 = 1e-3;
+
+/// Smallest distance to the area's edges (negative outside) along a half circle of `radius`
+/// turning left (`sign` = 1) or right (−1) from `start` with heading `yaw`.
+fn arc_clearance(start: [f64; 2], yaw: f64, sign: f64, radius: f64, min_m: [f64; 2], max_m: [f64; 2]) -> f64 {
+    let clearance =
+        |p: [f64; 2]| (p[0] - min_m[0]).min(max_m[0] - p[0]).min(p[1] - min_m[1]).min(max_m[1] - p[1]);
+    let step = PI * radius / ARC_CLEARANCE_STEPS as f64;
+    let [mut x, mut y] = start;
+    let mut worst = clearance(start);
+    for j in 0..ARC_CLEARANCE_STEPS {
+        let heading = yaw + sign * (j as f64 + 0.5) * step / radius;
+        x += step * heading.cos();
+        y += step * heading.sin();
+        worst = worst.min(clearance([x, y]));
+    }
+    worst
 }
 
 fn inside(knots: &[GeomKnot], min_m: [f64; 2], max_m: [f64; 2]) -> bool {
@@ -1417,9 +1454,14 @@ mod tests {
             for seed in 0..4 {
                 let spec = EvalSpec { min_m, max_m, duration_s: 120.0, ..EvalSpec::default() };
                 let traj = Trajectory::evaluation(&spec, seed).unwrap();
+                // The wall avoidance keeps well clear of the edges, not just inside.
+                let clearance = spec.wall_margin_m / 3.0;
                 for (t, p) in sample(&traj, 0.01) {
                     assert!(
-                        p.x_m >= min_m[0] && p.x_m <= max_m[0] && p.y_m >= min_m[1] && p.y_m <= max_m[1],
+                        p.x_m >= min_m[0] + clearance
+                            && p.x_m <= max_m[0] - clearance
+                            && p.y_m >= min_m[1] + clearance
+                            && p.y_m <= max_m[1] - clearance,
                         "area {area} seed {seed} t {t}: {p:?}"
                     );
                 }
