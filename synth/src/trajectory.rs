@@ -989,7 +989,8 @@ impl OutOfPlane {
 /// A time-parameterised, smooth robot path (see the [module docs](self)).
 ///
 /// Cheap to query from many threads: [`Motion::pose_at`] and [`Trajectory::velocity_at`] are
-/// pure functions of time over an immutable table.
+/// pure functions of time over an immutable table. The heading is continuous (unwrapped), so
+/// it may leave (−π, π] on evaluation runs; wrap it where a wrapped angle is needed.
 #[derive(Clone, Debug)]
 pub struct Trajectory {
     knots: Vec<Knot>,
