@@ -5,6 +5,8 @@
 //! of the highest-id granule that covers it, so reflectance, class and id agree. Work per
 //! granule is proportional to its bounding box, never to the window or the number of granules.
 
+use rayon::prelude::*;
+
 use super::model::{Feature, Grain, Mark, Model};
 use super::shape::{self, MAX_VERTICES};
 use super::{FloorClass, FloorRaster, FloorWindow};
@@ -133,7 +135,35 @@ pub(super) fn render(model: &Model, window: &FloorWindow) -> FloorRaster {
     }
     let xs = pixel_centres(window.origin_m[0], w, m);
     let ys = pixel_centres(window.origin_m[1], h, m);
-    let xsub = subsample_positions(&xs, m);
+    if n < PARALLEL_MIN_PIXELS || h < 2 * BAND_ROWS {
+        let (reflectance, class, granule_id) = render_rows(model, m, &xs, &ys);
+        return FloorRaster { window: *window, reflectance, class, granule_id };
+    }
+    // Large windows: independent bands of rows in parallel. Each pixel depends only on its own
+    // centre and subsamples, so the bytes do not depend on the banding or the thread count.
+    let bands: Vec<_> = ys.par_chunks(BAND_ROWS).map(|band| render_rows(model, m, &xs, band)).collect();
+    let mut reflectance = Vec::with_capacity(n);
+    let mut class = Vec::with_capacity(n);
+    let mut granule_id = Vec::with_capacity(n);
+    for (r, c, g) in bands {
+        reflectance.extend_from_slice(&r);
+        class.extend_from_slice(&c);
+        granule_id.extend_from_slice(&g);
+    }
+    FloorRaster { window: *window, reflectance, class, granule_id }
+}
+
+/// Pixels from which [`render`] splits a window into parallel bands.
+const PARALLEL_MIN_PIXELS: usize = 1 << 19;
+/// Rows per parallel band.
+const BAND_ROWS: usize = 64;
+
+/// Reflectance, class and granule id of the pixels with centres `xs × ys`, row-major.
+fn render_rows(model: &Model, m: f64, xs: &[f64], ys: &[f64]) -> (Vec<[f32; 3]>, Vec<u8>, Vec<u64>) {
+    let (w, h) = (xs.len(), ys.len());
+    let n = w * h;
+    let base = model.recipe.matrix_reflectance;
+    let xsub = subsample_positions(xs, m);
     let ysub = subsample_positions(&ys, m);
     let min = [xsub[0], ysub[0]];
     let max = [xsub[xsub.len() - 1], ysub[ysub.len() - 1]];
@@ -141,7 +171,7 @@ pub(super) fn render(model: &Model, window: &FloorWindow) -> FloorRaster {
     // 1. Matrix texture at pixel centres.
     let mut matrix = vec![base; n];
     if !model.matrix_is_uniform() {
-        let cache = MatrixCache::new(model, &xs, &ys);
+        let cache = MatrixCache::new(model, xs, ys);
         // The Worley neighbourhood and the noise corners change every few pixels only.
         let mut cell = (i64::MIN, i64::MIN);
         let mut features = [Feature { p: [0.0; 2], brightness: 0.0 }; 9];
@@ -269,7 +299,7 @@ pub(super) fn render(model: &Model, window: &FloorWindow) -> FloorRaster {
             [(s[0] + mx[0] * rest) * inv, (s[1] + mx[1] * rest) * inv, (s[2] + mx[2] * rest) * inv]
         })
         .collect();
-    FloorRaster { window: *window, reflectance, class, granule_id }
+    (reflectance, class, granule_id)
 }
 
 /// Sets the coverage bits of subsample row `sy` for subsample columns `[a, b)` of a row.

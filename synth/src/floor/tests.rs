@@ -452,3 +452,20 @@ fn degenerate_windows_do_not_panic() {
     let _ = cache.sample_channel([0.0, 0.0], 7);
     assert!(cache.m_per_px() > 0.0);
 }
+
+#[test]
+fn large_windows_render_in_parallel_bands_identically_on_any_thread_count() {
+    let f = floor(70).with_wear(4, WearRecipe::default()).unwrap_or_else(|e| panic!("{e}"));
+    let m = 5e-5;
+    let big = window(-0.02, 0.031, 1024, 600, m);
+    let pool = |threads| {
+        rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap_or_else(|e| panic!("{e}"))
+    };
+    let one = pool(1).install(|| f.render(&big));
+    let many = pool(3).install(|| f.render(&big));
+    assert_eq!(one, many);
+    // A small (sequential) window inside it, crossing a band border, agrees bit for bit.
+    let (di, dj) = (300usize, 40usize);
+    let small = f.render(&window(-0.02 + di as f64 * m, 0.031 + dj as f64 * m, 200, 100, m));
+    assert_overlap_identical(&one, &small, di, dj);
+}

@@ -164,6 +164,11 @@ impl TileCache {
         tile.labels[tile.label_index[index] as usize]
     }
 
+    /// The floor this cache draws from (e.g. for `floor().recipe().gloss`).
+    pub fn floor(&self) -> &Arc<Floor> {
+        &self.floor
+    }
+
     /// Texel size, metres.
     pub fn m_per_px(&self) -> f64 {
         self.m_per_px
