@@ -164,7 +164,7 @@ fn render_rows(model: &Model, m: f64, xs: &[f64], ys: &[f64]) -> (Vec<[f32; 3]>,
     let n = w * h;
     let base = model.recipe.matrix_reflectance;
     let xsub = subsample_positions(xs, m);
-    let ysub = subsample_positions(&ys, m);
+    let ysub = subsample_positions(ys, m);
     let min = [xsub[0], ysub[0]];
     let max = [xsub[xsub.len() - 1], ysub[ysub.len() - 1]];
 
@@ -201,9 +201,9 @@ fn render_rows(model: &Model, m: f64, xs: &[f64], ys: &[f64]) -> (Vec<[f32; 3]>,
     if let Some(wear) = model.wear.as_ref().filter(|w| w.has_marks()) {
         for mark in wear.marks_in(min, max) {
             let (lo, hi) = mark.bounds();
-            let (j0, j1) = pixel_span(&ys, &ysub, lo[1], hi[1]);
+            let (j0, j1) = pixel_span(ys, &ysub, lo[1], hi[1]);
             for j in j0..j1 {
-                let (i0, i1) = mark_columns(&mark, &xs, &xsub, ysub[j * SUB], ysub[j * SUB + SUB - 1]);
+                let (i0, i1) = mark_columns(&mark, xs, &xsub, ysub[j * SUB], ysub[j * SUB + SUB - 1]);
                 for i in i0..i1 {
                     let mut count = 0u32;
                     for sy in 0..SUB {
@@ -232,8 +232,8 @@ fn render_rows(model: &Model, m: f64, xs: &[f64], ys: &[f64]) -> (Vec<[f32; 3]>,
     let mut row_masks: Vec<u16> = Vec::new();
     let mut xcross = [0.0f64; MAX_VERTICES];
     for g in &grains {
-        let (i0, i1) = pixel_span(&xs, &xsub, g.min[0], g.max[0]);
-        let (j0, j1) = pixel_span(&ys, &ysub, g.min[1], g.max[1]);
+        let (i0, i1) = pixel_span(xs, &xsub, g.min[0], g.max[0]);
+        let (j0, j1) = pixel_span(ys, &ysub, g.min[1], g.max[1]);
         if i0 >= i1 || j0 >= j1 {
             continue;
         }
