@@ -1,1 +1,7 @@
-//! End-to-end tests of the `koala` binary.
+//! End-to-end tests of the `koala` binary: one test binary, one module per area.
+
+mod golden;
+mod render;
+mod scenario;
+mod synth;
+mod util;

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::sync::Arc;
 
-use koala_synth::camera::{Camera, FrameRequest};
+use koala_synth::camera::{Camera, Frame, FrameRequest};
 use koala_synth::dataset::{
     DatasetFormat, DatasetWriter, FrameRecord, MocapRecord, RunKind, RunMeta, encode_rgb, is_complete,
 };
@@ -193,7 +193,24 @@ impl PreparedRun {
         Ok(Self { plan, trajectory, mocap, frame_indices })
     }
 
-    /// Renders one frame into a dataset record.
+    /// Renders one frame exactly as `koala synth` does (same noise stream, same labels).
+    pub fn render_frame(
+        &self,
+        scenario: &Scenario,
+        camera: &Camera,
+        cache: &mut koala_synth::TileCache,
+        index: u64,
+    ) -> Frame {
+        let request = FrameRequest {
+            index,
+            noise_seed: derive_seed(self.plan.seed, "camera-noise", &[index]),
+            labels: scenario.dataset.labels,
+        };
+        camera.render(cache, &self.trajectory, &request)
+    }
+
+    /// Renders one frame into a dataset record: the encoded image, the exact pose, and the
+    /// recorded pose (mocap interpolated to the frame time, composed with the camera mount).
     pub fn render_record(
         &self,
         scenario: &Scenario,
@@ -201,12 +218,7 @@ impl PreparedRun {
         cache: &mut koala_synth::TileCache,
         index: u64,
     ) -> Result<FrameRecord> {
-        let request = FrameRequest {
-            index,
-            noise_seed: derive_seed(self.plan.seed, "camera-noise", &[index]),
-            labels: scenario.dataset.labels,
-        };
-        let frame = camera.render(cache, &self.trajectory, &request);
+        let frame = self.render_frame(scenario, camera, cache, index);
         let image = encode_rgb(&frame.rgb, frame.width_px, frame.height_px, scenario.dataset.image_format())?;
         let robot_from_camera = pose3(camera.calibration().robot_from_camera);
         let recorded = interpolate_pose(&self.mocap, frame.t_s)

@@ -1,0 +1,73 @@
+//! `koala scenario list|show` and scenario validation errors.
+
+use crate::util::{koala_err, koala_ok};
+
+#[test]
+fn list_names_every_builtin() {
+    let out = koala_ok(&["scenario", "list"]);
+    for name in ["ci-small", "paper-4m2", "paper-36m2", "paper-144m2", "hall-10000m2"] {
+        assert!(out.lines().any(|l| l.starts_with(name)), "`{name}` missing from:\n{out}");
+    }
+    let json: serde_json::Value = serde_json::from_str(&koala_ok(&["--json", "scenario", "list"])).unwrap();
+    let paper144 = json.as_array().unwrap().iter().find(|v| v["name"] == "paper-144m2").unwrap();
+    // The paper's 144 m² floor: 36 mapping cells of 2×2 m and 12 evaluation runs.
+    assert_eq!(paper144["mapping_runs"], 36);
+    assert_eq!(paper144["evaluation_runs"], 12);
+}
+
+#[test]
+fn show_prints_resolved_toml_that_loads_back_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    for name in ["ci-small", "paper-36m2"] {
+        let shown = koala_ok(&["scenario", "show", name]);
+        // Fully resolved: defaults of nested tables are printed.
+        assert!(shown.contains("[camera.sensor]") || shown.contains("[camera"), "{shown}");
+        assert!(shown.contains("lane_spacing_m"), "{shown}");
+        let file = dir.path().join(format!("{name}.toml"));
+        std::fs::write(&file, &shown).unwrap();
+        let again = koala_ok(&["scenario", "show", file.to_str().unwrap()]);
+        assert_eq!(shown, again, "resolved TOML of {name} does not round-trip");
+    }
+}
+
+fn write(dir: &tempfile::TempDir, name: &str, text: &str) -> String {
+    let path = dir.path().join(name);
+    std::fs::write(&path, text).unwrap();
+    path.to_string_lossy().into_owned()
+}
+
+#[test]
+fn bad_scenarios_are_refused_naming_file_and_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = std::fs::read_to_string(crate::util::tiny_scenario()).unwrap();
+
+    // An unknown field.
+    let f = write(&dir, "unknown.toml", &base.replace("labels = true", "labels = true\nlabelz = 3"));
+    let err = koala_err(&["scenario", "show", &f]);
+    assert!(err.contains("unknown.toml") && err.contains("labelz"), "{err}");
+
+    // A wrong type.
+    let f = write(&dir, "type.toml", &base.replace("seed = 7", "seed = \"seven\""));
+    let err = koala_err(&["scenario", "show", &f]);
+    assert!(err.contains("type.toml") && err.contains("seed"), "{err}");
+
+    // Out of range, in a nested simulator table.
+    let f = write(&dir, "range.toml", &format!("{base}\n[floor]\ncoloured_fraction = 1.5\n"));
+    let err = koala_err(&["scenario", "show", &f]);
+    assert!(err.contains("range.toml") && err.contains("floor.coloured_fraction"), "{err}");
+
+    // Out of range, in a run.
+    let f = write(&dir, "run.toml", &base.replace("frame_stride = 12", "frame_stride = 0"));
+    let err = koala_err(&["synth", "--scenario", &f, "--out", dir.path().to_str().unwrap()]);
+    assert!(err.contains("run.toml") && err.contains("evaluation[0].frame_stride"), "{err}");
+
+    // A trajectory field, prefixed with its run.
+    let f =
+        write(&dir, "speed.toml", &base.replace("duration_s = 1.0", "duration_s = 1.0, speed_m_s = -1.0"));
+    let err = koala_err(&["scenario", "show", &f]);
+    assert!(err.contains("speed.toml") && err.contains("evaluation[0].path.speed_m_s"), "{err}");
+
+    // Neither a built-in nor a file.
+    let err = koala_err(&["scenario", "show", "no-such-scenario"]);
+    assert!(err.contains("no-such-scenario") && err.contains("ci-small"), "{err}");
+}

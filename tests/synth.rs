@@ -1,0 +1,92 @@
+//! `koala synth`: determinism over jobs and shards, resume, both formats, bad files.
+
+use std::path::Path;
+
+use koala_synth::dataset::{DatasetFormat, DatasetReader, RunKind};
+
+use crate::util::{koala_ok, tiny_scenario, tree_digest};
+
+fn synth(out: &Path, extra: &[&str]) -> serde_json::Value {
+    let scenario = tiny_scenario();
+    let mut args =
+        vec!["--json", "synth", "--scenario", scenario.to_str().unwrap(), "--out", out.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    serde_json::from_str(&koala_ok(&args)).expect("synth --json prints JSON")
+}
+
+#[test]
+fn identical_bytes_for_any_jobs_and_shards_and_after_resume() {
+    let dir = tempfile::tempdir().unwrap();
+    let one = dir.path().join("jobs1");
+    let two = dir.path().join("jobs2");
+    let sharded = dir.path().join("sharded");
+    let resumed = dir.path().join("resumed");
+
+    let summary = synth(&one, &["--jobs", "1"]);
+    assert_eq!(summary["runs"].as_array().unwrap().len(), 3);
+    let baseline = tree_digest(&one);
+    assert_eq!(baseline.len(), 3, "{baseline:?}");
+
+    // Twice, and with another thread count: the same bytes.
+    synth(&two, &["--jobs", "2"]);
+    assert_eq!(tree_digest(&two), baseline, "--jobs 2 differs from --jobs 1");
+
+    // The union of the shards is the full run.
+    let s0 = synth(&sharded, &["--shard", "0/2"]);
+    let s1 = synth(&sharded, &["--shard", "1/2"]);
+    assert_eq!(s0["runs"].as_array().unwrap().len() + s1["runs"].as_array().unwrap().len(), 3);
+    assert_eq!(tree_digest(&sharded), baseline, "shards differ from the unsharded run");
+
+    // An interrupted synth: one run finished, another left half-written under its temporary
+    // name. The rerun skips the finished run, replaces the partial one, and ends identical.
+    synth(&resumed, &["--runs", "map-0"]);
+    std::fs::write(resumed.join(".map-1.mcap.partial"), b"half a file").unwrap();
+    let again = synth(&resumed, &[]);
+    let skipped: Vec<bool> =
+        again["runs"].as_array().unwrap().iter().map(|r| r["skipped"].as_bool().unwrap()).collect();
+    assert_eq!(skipped, [true, false, false]);
+    assert_eq!(tree_digest(&resumed), baseline, "the resumed output differs");
+}
+
+#[test]
+fn folder_format_reads_back_with_poses_and_masks() {
+    let dir = tempfile::tempdir().unwrap();
+    synth(dir.path(), &["--format", "folder", "--runs", "eval"]);
+    let run = dir.path().join("eval");
+    for file in ["calibration.json", "frames.csv", "poses_tum.txt", "poses.csv", "exact.csv", "mocap_tum.txt"]
+    {
+        assert!(run.join(file).is_file(), "{file} missing from the folder layout");
+    }
+    let reader = DatasetReader::open(&run).unwrap();
+    assert_eq!(reader.format(), DatasetFormat::Folder);
+    assert_eq!(reader.meta().run_kind, RunKind::Evaluation);
+    let cal = &reader.meta().calibration;
+    assert_eq!((cal.width_px, cal.height_px), (632, 480));
+    assert!((cal.m_per_px_x / cal.m_per_px_y - (0.0495 / 632.0) / (0.028 / 480.0)).abs() < 1e-9, "{cal:?}");
+    let frames: Vec<_> = reader.frames().collect::<Result<_, _>>().unwrap();
+    assert_eq!(frames.len(), 6);
+    for f in &frames {
+        let recorded = f.world_from_camera_recorded.expect("recorded pose");
+        let exact = f.world_from_camera_exact;
+        // Mocap noise and latency keep the recorded pose within a centimetre of the truth.
+        assert!((recorded[0] - exact[0]).hypot(recorded[1] - exact[1]) < 0.01, "{recorded:?} vs {exact:?}");
+        assert_eq!(f.class_mask.as_ref().map(Vec::len), Some(632 * 480));
+        assert_eq!(f.index % 12, 0, "frame_stride 12 keeps every 12th frame");
+    }
+    assert!(!reader.mocap().unwrap().is_empty());
+}
+
+#[test]
+fn truncated_mcap_gives_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    synth(dir.path(), &["--runs", "eval"]);
+    let file = dir.path().join("eval.mcap");
+    let bytes = std::fs::read(&file).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let err = match DatasetReader::open(&cut) {
+        Ok(reader) => reader.frames().find_map(Result::err).expect("a truncated file must not read cleanly"),
+        Err(e) => e,
+    };
+    assert!(err.to_string().contains("cut.mcap"), "{err}");
+}
