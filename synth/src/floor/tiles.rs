@@ -1,12 +1,36 @@
 //! The camera's hot path: a per-worker cache of fixed-resolution floor tiles.
 
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 use std::sync::Arc;
 
 use rayon::prelude::*;
 
 use super::shape::floor_i64;
 use super::{Floor, FloorClass, FloorWindow};
+use crate::rng::mix64;
+
+/// A fast hasher for tile keys (SipHash is needlessly slow for two trusted integers).
+#[derive(Default)]
+struct KeyHasher(u64);
+
+impl Hasher for KeyHasher {
+    fn finish(&self) -> u64 {
+        mix64(self.0)
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0 ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+
+    fn write_i64(&mut self, v: i64) {
+        self.0 = mix64(self.0 ^ v as u64);
+    }
+}
+
+type TileIndex = HashMap<(i64, i64), usize, BuildHasherDefault<KeyHasher>>;
 
 /// Smallest tile side, texels.
 const MIN_TILE_PX: usize = 8;
@@ -45,7 +69,7 @@ pub struct TileCache {
     stride: usize,
     capacity: usize,
     slots: Vec<Tile>,
-    index: HashMap<(i64, i64), usize>,
+    index: TileIndex,
     last_key: (i64, i64),
     last_slot: usize,
     /// First global texel of the last tile used.
@@ -91,7 +115,7 @@ impl TileCache {
             stride: tile_px + 1,
             capacity: capacity_tiles.max(1),
             slots: Vec::new(),
-            index: HashMap::new(),
+            index: TileIndex::default(),
             last_key: NO_KEY,
             last_slot: 0,
             last_base: (0, 0),
