@@ -299,6 +299,12 @@ fn apply(hm: &Homography, q: [f64; 2]) -> [f64; 2] {
     ]
 }
 
+/// [`apply`] for a homography whose last row is (0, 0, 1) (no pitch or roll).
+#[inline(always)]
+fn apply_affine(hm: &Homography, q: [f64; 2]) -> [f64; 2] {
+    [hm[0][0] * q[0] + hm[0][1] * q[1] + hm[0][2], hm[1][0] * q[0] + hm[1][1] * q[1] + hm[1][2]]
+}
+
 /// The planar camera pose `world_from_camera` [x_m, y_m, yaw_rad] of a robot pose.
 pub(crate) fn world_from_camera(config: &CameraConfig, pose: &RobotPose) -> [f64; 3] {
     let [mx, my, myaw] = config.geometry.robot_from_camera;
@@ -335,14 +341,21 @@ impl Plan {
             let h0 = homography(config, &motion.pose_at(t_mid - 0.5 * timing.exposure_s));
             let h1 = homography(config, &motion.pose_at(t_mid + 0.5 * timing.exposure_s));
             let (xn, yn) = (tables.cx / tables.fx, tables.cy / tables.fy);
-            let blur_m = [[-xn, -yn], [xn, -yn], [-xn, yn], [xn, yn], [0.0, 0.0]]
+            let yaw = centre_pose.yaw_rad + g.robot_from_camera[2];
+            let (sy, cy) = yaw.sin_cos();
+            // Displacement of the footprint's corners and centre over the exposure, in pixels
+            // along each image axis (the pixels are anisotropic).
+            let blur_px = [[-xn, -yn], [xn, -yn], [-xn, yn], [xn, yn], [0.0, 0.0]]
                 .iter()
                 .map(|&q| {
                     let (a, b) = (apply(&h0, q), apply(&h1, q));
-                    (a[0] - b[0]).hypot(a[1] - b[1])
+                    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+                    let along_cols = cy * dx + sy * dy;
+                    let along_rows = -sy * dx + cy * dy;
+                    (along_cols / g.m_per_px_x()).hypot(along_rows / g.m_per_px_y())
                 })
                 .fold(0.0, f64::max);
-            ((blur_m / min_px_m).ceil() as usize + 1).min(timing.max_time_samples as usize)
+            (blur_px.ceil() as usize + 1).min(timing.max_time_samples as usize)
         } else {
             1
         };
@@ -462,16 +475,26 @@ fn integrate(config: &CameraConfig, tables: &Tables, cache: &mut TileCache, plan
         for (hm, off) in
             plan.homographies[r * plan.samples..(r + 1) * plan.samples].iter().zip(&plan.offsets_m)
         {
+            // Fold the defocus offset into the homography: p = (H₀·q + o·H₂·q) / H₂·q.
+            let mut hm = *hm;
+            for k in 0..3 {
+                hm[0][k] += off[0] * hm[2][k];
+                hm[1][k] += off[1] * hm[2][k];
+            }
+            let affine = hm[2] == [0.0, 0.0, 1.0];
             if bayer {
-                for (i, (&q, a)) in rays.iter().zip(acc.iter_mut()).enumerate() {
-                    let p = apply(hm, q);
-                    let c = if i % 2 == 0 { c_even } else { c_odd };
-                    *a += cache.sample_channel([p[0] + off[0], p[1] + off[1]], c);
+                for (q, a) in rays.chunks_exact(2).zip(acc.chunks_exact_mut(2)) {
+                    let (p0, p1) = if affine {
+                        (apply_affine(&hm, q[0]), apply_affine(&hm, q[1]))
+                    } else {
+                        (apply(&hm, q[0]), apply(&hm, q[1]))
+                    };
+                    a[0] += cache.sample_channel(p0, c_even);
+                    a[1] += cache.sample_channel(p1, c_odd);
                 }
             } else {
                 for (&q, a) in rays.iter().zip(acc.chunks_exact_mut(3)) {
-                    let p = apply(hm, q);
-                    let rgb = cache.sample_rgb([p[0] + off[0], p[1] + off[1]]);
+                    let rgb = cache.sample_rgb(apply(&hm, q));
                     a[0] += rgb[0];
                     a[1] += rgb[1];
                     a[2] += rgb[2];
@@ -627,34 +650,58 @@ fn isp(config: &CameraConfig, tables: &Tables, raw: &RawFrame) -> Vec<u8> {
         })
         .collect();
     // Bilinear demosaic: each missing colour is the mean of the same-colour photosites in the
-    // 3×3 neighbourhood (clamped at the border).
+    // 3×3 neighbourhood (clamped at the border). The interior uses the closed forms of that mean.
     for y in 0..h {
         for x in 0..w {
-            let own = bayer_channel(x, y);
-            let mut sum = [0.0_f32; 3];
-            let mut count = [0_u32; 3];
             let interior = x > 0 && y > 0 && x + 1 < w && y + 1 < h;
-            for dy in -1_i64..=1 {
-                for dx in -1_i64..=1 {
-                    let (xx, yy) = (x as i64 + dx, y as i64 + dy);
-                    if !interior && (xx < 0 || yy < 0 || xx >= w as i64 || yy >= h as i64) {
-                        continue;
-                    }
-                    let c = bayer_channel(xx as usize, yy as usize);
-                    if c == own && (dx != 0 || dy != 0) {
-                        continue;
-                    }
-                    sum[c] += lin[yy as usize * w + xx as usize];
-                    count[c] += 1;
-                }
-            }
+            let rgb =
+                if interior { demosaic_interior(&lin, w, x, y) } else { demosaic_border(&lin, w, h, x, y) };
             let o = &mut out[(y * w + x) * 3..(y * w + x) * 3 + 3];
-            for c in 0..3 {
-                o[c] = encode(if count[c] > 0 { sum[c] / count[c] as f32 } else { 0.0 });
-            }
+            o[0] = encode(rgb[0]);
+            o[1] = encode(rgb[1]);
+            o[2] = encode(rgb[2]);
         }
     }
     out
+}
+
+/// The bilinear demosaic at an interior photosite (all 8 neighbours exist).
+#[inline(always)]
+fn demosaic_interior(lin: &[f32], w: usize, x: usize, y: usize) -> [f32; 3] {
+    let k = y * w + x;
+    let c = lin[k];
+    let (n, s, e, wst) = (lin[k - w], lin[k + w], lin[k + 1], lin[k - 1]);
+    let cross = 0.25 * (n + s + e + wst);
+    let diag = 0.25 * (lin[k - w - 1] + lin[k - w + 1] + lin[k + w - 1] + lin[k + w + 1]);
+    match (y % 2, x % 2) {
+        (0, 0) => [c, cross, diag],
+        (0, _) => [0.5 * (e + wst), c, 0.5 * (n + s)],
+        (_, 0) => [0.5 * (n + s), c, 0.5 * (e + wst)],
+        _ => [diag, cross, c],
+    }
+}
+
+/// The bilinear demosaic at a border photosite: the mean of the same-colour photosites of the
+/// 3×3 neighbourhood that exist.
+fn demosaic_border(lin: &[f32], w: usize, h: usize, x: usize, y: usize) -> [f32; 3] {
+    let own = bayer_channel(x, y);
+    let mut sum = [0.0_f32; 3];
+    let mut count = [0_u32; 3];
+    for dy in -1_i64..=1 {
+        for dx in -1_i64..=1 {
+            let (xx, yy) = (x as i64 + dx, y as i64 + dy);
+            if xx < 0 || yy < 0 || xx >= w as i64 || yy >= h as i64 {
+                continue;
+            }
+            let c = bayer_channel(xx as usize, yy as usize);
+            if c == own && (dx != 0 || dy != 0) {
+                continue;
+            }
+            sum[c] += lin[yy as usize * w + xx as usize];
+            count[c] += 1;
+        }
+    }
+    [0, 1, 2].map(|c| if count[c] > 0 { sum[c] / count[c] as f32 } else { 0.0 })
 }
 
 /// RGGB: photosite (0, 0) is red, (1, 1) blue.
