@@ -803,11 +803,13 @@ mod tests {
 
     /// Runs `scripts/check_mcap.py` with the reference Python readers on one file per image
     /// format. Needs the venv of `scripts/requirements.txt` at `$KOALA_PYREF` (default
-    /// `/tmp/pyref/bin/python`); skipped, with a notice, where it is absent.
+    /// `/tmp/pyref/bin/python`); skipped, with a notice, where it is absent — except under CI
+    /// (`CI` set, as `.ci/run` runs), where a missing reference is a failure.
     #[test]
     fn python_reference_readers_decode_every_channel() {
         let python = std::env::var("KOALA_PYREF").unwrap_or_else(|_| "/tmp/pyref/bin/python".into());
         if !Path::new(&python).exists() {
+            assert!(std::env::var_os("CI").is_none(), "CI must provide the reference Python at {python}");
             eprintln!("skipped: no reference Python at {python}");
             return;
         }
