@@ -469,3 +469,37 @@ fn large_windows_render_in_parallel_bands_identically_on_any_thread_count() {
     let small = f.render(&window(-0.02 + di as f64 * m, 0.031 + dj as f64 * m, 200, 100, m));
     assert_overlap_identical(&one, &small, di, dj);
 }
+
+#[test]
+fn anti_aliasing_stays_within_one_pixel_of_granule_edges() {
+    // Matrix pixels away from every granule carry the unblurred matrix value, and pixels deep
+    // inside a granule its own colour: edges are sharp, at most one pixel of mixing.
+    let f = floor(90);
+    let m = 4e-5;
+    let (x0, y0) = (-0.3, 0.7);
+    let w = window(x0, y0, 400, 300, m);
+    let r = f.render(&w);
+    let (mut far, mut exact, mut mixed) = (0, 0, 0);
+    for j in 1..w.height_px - 1 {
+        for i in 1..w.width_px - 1 {
+            let k = j * w.width_px + i;
+            let around =
+                [k - 1, k + 1, k - w.width_px, k + w.width_px, k - w.width_px - 1, k + w.width_px + 1];
+            let s = f.sample([x0 + (i as f64 + 0.5) * m, y0 + (j as f64 + 0.5) * m]);
+            if r.granule_id[k] == 0 && around.iter().all(|&n| r.granule_id[n] == 0) {
+                far += 1;
+                if s.reflectance == r.reflectance[k] {
+                    exact += 1;
+                }
+            }
+            if r.granule_id[k] != 0 && s.reflectance != r.reflectance[k] {
+                mixed += 1;
+            }
+        }
+    }
+    assert!(far > 50_000, "{far}");
+    assert!(exact as f64 > 0.995 * far as f64, "{exact} of {far}");
+    // Mixed granule pixels are edge pixels only: a small fraction of the coloured area.
+    let coloured = coloured_pixels(&r);
+    assert!(coloured > 1000 && (mixed as f64) < 0.35 * coloured as f64, "{mixed} of {coloured}");
+}
