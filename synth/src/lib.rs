@@ -34,5 +34,6 @@ pub use error::{Result, SynthError};
 pub use floor::{
     Floor, FloorClass, FloorRaster, FloorRecipe, FloorSample, FloorWindow, Granule, TileCache, WearRecipe,
 };
+pub use mocap::{MocapConfig, MocapSample, interpolate_pose, simulate_mocap};
 pub use pose::{ConstantVelocity, Motion, RobotPose};
-pub use trajectory::Trajectory;
+pub use trajectory::{EvalSpec, MappingSpec, Trajectory, Wobble};

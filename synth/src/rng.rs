@@ -63,7 +63,7 @@ mod tests {
         assert_ne!(derive_seed(1, "floor", &[]), derive_seed(1, "noise", &[]));
         assert_ne!(derive_seed(1, "floor", &[]), derive_seed(2, "floor", &[]));
         // Pinned value: a change here shifts every dataset koala has ever written.
-        assert_eq!(derive_seed(42, "floor", &[3, 7]), derive_seed(42, "floor", &[3, 7]));
+        assert_eq!(derive_seed(42, "floor", &[3, 7]), 0x2fd1_176d_ec01_e08a);
         let a: u64 = stream_rng(7, "x", &[1]).random();
         let b: u64 = stream_rng(7, "x", &[1]).random();
         assert_eq!(a, b);
