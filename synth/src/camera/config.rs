@@ -119,8 +119,7 @@ pub struct OpticsConfig {
     /// Standard deviation of each LED's specular lobe on the floor, metres. Default 1.0e-3.
     pub glare_lobe_sigma_m: f64,
     /// Floor gloss (specular strength in [0, 1], as `FloorRecipe::gloss`) the glare uses.
-    /// Default `None`: the floor's own `recipe().gloss` once the tile cache exposes its floor;
-    /// until then `None` means a matte floor (no glare).
+    /// Default `None`: the floor's own `recipe().gloss`, read through the tile cache.
     pub gloss_override: Option<f64>,
 }
 

@@ -312,10 +312,10 @@ pub(crate) fn world_from_camera(config: &CameraConfig, pose: &RobotPose) -> [f64
     [pose.x_m + c * mx - s * my, pose.y_m + s * mx + c * my, pose.yaw_rad + myaw]
 }
 
-/// Specular strength of the floor the glare uses: the configured override, else 0 (the tile
-/// cache does not expose its floor's recipe yet).
-fn floor_gloss(config: &CameraConfig, _cache: &TileCache) -> f64 {
-    config.optics.gloss_override.unwrap_or(0.0)
+/// Specular strength of the floor the glare uses: the configured override, else the floor's
+/// own `recipe().gloss`.
+fn floor_gloss(config: &CameraConfig, cache: &TileCache) -> f64 {
+    config.optics.gloss_override.unwrap_or_else(|| f64::from(cache.floor().recipe().gloss))
 }
 
 /// The per-frame sampling plan: one homography per (raw row, sample), and the defocus offsets.
@@ -476,11 +476,12 @@ fn integrate(config: &CameraConfig, tables: &Tables, cache: &mut TileCache, plan
             plan.homographies[r * plan.samples..(r + 1) * plan.samples].iter().zip(&plan.offsets_m)
         {
             // Fold the defocus offset into the homography: p = (H₀·q + o·H₂·q) / H₂·q.
-            let mut hm = *hm;
-            for k in 0..3 {
-                hm[0][k] += off[0] * hm[2][k];
-                hm[1][k] += off[1] * hm[2][k];
-            }
+            let last = hm[2];
+            let hm = [
+                [0, 1, 2].map(|k| hm[0][k] + off[0] * last[k]),
+                [0, 1, 2].map(|k| hm[1][k] + off[1] * last[k]),
+                last,
+            ];
             let affine = hm[2] == [0.0, 0.0, 1.0];
             if bayer {
                 for (q, a) in rays.chunks_exact(2).zip(acc.chunks_exact_mut(2)) {

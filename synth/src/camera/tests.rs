@@ -347,7 +347,6 @@ fn every_effect_switch_changes_the_image() {
     };
     let mut base = CameraConfig::default();
     base.sensor.analog_gain = 4.0;
-    base.optics.gloss_override = Some(0.5);
     let render = |config: &CameraConfig| -> (RawFrame, Frame) {
         let camera = Camera::new(config.clone()).expect("valid");
         let mut cache = camera.tile_cache(fl.clone());
@@ -362,6 +361,19 @@ fn every_effect_switch_changes_the_image() {
         assert_ne!(frame_on.rgb, frame_off.rgb, "switching `{name}` off left the output unchanged");
     }
     assert!(Effects::default().switch_mut("no_such_effect").is_none());
+
+    // Glare follows the floor's gloss: a matte floor gets none, the override forces it.
+    let matte = floor(FloorRecipe { gloss: 0.0, ..FloorRecipe::default() });
+    let glare_of = |config: &CameraConfig, fl: &Arc<Floor>| {
+        let camera = Camera::new(config.clone()).expect("valid");
+        camera.render_raw(&mut camera.tile_cache(fl.clone()), &motion, &request(4))
+    };
+    let mut no_glare = base.clone();
+    no_glare.effects.glare = false;
+    assert_eq!(glare_of(&base, &matte), glare_of(&no_glare, &matte));
+    let mut forced = base.clone();
+    forced.optics.gloss_override = Some(0.5);
+    assert_eq!(glare_of(&forced, &matte), raw_on);
 
     // clean(): no noise, no randomness at all.
     let clean = Camera::new(base.clean()).expect("valid");
