@@ -53,7 +53,7 @@ pub const TEXEL_FRACTION_OF_PIXEL: f64 = 0.4;
 pub const TILE_PX: usize = 256;
 /// Fastest robot speed the tile cache capacity is sized for, metres per second (faster motion
 /// still renders correctly, it only redraws more tiles).
-pub const CACHE_SIZING_SPEED_M_S: f64 = 2.0;
+pub const CACHE_SIZING_SPEED_M_S: f64 = 1.0;
 
 /// The whole camera configuration: geometry, optics, LED ring, timing, sensor, ISP and the
 /// per-effect switches. Every field documents its default and unit.
@@ -299,17 +299,19 @@ impl Camera {
 
     /// A tile cache at the resolution this camera samples the floor with
     /// ([`TEXEL_FRACTION_OF_PIXEL`] × the smaller pixel scale, tiles of [`TILE_PX`]²), with room
-    /// for two frame footprints plus the motion margin.
+    /// for the bounding box of a frame footprint at any heading, plus the motion during one
+    /// readout at [`CACHE_SIZING_SPEED_M_S`], plus one more strip of tiles for the next frame.
+    /// With the defaults that is 156 tiles of ≈ 0.9 MB (≈ 145 MB per cache, per worker).
     pub fn tile_cache(&self, floor: Arc<Floor>) -> TileCache {
         let texel_m = self.texel_m();
         let g = &self.config.geometry;
         let t = &self.config.timing;
         let diag_m = g.footprint_width_m.hypot(g.footprint_height_m) * self.tables.raw_scale;
         let motion_m = CACHE_SIZING_SPEED_M_S * (t.line_time_s * f64::from(g.height_px) + t.exposure_s);
-        let side_m = diag_m + 2.0 * motion_m;
+        let side_m = diag_m + motion_m;
         let tile_m = texel_m * TILE_PX as f64;
-        let per_side = (side_m / tile_m).ceil() as usize + 2;
-        TileCache::new(floor, texel_m, TILE_PX, 2 * per_side * per_side)
+        let per_side = (side_m / tile_m).ceil() as usize + 1;
+        TileCache::new(floor, texel_m, TILE_PX, per_side * (per_side + 1))
     }
 
     /// Texel size the camera samples the floor with, metres.
