@@ -9,7 +9,7 @@
 
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 use koala_synth::camera::{Camera, Frame, FrameRequest};
 use koala_synth::dataset::{
@@ -18,7 +18,7 @@ use koala_synth::dataset::{
 use koala_synth::mocap::{MocapSample, interpolate_pose, simulate_mocap};
 use koala_synth::rng::derive_seed;
 use koala_synth::trajectory::Trajectory;
-use koala_synth::{Floor, SynthError};
+use koala_synth::{Floor, SynthError, TileCache};
 use nalgebra::{Isometry2, Vector2};
 use rayon::prelude::*;
 
@@ -26,7 +26,7 @@ use crate::error::{Result, ScenarioError};
 use crate::scenario::{RunPath, RunPlan, Scenario};
 
 /// Consecutive frames one worker renders with one tile cache (they share most floor tiles).
-const FRAMES_PER_TASK: usize = 12;
+const FRAMES_PER_TASK: usize = 24;
 
 /// `--shard i/n`: write only the runs whose position `p` in the scenario has `p % n == i`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -198,7 +198,7 @@ impl PreparedRun {
         &self,
         scenario: &Scenario,
         camera: &Camera,
-        cache: &mut koala_synth::TileCache,
+        cache: &mut TileCache,
         index: u64,
     ) -> Frame {
         let request = FrameRequest {
@@ -215,7 +215,7 @@ impl PreparedRun {
         &self,
         scenario: &Scenario,
         camera: &Camera,
-        cache: &mut koala_synth::TileCache,
+        cache: &mut TileCache,
         index: u64,
     ) -> Result<FrameRecord> {
         let frame = self.render_frame(scenario, camera, cache, index);
@@ -323,15 +323,28 @@ fn write_run(
     let total = run.frame_indices.len() as u64;
     progress(Progress::RunStarted { run: &run.plan.name, frames: total });
     let mut writer = DatasetWriter::create(path, format, &meta, &mocap)?;
-    let batch = FRAMES_PER_TASK * rayon::current_num_threads().max(1) * 2;
+    let threads = rayon::current_num_threads().max(1);
+    let batch = FRAMES_PER_TASK * threads * 2;
+    // One tile cache per worker thread, kept across tasks: a cache changes speed, never values,
+    // so which worker renders which frame does not show in the output.
+    let caches: Vec<Mutex<Option<TileCache>>> = (0..threads).map(|_| Mutex::new(None)).collect();
     let mut done = 0u64;
     for indices in run.frame_indices.chunks(batch) {
         let records: Vec<FrameRecord> = indices
             .par_chunks(FRAMES_PER_TASK)
             .map(|task| {
-                let mut cache = camera.tile_cache(Arc::clone(floor));
+                // A worker waiting inside a nested parallel call (the floor draws tiles in
+                // parallel) may pick up another task: its own cache is then busy, and that task
+                // renders with a fresh one instead of deadlocking on the lock.
+                let slot = rayon::current_thread_index().unwrap_or(0) % caches.len();
+                let mut fresh = None;
+                let mut guard = caches[slot].try_lock().ok();
+                let cache = match guard.as_deref_mut() {
+                    Some(held) => held.get_or_insert_with(|| camera.tile_cache(Arc::clone(floor))),
+                    None => fresh.insert(camera.tile_cache(Arc::clone(floor))),
+                };
                 task.iter()
-                    .map(|&k| run.render_record(scenario, camera, &mut cache, k))
+                    .map(|&k| run.render_record(scenario, camera, cache, k))
                     .collect::<Result<Vec<_>>>()
             })
             .collect::<Result<Vec<Vec<_>>>>()?
