@@ -14,5 +14,7 @@
 #![deny(missing_docs)]
 
 mod calibration;
+mod types;
 
 pub use calibration::{PixelCalibration, Pose2};
+pub use types::{Describer, DescriptorKind, DescriptorSet, Detector, Keypoint, RgbImageView};
