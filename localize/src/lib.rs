@@ -16,5 +16,9 @@
 mod calibration;
 mod types;
 
+pub mod censure;
+pub mod geometry;
+pub mod sift;
+
 pub use calibration::{PixelCalibration, Pose2};
 pub use types::{Describer, DescriptorKind, DescriptorSet, Detector, Keypoint, RgbImageView};
