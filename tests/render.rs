@@ -72,3 +72,25 @@ fn bad_pose_is_refused() {
     let err = koala_err(&["render", "--scenario", "ci-small", "--pose", "1,2,north", "--out", "/tmp/x.png"]);
     assert!(err.contains("yaw"), "{err}");
 }
+
+#[test]
+fn the_10000_m2_hall_renders_far_from_the_origin() {
+    // The floor is drawn lazily from hashed cells: a frame 97 m out costs what one at the
+    // origin does, and shows granules too.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("far.png");
+    koala_ok(&[
+        "render",
+        "--scenario",
+        "hall-10000m2",
+        "--pose",
+        "97.3,55.1,10",
+        "--out",
+        out.to_str().unwrap(),
+        "--labels",
+    ]);
+    let class = load(&dir.path().join("far.class.png"));
+    let coloured = class.pixels().filter(|p| p.0 != [20, 20, 20]).count();
+    let fraction = coloured as f64 / f64::from(632 * 480);
+    assert!((0.03..0.25).contains(&fraction), "coloured fraction {fraction}");
+}
