@@ -47,8 +47,12 @@ use crate::error::Result;
 use crate::floor::{Floor, TileCache};
 use crate::pose::Motion;
 
-/// Texel size of the camera's tile cache as a fraction of the smaller output pixel scale.
-pub const TEXEL_FRACTION_OF_PIXEL: f64 = 0.4;
+/// Texel size of the camera's tile cache as a fraction of the smaller output pixel scale
+/// (0.5: 29.2 µm texels under 58.3 µm × 78.3 µm pixels). Half a pixel keeps the floor at its
+/// Nyquist rate for the sensor grid; each photosite then reads a bilinear tent two texels wide
+/// (one pixel), close to the area a real photosite integrates, while a finer grid (0.4 before)
+/// only cost memory traffic and tile drawing (both scale with 1 / fraction²).
+pub const TEXEL_FRACTION_OF_PIXEL: f64 = 0.5;
 /// Side of one tile of the camera's tile cache, texels.
 pub const TILE_PX: usize = 256;
 /// Fastest robot speed the tile cache capacity is sized for, metres per second (faster motion
@@ -301,7 +305,7 @@ impl Camera {
     /// ([`TEXEL_FRACTION_OF_PIXEL`] × the smaller pixel scale, tiles of [`TILE_PX`]²), with room
     /// for the bounding box of a frame footprint at any heading, plus the motion during one
     /// readout at [`CACHE_SIZING_SPEED_M_S`], plus one more strip of tiles for the next frame.
-    /// With the defaults that is 156 tiles of ≈ 0.9 MB (≈ 145 MB per cache, per worker).
+    /// With the defaults that is 110 tiles of ≈ 0.8 MB (≈ 87 MB per cache, per worker).
     pub fn tile_cache(&self, floor: Arc<Floor>) -> TileCache {
         let texel_m = self.texel_m();
         let g = &self.config.geometry;

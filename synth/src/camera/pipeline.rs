@@ -7,7 +7,7 @@ use rand_distr::StandardNormal;
 
 use super::optics;
 use super::{CameraConfig, Frame, FrameRequest, RawFrame, StageTimes};
-use crate::floor::TileCache;
+use crate::floor::{TileCache, TileView};
 use crate::pose::{Motion, RobotPose};
 use crate::rng::{ChaCha8Rng, stream_rng};
 
@@ -435,11 +435,18 @@ pub(crate) fn expose(
     let plan = Plan::new(config, tables, motion, request.index);
     let (lo, hi) = plan.footprint(tables);
     let margin = plan.defocus_radius_m + PREFETCH_MARGIN_TEXELS * cache.m_per_px();
-    cache.prefetch([lo[0] - margin, lo[1] - margin], [hi[0] + margin, hi[1] + margin]);
+    let (lo, hi) = ([lo[0] - margin, lo[1] - margin], [hi[0] + margin, hi[1] + margin]);
+    cache.prefetch(lo, hi);
     times.floor_tiles += clock.elapsed();
 
     let clock = Instant::now();
-    let signal = integrate(config, tables, cache, &plan);
+    let glare_e = floor_gloss(config, cache) * config.optics.glare_gain;
+    // The view holds every tile of the footprint whenever they fit in the cache (a property of
+    // the frame alone); both paths give the same bits.
+    let signal = match cache.view(lo, hi) {
+        Some(mut view) => integrate(config, tables, &mut view, &plan, glare_e),
+        None => integrate(config, tables, cache, &plan, glare_e),
+    };
     times.exposure += clock.elapsed();
 
     let clock = Instant::now();
@@ -455,12 +462,47 @@ pub(crate) fn expose(
     }
 }
 
+/// Bilinear floor sampling, through the cache or through a view of it (same bits).
+trait Sampler {
+    fn channel(&mut self, p: [f64; 2], c: usize) -> f32;
+    fn rgb(&mut self, p: [f64; 2]) -> [f32; 3];
+}
+
+impl Sampler for TileCache {
+    #[inline(always)]
+    fn channel(&mut self, p: [f64; 2], c: usize) -> f32 {
+        self.sample_channel(p, c)
+    }
+
+    #[inline(always)]
+    fn rgb(&mut self, p: [f64; 2]) -> [f32; 3] {
+        self.sample_rgb(p)
+    }
+}
+
+impl Sampler for TileView<'_> {
+    #[inline(always)]
+    fn channel(&mut self, p: [f64; 2], c: usize) -> f32 {
+        self.sample_channel(p, c)
+    }
+
+    #[inline(always)]
+    fn rgb(&mut self, p: [f64; 2]) -> [f32; 3] {
+        self.sample_rgb(p)
+    }
+}
+
 /// Photo-electrons per photosite (and channel, with Bayer off), before noise.
-fn integrate(config: &CameraConfig, tables: &Tables, cache: &mut TileCache, plan: &Plan) -> Vec<f32> {
+fn integrate<S: Sampler>(
+    config: &CameraConfig,
+    tables: &Tables,
+    cache: &mut S,
+    plan: &Plan,
+    glare_e: f64,
+) -> Vec<f32> {
     let (w, h) = (tables.raw_w, tables.raw_h);
     let s = &config.sensor;
     let signal_e = s.centre_white_e_per_ms * config.timing.exposure_s * 1e3;
-    let glare_e = floor_gloss(config, cache) * config.optics.glare_gain;
     let inv_n = 1.0 / plan.samples as f32;
     let led_gain = plan.led_height_gain as f32;
     let resp = s.colour_response.map(|r| (r * signal_e) as f32);
@@ -468,38 +510,55 @@ fn integrate(config: &CameraConfig, tables: &Tables, cache: &mut TileCache, plan
     let channels = if bayer { 1 } else { 3 };
     let mut out = vec![0.0_f32; w * h * channels];
     let mut acc = vec![0.0_f32; w * channels];
+    let mut hms: Vec<Homography> = Vec::with_capacity(plan.samples);
     for r in 0..h {
         acc.fill(0.0);
         let rays = &tables.rays[r * w..(r + 1) * w];
         let (c_even, c_odd) = if r % 2 == 0 { (0, 1) } else { (1, 2) };
-        for (hm, off) in
-            plan.homographies[r * plan.samples..(r + 1) * plan.samples].iter().zip(&plan.offsets_m)
-        {
-            // Fold the defocus offset into the homography: p = (H₀·q + o·H₂·q) / H₂·q.
-            let last = hm[2];
-            let hm = [
-                [0, 1, 2].map(|k| hm[0][k] + off[0] * last[k]),
-                [0, 1, 2].map(|k| hm[1][k] + off[1] * last[k]),
-                last,
-            ];
-            let affine = hm[2] == [0.0, 0.0, 1.0];
-            if bayer {
-                for (q, a) in rays.chunks_exact(2).zip(acc.chunks_exact_mut(2)) {
-                    let (p0, p1) = if affine {
-                        (apply_affine(&hm, q[0]), apply_affine(&hm, q[1]))
-                    } else {
-                        (apply(&hm, q[0]), apply(&hm, q[1]))
-                    };
-                    a[0] += cache.sample_channel(p0, c_even);
-                    a[1] += cache.sample_channel(p1, c_odd);
+        // Fold the defocus offset into the homography: p = (H₀·q + o·H₂·q) / H₂·q.
+        hms.clear();
+        hms.extend(
+            plan.homographies[r * plan.samples..(r + 1) * plan.samples].iter().zip(&plan.offsets_m).map(
+                |(hm, off)| {
+                    let last = hm[2];
+                    [
+                        [0, 1, 2].map(|k| hm[0][k] + off[0] * last[k]),
+                        [0, 1, 2].map(|k| hm[1][k] + off[1] * last[k]),
+                        last,
+                    ]
+                },
+            ),
+        );
+        let affine = hms.iter().all(|hm| hm[2] == [0.0, 0.0, 1.0]);
+        // All samples of one photosite in a row: they lie within the blur length of each other,
+        // so their texels are still in L1 (summed in sample order, as a per-sample pass would).
+        if bayer {
+            for (q, a) in rays.chunks_exact(2).zip(acc.chunks_exact_mut(2)) {
+                let (mut s0, mut s1) = (0.0_f32, 0.0_f32);
+                if affine {
+                    for hm in &hms {
+                        s0 += cache.channel(apply_affine(hm, q[0]), c_even);
+                        s1 += cache.channel(apply_affine(hm, q[1]), c_odd);
+                    }
+                } else {
+                    for hm in &hms {
+                        s0 += cache.channel(apply(hm, q[0]), c_even);
+                        s1 += cache.channel(apply(hm, q[1]), c_odd);
+                    }
                 }
-            } else {
-                for (&q, a) in rays.iter().zip(acc.chunks_exact_mut(3)) {
-                    let rgb = cache.sample_rgb(apply(&hm, q));
-                    a[0] += rgb[0];
-                    a[1] += rgb[1];
-                    a[2] += rgb[2];
+                a[0] = s0;
+                a[1] = s1;
+            }
+        } else {
+            for (&q, a) in rays.iter().zip(acc.chunks_exact_mut(3)) {
+                let mut sum = [0.0_f32; 3];
+                for hm in &hms {
+                    let rgb = cache.rgb(apply(hm, q));
+                    sum[0] += rgb[0];
+                    sum[1] += rgb[1];
+                    sum[2] += rgb[2];
                 }
+                a.copy_from_slice(&sum);
             }
         }
         let row = r * w;

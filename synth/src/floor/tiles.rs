@@ -157,6 +157,49 @@ impl TileCache {
         }
     }
 
+    /// A read-only view of the tiles covering `[min_m, max_m]` for fast batched sampling (no
+    /// hashing, no drawing: each point finds its tile through a small grid). `None` when some of
+    /// those tiles are not cached (call [`TileCache::prefetch`] on the same rectangle first; it
+    /// can only fail when the rectangle needs more tiles than the capacity) or when the tile side
+    /// is not a power of two. Inside the rectangle the view returns the same bits as
+    /// [`TileCache::sample_channel`]; points outside it are clamped to its border texels.
+    pub fn view(&self, min_m: [f64; 2], max_m: [f64; 2]) -> Option<TileView<'_>> {
+        if !self.tile_px.is_power_of_two() {
+            return None;
+        }
+        let shift = self.tile_px.trailing_zeros();
+        let t = self.tile_px as i64;
+        let lo = [self.texel_floor(min_m[0] - self.m_per_px), self.texel_floor(min_m[1] - self.m_per_px)];
+        let hi = [self.texel_floor(max_m[0] + self.m_per_px), self.texel_floor(max_m[1] + self.m_per_px)];
+        let (tx0, tx1) = (lo[0].div_euclid(t), hi[0].div_euclid(t));
+        let (ty0, ty1) = (lo[1].div_euclid(t), hi[1].div_euclid(t));
+        let gw = usize::try_from(tx1.checked_sub(tx0)?.checked_add(1)?).ok()?;
+        let gh = usize::try_from(ty1.checked_sub(ty0)?.checked_add(1)?).ok()?;
+        if gw.checked_mul(gh)? > self.capacity {
+            return None;
+        }
+        let mut grid = Vec::with_capacity(gw * gh);
+        for ty in ty0..=ty1 {
+            for tx in tx0..=tx1 {
+                let &slot = self.index.get(&(tx, ty))?;
+                let planes = &self.slots[slot].planes;
+                grid.push([planes[0].as_slice(), planes[1].as_slice(), planes[2].as_slice()]);
+            }
+        }
+        Some(TileView {
+            inv_m_per_px: self.inv_m_per_px,
+            shift,
+            mask: t - 1,
+            stride: self.stride,
+            k_min: [tx0 * t, ty0 * t],
+            k_max: [(tx1 + 1) * t - 1, (ty1 + 1) * t - 1],
+            tx0,
+            ty0,
+            gw,
+            grid,
+        })
+    }
+
     /// Bilinearly interpolated linear reflectance of one channel (0 = R, 1 = G, 2 = B; larger
     /// values read B).
     #[inline]
@@ -332,6 +375,53 @@ impl TileCache {
             label_index.push(index);
         }
         Tile { key, planes, label_index, labels, last_used: 0 }
+    }
+}
+
+/// A read-only view of a block of cached tiles (see [`TileCache::view`]): bilinear sampling
+/// without hashing or drawing, for the camera's inner loop.
+pub struct TileView<'a> {
+    inv_m_per_px: f64,
+    shift: u32,
+    mask: i64,
+    stride: usize,
+    /// First and last global texel (lower-left bilinear neighbour) the view covers.
+    k_min: [i64; 2],
+    k_max: [i64; 2],
+    tx0: i64,
+    ty0: i64,
+    gw: usize,
+    /// Planes of each tile, row-major over the block.
+    grid: Vec<[&'a [f32]; 3]>,
+}
+
+impl std::fmt::Debug for TileView<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TileView").field("k_min", &self.k_min).field("k_max", &self.k_max).finish()
+    }
+}
+
+impl TileView<'_> {
+    /// Bilinearly interpolated linear reflectance of one channel (0 = R, 1 = G, 2 = B; larger
+    /// values read B), bit for bit as [`TileCache::sample_channel`].
+    #[inline(always)]
+    pub fn sample_channel(&self, point_m: [f64; 2], channel: usize) -> f32 {
+        let u = point_m[0] * self.inv_m_per_px - 0.5;
+        let v = point_m[1] * self.inv_m_per_px - 0.5;
+        let (ku, kv) = (floor_i64(u), floor_i64(v));
+        let (fx, fy) = ((u - ku as f64) as f32, (v - kv as f64) as f32);
+        let ku = ku.clamp(self.k_min[0], self.k_max[0]);
+        let kv = kv.clamp(self.k_min[1], self.k_max[1]);
+        let cell =
+            ((kv >> self.shift) - self.ty0) as usize * self.gw + ((ku >> self.shift) - self.tx0) as usize;
+        let index = (kv & self.mask) as usize * self.stride + (ku & self.mask) as usize;
+        bilinear(self.grid[cell][channel.min(2)], index, self.stride, fx, fy)
+    }
+
+    /// Bilinearly interpolated linear RGB reflectance, bit for bit as [`TileCache::sample_rgb`].
+    #[inline(always)]
+    pub fn sample_rgb(&self, point_m: [f64; 2]) -> [f32; 3] {
+        [self.sample_channel(point_m, 0), self.sample_channel(point_m, 1), self.sample_channel(point_m, 2)]
     }
 }
 
