@@ -14,6 +14,7 @@
 #![deny(missing_docs)]
 
 mod calibration;
+mod error;
 mod types;
 
 pub mod censure;
@@ -21,4 +22,5 @@ pub mod geometry;
 pub mod sift;
 
 pub use calibration::{PixelCalibration, Pose2};
+pub use error::LocalizeError;
 pub use types::{Describer, DescriptorKind, DescriptorSet, Detector, Keypoint, RgbImageView};

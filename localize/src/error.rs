@@ -1,0 +1,50 @@
+//! The one error type of koala-localize.
+
+/// Everything that can go wrong in the localization framework.
+///
+/// Each variant carries structured fields, so that callers can name the field or the input at
+/// fault without parsing a message.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum LocalizeError {
+    /// A configuration value is out of its valid range or inconsistent with another value.
+    #[error("invalid value for `{field}`: {reason}")]
+    InvalidParameter {
+        /// Dotted path of the field, e.g. `ransac.residual_threshold_m`.
+        field: String,
+        /// Why the value is refused, with the valid range.
+        reason: String,
+    },
+    /// An estimator got fewer correspondences than its minimal sample.
+    #[error("too few matches: {required} required, {actual} given")]
+    TooFewMatches {
+        /// The minimum needed.
+        required: usize,
+        /// How many were given.
+        actual: usize,
+    },
+    /// Inputs that must agree in length or dimension do not.
+    #[error("shape mismatch in `{what}`: expected {expected}, got {actual}")]
+    ShapeMismatch {
+        /// Which input, e.g. `descriptors.len`.
+        what: String,
+        /// The expected length or dimension.
+        expected: usize,
+        /// The actual one.
+        actual: usize,
+    },
+}
+
+impl LocalizeError {
+    /// Shorthand for [`LocalizeError::InvalidParameter`].
+    pub fn invalid(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        Self::InvalidParameter { field: field.into(), reason: reason.into() }
+    }
+
+    /// Shorthand for [`LocalizeError::ShapeMismatch`].
+    pub fn shape(what: impl Into<String>, expected: usize, actual: usize) -> Self {
+        Self::ShapeMismatch { what: what.into(), expected, actual }
+    }
+}
+
+/// Result alias for koala-localize.
+pub type Result<T, E = LocalizeError> = std::result::Result<T, E>;

@@ -1,0 +1,305 @@
+//! Exact k-nearest-neighbour search over L2-normalised descriptors (paper: k = 20).
+
+use rayon::prelude::*;
+
+use crate::error::{LocalizeError, Result};
+
+/// The paper's number of map neighbours retrieved per query keypoint.
+pub const PAPER_KNN_K: usize = 20;
+
+/// Queries per parallel task: fixed, so the work split does not depend on the thread count.
+const QUERY_CHUNK: usize = 16;
+/// Queries scored together against each database row (register blocking).
+const QUERY_BLOCK: usize = 4;
+
+/// One neighbour: database row index and cosine distance `1 − a·b` of the normalised vectors.
+pub type Neighbor = (u32, f32);
+
+/// A k-nearest-neighbour index over descriptor rows, by cosine distance.
+///
+/// Results list neighbours by ascending distance, ties by ascending index, and must not depend
+/// on the thread count. An approximate index may return fewer or other neighbours.
+pub trait KnnIndex: Send + Sync {
+    /// Descriptor dimension.
+    fn dim(&self) -> usize;
+    /// Number of indexed rows.
+    fn len(&self) -> usize;
+    /// True when the index holds no rows.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// The `k` nearest rows of each query row (`queries` is `m × dim`, row-major); each list
+    /// has `min(k, len)` entries.
+    fn search(&self, queries: &[f32], k: usize) -> Result<Vec<Vec<Neighbor>>>;
+}
+
+/// Exact search by blocked dot products over all rows, parallel over queries.
+#[derive(Clone, Debug)]
+pub struct BruteForceIndex {
+    dim: usize,
+    /// L2-normalised rows (zero rows stay zero).
+    rows: Vec<f32>,
+}
+
+impl BruteForceIndex {
+    /// Indexes `data` (`n × dim`, row-major). Rows are L2-normalised on the way in.
+    pub fn new(data: &[f32], dim: usize) -> Result<Self> {
+        if dim == 0 {
+            return Err(LocalizeError::invalid("knn.dim", "0 is not a dimension"));
+        }
+        if !data.len().is_multiple_of(dim) {
+            return Err(LocalizeError::shape(
+                "knn.data.len (multiple of dim)",
+                data.len() / dim * dim,
+                data.len(),
+            ));
+        }
+        let mut rows = data.to_vec();
+        rows.chunks_exact_mut(dim).for_each(normalize);
+        Ok(Self { dim, rows })
+    }
+}
+
+/// L2-normalises one row in place; non-finite or zero rows become zero.
+pub fn normalize(row: &mut [f32]) {
+    let n = row.iter().map(|v| v * v).sum::<f32>().sqrt();
+    if n.is_finite() && n > 0.0 {
+        row.iter_mut().for_each(|v| *v /= n);
+    } else {
+        row.iter_mut().for_each(|v| *v = 0.0);
+    }
+}
+
+impl KnnIndex for BruteForceIndex {
+    fn dim(&self) -> usize {
+        self.dim
+    }
+
+    fn len(&self) -> usize {
+        self.rows.len() / self.dim
+    }
+
+    fn search(&self, queries: &[f32], k: usize) -> Result<Vec<Vec<Neighbor>>> {
+        let dim = self.dim;
+        if !queries.len().is_multiple_of(dim) {
+            return Err(LocalizeError::shape(
+                "knn.queries.len (multiple of dim)",
+                queries.len() / dim * dim,
+                queries.len(),
+            ));
+        }
+        let mut q = queries.to_vec();
+        q.chunks_exact_mut(dim).for_each(normalize);
+        let k = k.min(self.len());
+        let out: Vec<Vec<Vec<Neighbor>>> = q
+            .par_chunks(QUERY_CHUNK * dim)
+            .map(|chunk| {
+                let mut res = Vec::with_capacity(chunk.len() / dim);
+                for block in chunk.chunks(QUERY_BLOCK * dim) {
+                    res.extend(self.search_block(block, k));
+                }
+                res
+            })
+            .collect();
+        Ok(out.into_iter().flatten().collect())
+    }
+}
+
+impl BruteForceIndex {
+    /// Scores up to `QUERY_BLOCK` normalised queries against every row.
+    fn search_block(&self, block: &[f32], k: usize) -> Vec<Vec<Neighbor>> {
+        let dim = self.dim;
+        let nq = block.len() / dim;
+        let mut tops: Vec<TopK> = (0..nq).map(|_| TopK::new(k)).collect();
+        if k == 0 {
+            return tops.into_iter().map(TopK::into_sorted).collect();
+        }
+        let qs: Vec<&[f32]> = block.chunks_exact(dim).collect();
+        for (i, row) in self.rows.chunks_exact(dim).enumerate() {
+            if nq == QUERY_BLOCK {
+                let d = dot4(row, [qs[0], qs[1], qs[2], qs[3]]);
+                for (t, s) in tops.iter_mut().zip(d) {
+                    t.push(i as u32, s);
+                }
+            } else {
+                for (t, qv) in tops.iter_mut().zip(&qs) {
+                    t.push(i as u32, dot(row, qv));
+                }
+            }
+        }
+        tops.into_iter().map(TopK::into_sorted).collect()
+    }
+}
+
+const LANES: usize = 8;
+
+/// Dot product with 8 independent lanes (vectorises; fixed summation order).
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; LANES];
+    let ca = a.chunks_exact(LANES);
+    let cb = b.chunks_exact(LANES);
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..LANES {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let mut tail = 0.0;
+    for (x, y) in ra.iter().zip(rb) {
+        tail += x * y;
+    }
+    reduce(acc) + tail
+}
+
+/// Four dot products of `row` with four queries; each equals [`dot`] bit for bit.
+fn dot4(row: &[f32], q: [&[f32]; 4]) -> [f32; 4] {
+    let mut acc = [[0.0f32; LANES]; 4];
+    let n = row.len() / LANES * LANES;
+    let mut o = 0;
+    while o < n {
+        let r = &row[o..o + LANES];
+        for j in 0..4 {
+            let qj = &q[j][o..o + LANES];
+            for l in 0..LANES {
+                acc[j][l] += r[l] * qj[l];
+            }
+        }
+        o += LANES;
+    }
+    let mut out = [0.0f32; 4];
+    for j in 0..4 {
+        let mut tail = 0.0;
+        for (x, y) in row[n..].iter().zip(&q[j][n..]) {
+            tail += x * y;
+        }
+        out[j] = reduce(acc[j]) + tail;
+    }
+    out
+}
+
+fn reduce(acc: [f32; LANES]) -> f32 {
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
+}
+
+/// The k best (highest dot, then lowest index) entries, kept sorted.
+struct TopK {
+    k: usize,
+    items: Vec<(u32, f32)>,
+}
+
+impl TopK {
+    fn new(k: usize) -> Self {
+        Self { k, items: Vec::with_capacity(k + 1) }
+    }
+
+    #[inline]
+    fn push(&mut self, index: u32, score: f32) {
+        // Rows arrive in ascending index, so an equal score never displaces an earlier row.
+        if score.is_nan()
+            || (self.items.len() == self.k && self.items.last().is_some_and(|&(_, w)| score <= w))
+        {
+            return;
+        }
+        let pos = self.items.partition_point(|&(_, s)| s >= score);
+        self.items.insert(pos, (index, score));
+        self.items.truncate(self.k);
+    }
+
+    fn into_sorted(self) -> Vec<Neighbor> {
+        self.items.into_iter().map(|(i, s)| (i, 1.0 - s)).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn random_rows(n: usize, dim: usize, seed: u64) -> Vec<f32> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..n * dim).map(|_| rng.random::<f32>() - 0.5).collect()
+    }
+
+    /// Reference: f64 scores, full sort.
+    fn naive(data: &[f32], queries: &[f32], dim: usize, k: usize) -> Vec<Vec<u32>> {
+        let unit = |r: &[f32]| {
+            let n = r.iter().map(|v| (*v as f64).powi(2)).sum::<f64>().sqrt();
+            r.iter().map(|v| *v as f64 / n).collect::<Vec<f64>>()
+        };
+        queries
+            .chunks_exact(dim)
+            .map(|q| {
+                let q = unit(q);
+                let mut s: Vec<(f64, u32)> = data
+                    .chunks_exact(dim)
+                    .enumerate()
+                    .map(|(i, r)| (-unit(r).iter().zip(&q).map(|(a, b)| a * b).sum::<f64>(), i as u32))
+                    .collect();
+                s.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                s.into_iter().take(k).map(|x| x.1).collect()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn matches_a_naive_sort_and_orders_by_distance() {
+        for dim in [30usize, 128, 13] {
+            let data = random_rows(3000, dim, 1);
+            let queries = random_rows(37, dim, 2);
+            let idx = BruteForceIndex::new(&data, dim).unwrap();
+            let got = idx.search(&queries, PAPER_KNN_K).unwrap();
+            let want = naive(&data, &queries, dim, PAPER_KNN_K);
+            assert_eq!(got.len(), 37);
+            let mut agree = 0;
+            for (g, w) in got.iter().zip(&want) {
+                assert_eq!(g.len(), PAPER_KNN_K);
+                assert!(g.windows(2).all(|p| p[0].1 <= p[1].1));
+                // f32 vs f64 rounding may swap near-ties; the first neighbour must agree.
+                assert_eq!(g[0].0, w[0]);
+                agree += g.iter().filter(|(i, _)| w.contains(i)).count();
+            }
+            assert!(agree as f64 >= 0.99 * (37 * PAPER_KNN_K) as f64, "dim {dim}: {agree}");
+        }
+    }
+
+    #[test]
+    fn a_query_equal_to_a_row_finds_it_at_distance_zero() {
+        let data = random_rows(500, 30, 5);
+        let idx = BruteForceIndex::new(&data, 30).unwrap();
+        let q: Vec<f32> = data[30 * 123..30 * 124].iter().map(|v| v * 3.0).collect();
+        let r = idx.search(&q, 3).unwrap();
+        assert_eq!(r[0][0].0, 123);
+        assert!(r[0][0].1.abs() < 1e-6);
+        // k larger than the index, and k = 0.
+        assert_eq!(idx.search(&q, 10_000).unwrap()[0].len(), 500);
+        assert!(idx.search(&q, 0).unwrap()[0].is_empty());
+    }
+
+    #[test]
+    fn identical_for_any_thread_count() {
+        let data = random_rows(2000, 30, 8);
+        let queries = random_rows(70, 30, 9);
+        let idx = BruteForceIndex::new(&data, 30).unwrap();
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| idx.search(&queries, 20).unwrap())
+        };
+        let bits = |r: Vec<Vec<Neighbor>>| -> Vec<(u32, u32)> {
+            r.into_iter().flatten().map(|(i, d)| (i, d.to_bits())).collect()
+        };
+        let one = bits(run(1));
+        assert_eq!(one, bits(run(3)));
+        assert_eq!(one, bits(run(7)));
+    }
+
+    #[test]
+    fn ties_keep_the_lower_index_and_shapes_are_checked() {
+        let data = vec![1.0f32, 0.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0];
+        let idx = BruteForceIndex::new(&data, 2).unwrap();
+        let r = idx.search(&[1.0, 0.0], 2).unwrap();
+        assert_eq!(r[0].iter().map(|n| n.0).collect::<Vec<_>>(), vec![0, 1]);
+        assert!(idx.search(&[1.0, 0.0, 1.0], 2).is_err());
+        assert!(BruteForceIndex::new(&[1.0, 2.0, 3.0], 2).is_err());
+    }
+}
