@@ -60,6 +60,8 @@ pub(crate) struct Tables {
     row_bounds: Vec<[f64; 4]>,
     /// Lens relative illumination per photosite (1 with vignetting off).
     pub(crate) lens: Vec<f32>,
+    /// `1 / lens` per photosite (the lens-shading correction).
+    inv_lens: Vec<f32>,
     /// LED irradiance per photosite, normalised at the centre (1 with the falloff off).
     pub(crate) led: Vec<f32>,
     /// Unit specular lobe per photosite (0 with glare off).
@@ -204,6 +206,7 @@ impl Tables {
             raw_scale,
             rays,
             row_bounds,
+            inv_lens: lens.iter().map(|&l| 1.0 / l).collect(),
             lens,
             led,
             glare,
@@ -690,55 +693,60 @@ fn isp(config: &CameraConfig, tables: &Tables, raw: &RawFrame) -> Vec<u8> {
     let mut out = vec![0_u8; w * h * 3];
     if raw.channels == 3 {
         for (i, (px, o)) in raw.dn.chunks_exact(3).zip(out.chunks_exact_mut(3)).enumerate() {
-            let shade = if lsc { 1.0 / tables.lens[i] } else { 1.0 };
+            let shade = if lsc { tables.inv_lens[i] } else { 1.0 };
             for c in 0..3 {
                 o[c] = encode((px[c] - black) * k[c] * shade);
             }
         }
         return out;
     }
-    // Linear, white-balanced mosaic.
-    let lin: Vec<f32> = raw
-        .dn
-        .iter()
-        .enumerate()
-        .map(|(i, &dn)| {
-            let (x, y) = (i % w, i / w);
-            let c = bayer_channel(x, y);
-            let shade = if lsc { 1.0 / tables.lens[i] } else { 1.0 };
-            (dn - black) * k[c] * shade
-        })
-        .collect();
+    // Linear, white-balanced mosaic (row by row: the Bayer channel alternates along a row).
+    let mut lin = vec![0.0_f32; w * h];
+    for (y, (row, (dn, inv_lens))) in
+        lin.chunks_exact_mut(w).zip(raw.dn.chunks_exact(w).zip(tables.inv_lens.chunks_exact(w))).enumerate()
+    {
+        let (k0, k1) = (k[bayer_channel(0, y)], k[bayer_channel(1, y)]);
+        for (x, (o, (&dn, &inv))) in row.iter_mut().zip(dn.iter().zip(inv_lens)).enumerate() {
+            let kc = if x % 2 == 0 { k0 } else { k1 };
+            let shade = if lsc { inv } else { 1.0 };
+            *o = (dn - black) * kc * shade;
+        }
+    }
     // Bilinear demosaic: each missing colour is the mean of the same-colour photosites in the
     // 3×3 neighbourhood (clamped at the border). The interior uses the closed forms of that mean.
-    for y in 0..h {
-        for x in 0..w {
-            let interior = x > 0 && y > 0 && x + 1 < w && y + 1 < h;
-            let rgb =
-                if interior { demosaic_interior(&lin, w, x, y) } else { demosaic_border(&lin, w, h, x, y) };
-            let o = &mut out[(y * w + x) * 3..(y * w + x) * 3 + 3];
+    for (y, o_row) in out.chunks_exact_mut(w * 3).enumerate() {
+        if y == 0 || y + 1 == h {
+            for (x, o) in o_row.chunks_exact_mut(3).enumerate() {
+                let rgb = demosaic_border(&lin, w, h, x, y);
+                o.copy_from_slice(&rgb.map(encode));
+            }
+            continue;
+        }
+        let (first, last) = (demosaic_border(&lin, w, h, 0, y), demosaic_border(&lin, w, h, w - 1, y));
+        o_row[..3].copy_from_slice(&first.map(encode));
+        o_row[(w - 1) * 3..].copy_from_slice(&last.map(encode));
+        let (up, mid, down) =
+            (&lin[(y - 1) * w..y * w], &lin[y * w..(y + 1) * w], &lin[(y + 1) * w..(y + 2) * w]);
+        let even_row = y % 2 == 0;
+        for (x, o) in o_row.chunks_exact_mut(3).enumerate().take(w - 1).skip(1) {
+            let c = mid[x];
+            let (n, s, e, wst) = (up[x], down[x], mid[x + 1], mid[x - 1]);
+            let rgb = match (even_row, x % 2 == 0) {
+                (true, true) => {
+                    [c, 0.25 * (n + s + e + wst), 0.25 * (up[x - 1] + up[x + 1] + down[x - 1] + down[x + 1])]
+                }
+                (true, false) => [0.5 * (e + wst), c, 0.5 * (n + s)],
+                (false, true) => [0.5 * (n + s), c, 0.5 * (e + wst)],
+                (false, false) => {
+                    [0.25 * (up[x - 1] + up[x + 1] + down[x - 1] + down[x + 1]), 0.25 * (n + s + e + wst), c]
+                }
+            };
             o[0] = encode(rgb[0]);
             o[1] = encode(rgb[1]);
             o[2] = encode(rgb[2]);
         }
     }
     out
-}
-
-/// The bilinear demosaic at an interior photosite (all 8 neighbours exist).
-#[inline(always)]
-fn demosaic_interior(lin: &[f32], w: usize, x: usize, y: usize) -> [f32; 3] {
-    let k = y * w + x;
-    let c = lin[k];
-    let (n, s, e, wst) = (lin[k - w], lin[k + w], lin[k + 1], lin[k - 1]);
-    let cross = 0.25 * (n + s + e + wst);
-    let diag = 0.25 * (lin[k - w - 1] + lin[k - w + 1] + lin[k + w - 1] + lin[k + w + 1]);
-    match (y % 2, x % 2) {
-        (0, 0) => [c, cross, diag],
-        (0, _) => [0.5 * (e + wst), c, 0.5 * (n + s)],
-        (_, 0) => [0.5 * (n + s), c, 0.5 * (e + wst)],
-        _ => [diag, cross, c],
-    }
 }
 
 /// The bilinear demosaic at a border photosite: the mean of the same-colour photosites of the
@@ -777,17 +785,18 @@ fn bayer_channel(x: usize, y: usize) -> usize {
 /// Bilinear undistortion remap from the raw grid to the output.
 fn remap(tables: &Tables, rgb_raw: &[u8]) -> Vec<u8> {
     let w = tables.raw_w;
-    let mut out = Vec::with_capacity(tables.remap.len() * 3);
-    for tap in &tables.remap {
-        let i = tap.index as usize;
+    let mut out = vec![0_u8; tables.remap.len() * 3];
+    for (tap, o) in tables.remap.iter().zip(out.chunks_exact_mut(3)) {
+        let i = tap.index as usize * 3;
         let (wx, wy) = (tap.wx, tap.wy);
         let (w00, w10, w01, w11) = ((1.0 - wx) * (1.0 - wy), wx * (1.0 - wy), (1.0 - wx) * wy, wx * wy);
+        let (top, bottom) = (&rgb_raw[i..i + 6], &rgb_raw[i + w * 3..i + w * 3 + 6]);
         for c in 0..3 {
-            let v = w00 * f32::from(rgb_raw[i * 3 + c])
-                + w10 * f32::from(rgb_raw[(i + 1) * 3 + c])
-                + w01 * f32::from(rgb_raw[(i + w) * 3 + c])
-                + w11 * f32::from(rgb_raw[(i + w + 1) * 3 + c]);
-            out.push((v + 0.5).min(255.0) as u8);
+            let v = w00 * f32::from(top[c])
+                + w10 * f32::from(top[c + 3])
+                + w01 * f32::from(bottom[c])
+                + w11 * f32::from(bottom[c + 3]);
+            o[c] = (v + 0.5).min(255.0) as u8;
         }
     }
     out
