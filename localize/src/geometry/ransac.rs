@@ -320,4 +320,74 @@ mod tests {
         assert_eq!(dynamic_max_trials(0, 100, 3, 0.99), f64::INFINITY);
         assert_eq!(dynamic_max_trials(30, 100, 3, 0.0), 0.0);
     }
+
+    #[derive(serde::Deserialize)]
+    struct SkimageCase {
+        name: String,
+        src_m: Vec<[f64; 2]>,
+        dst_m: Vec<[f64; 2]>,
+        skimage_yaw_rad: f64,
+        skimage_translation_m: [f64; 2],
+        skimage_inliers: Vec<bool>,
+    }
+
+    #[derive(serde::Deserialize)]
+    struct SkimageFile {
+        cases: Vec<SkimageCase>,
+    }
+
+    fn skimage_cases() -> Vec<SkimageCase> {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/ransac-skimage.json");
+        let text = std::fs::read_to_string(path).unwrap();
+        serde_json::from_str::<SkimageFile>(&text).unwrap().cases
+    }
+
+    fn angle_diff_rad(a: f64, b: f64) -> f64 {
+        let d = (a - b).rem_euclid(std::f64::consts::TAU);
+        d.min(std::f64::consts::TAU - d)
+    }
+
+    #[test]
+    fn least_squares_fit_equals_skimage_umeyama_on_its_inliers() {
+        for c in skimage_cases() {
+            let (src, dst): (Vec<_>, Vec<_>) = (0..c.src_m.len())
+                .filter(|&i| c.skimage_inliers[i])
+                .map(|i| (c.src_m[i], c.dst_m[i]))
+                .unzip();
+            let fit = fit_euclidean(&src, &dst).unwrap();
+            assert!(angle_diff_rad(fit.rotation.angle(), c.skimage_yaw_rad) < 1e-9, "{}", c.name);
+            let dt = [
+                fit.translation.x - c.skimage_translation_m[0],
+                fit.translation.y - c.skimage_translation_m[1],
+            ];
+            assert!(dt[0].hypot(dt[1]) < 1e-9, "{}: {dt:?}", c.name);
+        }
+    }
+
+    #[test]
+    fn agrees_with_skimage_ransac() {
+        // Tolerances of the cross-check: 0.5 mm, 0.1°, 98 % of the inlier mask.
+        const MAX_TRANSLATION_DIFF_M: f64 = 5e-4;
+        const MAX_YAW_DIFF_DEG: f64 = 0.1;
+        const MIN_MASK_AGREEMENT: f64 = 0.98;
+        let cases = skimage_cases();
+        assert!(cases.len() >= 6);
+        for c in &cases {
+            for seed in 0..5u64 {
+                let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                let r = ransac_euclidean(&c.src_m, &c.dst_m, &RansacConfig::default(), &mut rng)
+                    .unwrap()
+                    .unwrap();
+                let yaw =
+                    angle_diff_rad(r.world_from_camera.rotation.angle(), c.skimage_yaw_rad).to_degrees();
+                let dt = (r.world_from_camera.translation.x - c.skimage_translation_m[0])
+                    .hypot(r.world_from_camera.translation.y - c.skimage_translation_m[1]);
+                let agree = r.inliers.iter().zip(&c.skimage_inliers).filter(|(a, b)| a == b).count() as f64
+                    / r.inliers.len() as f64;
+                assert!(dt < MAX_TRANSLATION_DIFF_M, "{} seed {seed}: translation differs by {dt} m", c.name);
+                assert!(yaw < MAX_YAW_DIFF_DEG, "{} seed {seed}: yaw differs by {yaw}°", c.name);
+                assert!(agree >= MIN_MASK_AGREEMENT, "{} seed {seed}: masks agree on {agree}", c.name);
+            }
+        }
+    }
 }
