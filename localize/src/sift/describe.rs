@@ -1,0 +1,193 @@
+//! The 128-d SIFT descriptor, as OpenCV 4.x `calcSIFTDescriptor` computes it: 4×4 cells of 8
+//! orientation bins, trilinear interpolation, clamping at 0.2 of the norm, ×512 and rounding to
+//! whole numbers in 0..=255.
+
+use super::detect::round_ties_even_i32;
+use super::fast_atan2_deg;
+use super::pyramid::Plane;
+
+/// Cells per side (`SIFT_DESCR_WIDTH`).
+const DESCR_WIDTH: usize = 4;
+/// Orientation bins per cell (`SIFT_DESCR_HIST_BINS`).
+const DESCR_HIST_BINS: usize = 8;
+/// Cell width in keypoint scales (`SIFT_DESCR_SCL_FCTR`).
+const DESCR_SCALE_FACTOR: f32 = 3.0;
+/// Clamp on each element, as a fraction of the norm (`SIFT_DESCR_MAG_THR`).
+const DESCR_MAG_THRESHOLD: f32 = 0.2;
+/// Final scale of the unit vector (`SIFT_INT_DESCR_FCTR`).
+const DESCR_INT_FACTOR: f32 = 512.0;
+/// Descriptor length.
+pub(crate) const DESCR_LEN: usize = DESCR_WIDTH * DESCR_WIDTH * DESCR_HIST_BINS;
+/// Lanes of OpenCV's AVX2 sum of squares (its first norm is summed in 8 partial sums).
+const NORM_LANES: usize = 8;
+
+const HIST_STRIDE_O: usize = DESCR_HIST_BINS + 2;
+const HIST_STRIDE_C: usize = (DESCR_WIDTH + 2) * HIST_STRIDE_O;
+const HIST_LEN: usize = (DESCR_WIDTH + 2) * HIST_STRIDE_C;
+/// One spare slot before the histogram for OpenCV's o0 = −1 case (see `descriptor`).
+const HIST_GUARD: usize = 1;
+
+/// Writes the descriptor of the keypoint at `(x, y)` (octave-image pixels) with orientation
+/// `ori_deg` (OpenCV's `360 − angle`) and scale `scl` (half the octave-image size) into `dst`.
+pub(crate) fn descriptor(img: &Plane, x: f32, y: f32, ori_deg: f32, scl: f32, dst: &mut [f32; DESCR_LEN]) {
+    const D: usize = DESCR_WIDTH;
+    const N: usize = DESCR_HIST_BINS;
+    let (px, py) = (round_ties_even_i32(x), round_ties_even_i32(y));
+    let rad = ori_deg * (std::f64::consts::PI / 180.0) as f32;
+    let (mut cos_t, mut sin_t) = (rad.cos(), rad.sin());
+    let bins_per_deg = N as f32 / 360.0;
+    let exp_scale = -1.0 / (D as f32 * D as f32 * 0.5);
+    let hist_width = DESCR_SCALE_FACTOR * scl;
+    let mut radius = round_ties_even_i32(hist_width * std::f32::consts::SQRT_2 * (D as f32 + 1.0) * 0.5);
+    let (cols, rows) = (img.width as i32, img.height as i32);
+    let diag = (f64::from(cols) * f64::from(cols) + f64::from(rows) * f64::from(rows)).sqrt() as i32;
+    radius = radius.min(diag);
+    cos_t /= hist_width;
+    sin_t /= hist_width;
+    let half = (D / 2) as f32 - 0.5;
+    let w = img.width;
+    let mut hist = [0f32; HIST_GUARD + HIST_LEN];
+    for i in -radius..=radius {
+        let r = py + i;
+        let row_ok = r > 0 && r < rows - 1;
+        for j in -radius..=radius {
+            let c_rot = j as f32 * cos_t - i as f32 * sin_t;
+            let r_rot = j as f32 * sin_t + i as f32 * cos_t;
+            let rbin = r_rot + half;
+            let cbin = c_rot + half;
+            let c = px + j;
+            if !(rbin > -1.0
+                && rbin < D as f32
+                && cbin > -1.0
+                && cbin < D as f32
+                && row_ok
+                && c > 0
+                && c < cols - 1)
+            {
+                continue;
+            }
+            let (ru, cu) = (r as usize, c as usize);
+            let dx = img.data[ru * w + cu + 1] - img.data[ru * w + cu - 1];
+            let dy = img.data[(ru - 1) * w + cu] - img.data[(ru + 1) * w + cu];
+            let weight = ((c_rot * c_rot + r_rot * r_rot) * exp_scale).exp();
+            let ori = fast_atan2_deg(dy, dx);
+            let mag = (dx * dx + dy * dy).sqrt() * weight;
+            let obin = (ori - ori_deg) * bins_per_deg;
+            let (r0, c0, o0) = (rbin.floor(), cbin.floor(), obin.floor());
+            let (rf, cf, of) = (rbin - r0, cbin - c0, obin - o0);
+            let mut o0 = o0 as i32;
+            if o0 < 0 {
+                o0 += N as i32;
+            }
+            if o0 >= N as i32 {
+                o0 -= N as i32;
+            }
+            let v_r1 = mag * rf;
+            let v_r0 = mag - v_r1;
+            let v_rc11 = v_r1 * cf;
+            let v_rc10 = v_r1 - v_rc11;
+            let v_rc01 = v_r0 * cf;
+            let v_rc00 = v_r0 - v_rc01;
+            let v_rco111 = v_rc11 * of;
+            let v_rco110 = v_rc11 - v_rco111;
+            let v_rco101 = v_rc10 * of;
+            let v_rco100 = v_rc10 - v_rco101;
+            let v_rco011 = v_rc01 * of;
+            let v_rco010 = v_rc01 - v_rco011;
+            let v_rco001 = v_rc00 * of;
+            let v_rco000 = v_rc00 - v_rco001;
+            // With an orientation above 360° (keypoints without one have angle −1, so
+            // ori = 361°) a single wrap leaves o0 = −1, and OpenCV then adds into the previous
+            // cell's spare bin; the signed index and a guard slot reproduce that.
+            let idx = (((r0 as i32 + 1) * (D as i32 + 2) + c0 as i32 + 1) * (N as i32 + 2)
+                + o0
+                + HIST_GUARD as i32) as usize;
+            hist[idx] += v_rco000;
+            hist[idx + 1] += v_rco001;
+            hist[idx + HIST_STRIDE_O] += v_rco010;
+            hist[idx + HIST_STRIDE_O + 1] += v_rco011;
+            hist[idx + HIST_STRIDE_C] += v_rco100;
+            hist[idx + HIST_STRIDE_C + 1] += v_rco101;
+            hist[idx + HIST_STRIDE_C + HIST_STRIDE_O] += v_rco110;
+            hist[idx + HIST_STRIDE_C + HIST_STRIDE_O + 1] += v_rco111;
+        }
+    }
+    // Wrap the circular orientation bins and copy the inner 4×4 cells.
+    for i in 0..D {
+        for j in 0..D {
+            let idx = HIST_GUARD + ((i + 1) * (D + 2) + (j + 1)) * (N + 2);
+            hist[idx] += hist[idx + N];
+            hist[idx + 1] += hist[idx + N + 1];
+            dst[(i * D + j) * N..(i * D + j + 1) * N].copy_from_slice(&hist[idx..idx + N]);
+        }
+    }
+    let mut lanes = [0f32; NORM_LANES];
+    for chunk in dst.chunks_exact(NORM_LANES) {
+        for (l, &v) in lanes.iter_mut().zip(chunk) {
+            *l += v * v;
+        }
+    }
+    let nrm2: f32 = lanes.iter().sum();
+    let thr = nrm2.sqrt() * DESCR_MAG_THRESHOLD;
+    let mut nrm2 = 0f32;
+    for v in dst.iter_mut() {
+        *v = v.min(thr);
+        nrm2 += *v * *v;
+    }
+    let scale = DESCR_INT_FACTOR / nrm2.sqrt().max(f32::EPSILON);
+    for v in dst.iter_mut() {
+        *v = (*v * scale).round_ties_even().clamp(0.0, 255.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn noise_plane(w: usize, h: usize, seed: u64) -> Plane {
+        let mut s = seed;
+        let data = (0..w * h)
+            .map(|_| {
+                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((s >> 40) % 256) as f32
+            })
+            .collect();
+        Plane { width: w, height: h, data }
+    }
+
+    #[test]
+    fn descriptor_is_clamped_and_scaled_like_opencv() {
+        let img = noise_plane(64, 64, 7);
+        let mut d = [0f32; DESCR_LEN];
+        descriptor(&img, 32.0, 32.0, 30.0, 3.0, &mut d);
+        assert!(d.iter().all(|&v| v == v.round() && (0.0..=255.0).contains(&v)));
+        let norm = d.iter().map(|v| v * v).sum::<f32>().sqrt();
+        // Unit vector × 512, up to rounding.
+        assert!((norm - 512.0).abs() < 3.0, "{norm}");
+        // No element exceeds the clamp by more than renormalisation allows (0.2·512/‖clamped‖).
+        assert!(d.iter().all(|&v| v <= 0.2 * 512.0 * 1.6), "{d:?}");
+    }
+
+    #[test]
+    fn rotating_the_image_and_the_orientation_together_keeps_the_descriptor() {
+        // Rotate by 90° (transpose + flip) and add 90° to the orientation: the sampled grid maps
+        // onto itself, so descriptors agree up to float rounding.
+        let (n, c) = (65, 32);
+        let img = noise_plane(n, n, 3);
+        let mut rot = Plane::zeros(n, n);
+        for y in 0..n {
+            for x in 0..n {
+                // rot(x', y') = img(x, y) with x' = y, y' = n−1−x (counter-clockwise on screen).
+                rot.data[(n - 1 - x) * n + y] = img.at(x, y);
+            }
+        }
+        let (mut a, mut b) = ([0f32; DESCR_LEN], [0f32; DESCR_LEN]);
+        descriptor(&img, c as f32, c as f32, 10.0, 2.5, &mut a);
+        descriptor(&rot, c as f32, c as f32, 100.0, 2.5, &mut b);
+        let dist = a.iter().zip(&b).map(|(p, q)| (p - q) * (p - q)).sum::<f32>().sqrt();
+        assert!(dist < 10.0, "distance {dist}");
+        descriptor(&rot, c as f32, c as f32, 10.0, 2.5, &mut b);
+        let wrong = a.iter().zip(&b).map(|(p, q)| (p - q) * (p - q)).sum::<f32>().sqrt();
+        assert!(wrong > 100.0, "unrotated distance {wrong}");
+    }
+}

@@ -1,0 +1,362 @@
+//! Grey conversion, the doubled base image and the Gaussian scale space, as OpenCV 4.x builds
+//! them for SIFT: `f32` planes with values on the 0–255 scale.
+
+use crate::RgbImageView;
+
+/// OpenCV's fixed-point `RGB2GRAY` weights (`yuv_shift` = 14): 0.299, 0.587, 0.114.
+const GRAY_R_WEIGHT: u32 = 4899;
+const GRAY_G_WEIGHT: u32 = 9617;
+const GRAY_B_WEIGHT: u32 = 1868;
+const GRAY_SHIFT: u32 = 14;
+
+/// Blur already present in the input image, as OpenCV assumes (`SIFT_INIT_SIGMA`).
+const INPUT_SIGMA: f32 = 0.5;
+
+/// Lower bound of the initial blur's variance (OpenCV's `0.01f`).
+const MIN_INITIAL_VARIANCE: f32 = 0.01;
+
+/// Kernel half-widths in sigmas for float images (OpenCV's `GaussianBlur` uses 4 for
+/// non-8-bit depths).
+const KERNEL_SIGMAS: f64 = 4.0;
+
+/// A single-channel `f32` image, row-major.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Plane {
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<f32>,
+}
+
+impl Plane {
+    pub fn zeros(width: usize, height: usize) -> Self {
+        Self { width, height, data: vec![0.0; width * height] }
+    }
+
+    #[inline]
+    pub fn at(&self, x: usize, y: usize) -> f32 {
+        self.data[y * self.width + x]
+    }
+
+    #[inline]
+    pub fn row(&self, y: usize) -> &[f32] {
+        &self.data[y * self.width..(y + 1) * self.width]
+    }
+}
+
+/// Grey levels exactly as `cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)` computes them for 8-bit
+/// input, as floats.
+pub(crate) fn gray_from_rgb(image: RgbImageView<'_>) -> Plane {
+    let (w, h) = (image.width as usize, image.height as usize);
+    let data = image
+        .data
+        .chunks_exact(3)
+        .take(w * h)
+        .map(|p| {
+            let y = (u32::from(p[0]) * GRAY_R_WEIGHT
+                + u32::from(p[1]) * GRAY_G_WEIGHT
+                + u32::from(p[2]) * GRAY_B_WEIGHT
+                + (1 << (GRAY_SHIFT - 1)))
+                >> GRAY_SHIFT;
+            y as f32
+        })
+        .collect();
+    Plane { width: w, height: h, data }
+}
+
+/// Doubles the size with bilinear interpolation, as `cv::resize(…, INTER_LINEAR)` does for an
+/// exact ×2: half-pixel centres, so outputs take 3/4 of the nearer and 1/4 of the farther
+/// source sample, and the outermost output rows and columns copy the border samples.
+pub(crate) fn upsample_2x(src: &Plane) -> Plane {
+    let (w, h) = (src.width, src.height);
+    let (dw, dh) = (2 * w, 2 * h);
+    // Horizontal taps per output column: (left index, right index, left weight, right weight).
+    let taps = |n: usize, dn: usize| -> Vec<(usize, usize, f32, f32)> {
+        (0..dn)
+            .map(|d| {
+                let f = (d as f64 + 0.5) * 0.5 - 0.5;
+                let s = f.floor();
+                let frac = (f - s) as f32;
+                let s = s as i64;
+                if s < 0 {
+                    (0, 0, 1.0, 0.0)
+                } else if s as usize >= n - 1 {
+                    (n - 1, n - 1, 1.0, 0.0)
+                } else {
+                    (s as usize, s as usize + 1, 1.0 - frac, frac)
+                }
+            })
+            .collect()
+    };
+    let xt = taps(w, dw);
+    let yt = taps(h, dh);
+    let mut rows = Plane::zeros(dw, h);
+    for y in 0..h {
+        let s = src.row(y);
+        let d = &mut rows.data[y * dw..(y + 1) * dw];
+        for (o, &(x0, x1, a0, a1)) in d.iter_mut().zip(&xt) {
+            *o = s[x0] * a0 + s[x1] * a1;
+        }
+    }
+    let mut dst = Plane::zeros(dw, dh);
+    for (y, &(y0, y1, b0, b1)) in yt.iter().enumerate() {
+        let (r0, r1) = (rows.row(y0), rows.row(y1));
+        let d = &mut dst.data[y * dw..(y + 1) * dw];
+        for ((o, &p0), &p1) in d.iter_mut().zip(r0).zip(r1) {
+            *o = p0 * b0 + p1 * b1;
+        }
+    }
+    dst
+}
+
+/// Halves the size by nearest-neighbour sampling (`cv::resize(…, INTER_NEAREST)` to
+/// `(w/2, h/2)` picks source pixel `(2x, 2y)`).
+pub(crate) fn downsample_nearest(src: &Plane) -> Plane {
+    let (dw, dh) = (src.width / 2, src.height / 2);
+    let mut dst = Plane::zeros(dw, dh);
+    for y in 0..dh {
+        let s = src.row(2 * y);
+        for (x, o) in dst.data[y * dw..(y + 1) * dw].iter_mut().enumerate() {
+            *o = s[2 * x];
+        }
+    }
+    dst
+}
+
+/// OpenCV's `borderInterpolate` for `BORDER_REFLECT_101` (`gfedcb|abcdefgh|gfedcba`), including
+/// repeated reflection when the offset exceeds the length.
+pub(crate) fn reflect101(mut p: i64, len: usize) -> usize {
+    let n = len as i64;
+    if n == 1 {
+        return 0;
+    }
+    while p < 0 || p >= n {
+        if p < 0 {
+            p = -p;
+        } else {
+            p = 2 * n - 2 - p;
+        }
+    }
+    p as usize
+}
+
+/// The 1-D kernel OpenCV's `GaussianBlur(src, dst, Size(), sigma, sigma)` uses for float
+/// images: `cvRound(sigma·8 + 1) | 1` taps, computed in double and normalised, then rounded to
+/// `f32`.
+pub(crate) fn gaussian_kernel(sigma: f64) -> Vec<f32> {
+    let n = (((sigma * KERNEL_SIGMAS * 2.0 + 1.0).round_ties_even() as i64) | 1).max(1) as usize;
+    let scale2 = -0.5 / (sigma * sigma);
+    let half = (n as f64 - 1.0) * 0.5;
+    let raw: Vec<f64> = (0..n)
+        .map(|i| {
+            let x = i as f64 - half;
+            (scale2 * x * x).exp()
+        })
+        .collect();
+    let sum: f64 = raw.iter().sum();
+    let inv = 1.0 / sum;
+    raw.iter().map(|&v| (v * inv) as f32).collect()
+}
+
+/// Reusable buffers for [`blur`].
+#[derive(Default)]
+pub(crate) struct BlurScratch {
+    padded_row: Vec<f32>,
+    rows: Plane,
+}
+
+/// Separable Gaussian blur with `BORDER_REFLECT_101`, horizontal pass first. The horizontal
+/// pass sums taps left to right, the vertical pass sums the centre tap and then symmetric
+/// pairs, as OpenCV's float row and symmetric column filters do.
+pub(crate) fn blur(src: &Plane, kernel: &[f32], scratch: &mut BlurScratch) -> Plane {
+    let (w, h) = (src.width, src.height);
+    let n = kernel.len();
+    let r = n / 2;
+    // Horizontal pass into scratch.rows.
+    let pad = &mut scratch.padded_row;
+    pad.clear();
+    pad.resize(w + 2 * r, 0.0);
+    let rows = &mut scratch.rows;
+    rows.width = w;
+    rows.height = h;
+    rows.data.clear();
+    rows.data.resize(w * h, 0.0);
+    let left: Vec<usize> = (0..r).map(|i| reflect101(i as i64 - r as i64, w)).collect();
+    let right: Vec<usize> = (0..r).map(|i| reflect101((w + i) as i64, w)).collect();
+    for y in 0..h {
+        let s = src.row(y);
+        for (p, &ix) in pad[..r].iter_mut().zip(&left) {
+            *p = s[ix];
+        }
+        pad[r..r + w].copy_from_slice(s);
+        for (p, &ix) in pad[r + w..].iter_mut().zip(&right) {
+            *p = s[ix];
+        }
+        let out = &mut rows.data[y * w..(y + 1) * w];
+        let k0 = kernel[0];
+        for (o, &p) in out.iter_mut().zip(&pad[..w]) {
+            *o = k0 * p;
+        }
+        for (k, &kk) in kernel.iter().enumerate().skip(1) {
+            for (o, &p) in out.iter_mut().zip(&pad[k..k + w]) {
+                *o += kk * p;
+            }
+        }
+    }
+    // Vertical pass, centre tap then symmetric pairs.
+    let mut dst = Plane::zeros(w, h);
+    let kc = kernel[r];
+    for y in 0..h {
+        let out = &mut dst.data[y * w..(y + 1) * w];
+        for (o, &p) in out.iter_mut().zip(rows.row(y)) {
+            *o = kc * p;
+        }
+        for j in 1..=r {
+            let kk = kernel[r + j];
+            let below = rows.row(reflect101((y + j) as i64, h));
+            let above = rows.row(reflect101(y as i64 - j as i64, h));
+            for ((o, &b), &a) in out.iter_mut().zip(below).zip(above) {
+                *o += kk * (b + a);
+            }
+        }
+    }
+    dst
+}
+
+/// The Gaussian scale space: `n_octaves` octaves of `n_layers + 3` images each.
+pub(crate) struct GaussianPyramid {
+    /// Octave of the first image (−1 when the base is the doubled image, else 0).
+    pub first_octave: i32,
+    /// `octaves[o][layer]`.
+    pub octaves: Vec<Vec<Plane>>,
+}
+
+impl GaussianPyramid {
+    /// Builds the pyramid for `gray` as OpenCV's `createInitialImage` and
+    /// `buildGaussianPyramid` do. `n_octaves = None` uses OpenCV's count for detection:
+    /// `cvRound(log2(min(w, h)) − 2) − first_octave`, from the base image.
+    pub fn build(
+        gray: &Plane,
+        double_size: bool,
+        n_octaves: Option<usize>,
+        n_layers: usize,
+        sigma: f64,
+    ) -> Self {
+        let sigma_f = sigma as f32;
+        let mut scratch = BlurScratch::default();
+        let base = if double_size {
+            let init = INPUT_SIGMA * INPUT_SIGMA * 4.0;
+            let sig_diff = (sigma_f * sigma_f - init).max(MIN_INITIAL_VARIANCE).sqrt();
+            blur(&upsample_2x(gray), &gaussian_kernel(f64::from(sig_diff)), &mut scratch)
+        } else {
+            let init = INPUT_SIGMA * INPUT_SIGMA;
+            let sig_diff = (sigma_f * sigma_f - init).max(MIN_INITIAL_VARIANCE).sqrt();
+            blur(gray, &gaussian_kernel(f64::from(sig_diff)), &mut scratch)
+        };
+        let first_octave = if double_size { -1 } else { 0 };
+        let n_octaves = n_octaves.unwrap_or_else(|| detection_octaves(base.width, base.height, first_octave));
+        // Incremental sigmas: sig[i]² = (k^i σ)² − (k^(i−1) σ)².
+        let k = 2f64.powf(1.0 / n_layers as f64);
+        let kernels: Vec<Vec<f32>> = (1..n_layers + 3)
+            .map(|i| {
+                let sig_prev = k.powf((i - 1) as f64) * sigma;
+                let sig_total = sig_prev * k;
+                gaussian_kernel((sig_total * sig_total - sig_prev * sig_prev).sqrt())
+            })
+            .collect();
+        let mut octaves: Vec<Vec<Plane>> = Vec::with_capacity(n_octaves);
+        let mut next_base = Some(base);
+        for _ in 0..n_octaves {
+            let Some(b) = next_base.take() else { break };
+            if b.width == 0 || b.height == 0 {
+                break;
+            }
+            let mut layers = Vec::with_capacity(n_layers + 3);
+            layers.push(b);
+            for kernel in &kernels {
+                let img = blur(&layers[layers.len() - 1], kernel, &mut scratch);
+                layers.push(img);
+            }
+            next_base = Some(downsample_nearest(&layers[n_layers]));
+            octaves.push(layers);
+        }
+        Self { first_octave, octaves }
+    }
+}
+
+/// OpenCV's octave count for detection, from the base image size.
+pub(crate) fn detection_octaves(base_width: usize, base_height: usize, first_octave: i32) -> usize {
+    let m = base_width.min(base_height);
+    if m == 0 {
+        return 0;
+    }
+    let n = ((m as f64).ln() / 2f64.ln() - 2.0).round_ties_even() as i64 - i64::from(first_octave);
+    n.max(0) as usize
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gray_uses_opencv_fixed_point_weights() {
+        let data = [255, 0, 0, 0, 255, 0, 0, 0, 255, 10, 200, 30];
+        let g = gray_from_rgb(RgbImageView::new(4, 1, &data).unwrap());
+        // cv2.cvtColor(np.uint8([[[255,0,0],[0,255,0],[0,0,255],[10,200,30]]]), COLOR_RGB2GRAY)
+        assert_eq!(g.data, vec![76.0, 150.0, 29.0, 124.0]);
+    }
+
+    #[test]
+    fn kernel_sizes_and_sums_follow_opencv() {
+        // ksize = cvRound(sigma*8 + 1) | 1.
+        assert_eq!(gaussian_kernel(1.2263).len(), 11);
+        assert_eq!(gaussian_kernel(1.5450).len(), 13);
+        assert_eq!(gaussian_kernel(2.4525).len(), 21);
+        assert_eq!(gaussian_kernel(3.0900).len(), 27);
+        let k = gaussian_kernel(1.6);
+        let s: f32 = k.iter().sum();
+        assert!((s - 1.0).abs() < 1e-6);
+        assert!(k.windows(2).take(k.len() / 2).all(|w| w[0] < w[1]));
+        assert_eq!(k[0], k[k.len() - 1]);
+    }
+
+    #[test]
+    fn reflect101_repeats_for_short_rows() {
+        assert_eq!(reflect101(-1, 5), 1);
+        assert_eq!(reflect101(5, 5), 3);
+        assert_eq!(reflect101(-6, 3), 2); // -6 → 6 → -2 → 2
+        assert_eq!(reflect101(7, 1), 0);
+        assert_eq!(reflect101(3, 4), 3);
+    }
+
+    #[test]
+    fn upsample_weights_are_three_quarters_and_one_quarter() {
+        let src = Plane { width: 3, height: 1, data: vec![0.0, 4.0, 8.0] };
+        let d = upsample_2x(&src);
+        assert_eq!(d.width, 6);
+        assert_eq!(d.height, 2);
+        assert_eq!(d.row(0), &[0.0, 1.0, 3.0, 5.0, 7.0, 8.0]);
+        assert_eq!(d.row(1), d.row(0));
+    }
+
+    #[test]
+    fn blur_preserves_constant_and_spreads_impulse_symmetrically() {
+        let mut s = BlurScratch::default();
+        let k = gaussian_kernel(1.6);
+        let flat = Plane { width: 7, height: 5, data: vec![3.0; 35] };
+        let b = blur(&flat, &k, &mut s);
+        assert!(b.data.iter().all(|&v| (v - 3.0).abs() < 1e-5));
+        let mut imp = Plane::zeros(21, 21);
+        imp.data[10 * 21 + 10] = 1.0;
+        let b = blur(&imp, &k, &mut s);
+        assert!((b.at(10, 10) - k[k.len() / 2] * k[k.len() / 2]).abs() < 1e-7);
+        assert!((b.at(8, 10) - b.at(12, 10)).abs() < 1e-9);
+        assert!((b.at(10, 7) - b.at(7, 10)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn octave_count_matches_opencv_for_the_paper_frame() {
+        // 632×480 doubled is 1264×960: cvRound(log2(960) − 2) + 1 = 9.
+        assert_eq!(detection_octaves(1264, 960, -1), 9);
+        assert_eq!(detection_octaves(632, 480, 0), 7);
+    }
+}
