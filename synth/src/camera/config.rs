@@ -321,7 +321,9 @@ pub struct IspConfig {
     /// default colour response.
     pub white_balance: [f64; 3],
     /// Digital gain after white balance, unitless: a white (reflectance 1) floor at the centre
-    /// maps to linear `digital_gain`. Default 1.0.
+    /// maps to linear `digital_gain`. Default 0.55: the frames come out as dark as the paper's
+    /// raw floor images (its Figure 3, left), with the black matrix near sRGB 40 and white
+    /// granules near 170.
     pub digital_gain: f64,
 }
 
@@ -330,7 +332,7 @@ impl Default for IspConfig {
         Self {
             lens_shading_correction: true,
             white_balance: [1.0 / 0.51, 1.0, 1.0 / 0.46],
-            digital_gain: 1.0,
+            digital_gain: 0.55,
         }
     }
 }

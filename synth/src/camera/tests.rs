@@ -399,7 +399,9 @@ fn clean_render_is_the_ideal_floor() {
             let y = -(v as f64 + 0.5 - cal.cy_px) * cal.m_per_px_y;
             let p = [pose.x_m + c * x - s * y, pose.y_m + s * x + c * y];
             let truth = fl.sample(p).reflectance[1];
-            let got = srgb_to_linear(frame.rgb[(v * cal.width_px as usize + u) * 3 + 1]);
+            // The ISP maps reflectance r at the centre to linear `digital_gain · r`.
+            let gain = camera.config().isp.digital_gain;
+            let got = srgb_to_linear(frame.rgb[(v * cal.width_px as usize + u) * 3 + 1]) / gain;
             diffs.push((got - f64::from(truth)).abs());
         }
     }
