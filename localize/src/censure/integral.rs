@@ -31,8 +31,12 @@ pub(crate) struct Integrals {
 }
 
 impl Integrals {
-    /// Builds the tables of a `width × height` grayscale image (`gray.len() == width * height`).
+    /// Builds the tables of a `width × height` grayscale image (`gray.len() == width * height`);
+    /// an empty image gives tables of zeros.
     pub(crate) fn new(width: usize, height: usize, gray: &[u8]) -> Self {
+        if width == 0 || height == 0 {
+            return Self { width, sat: vec![0; width + 1], tri: vec![0; width], ftri: Vec::new() };
+        }
         let w = width;
         let h = height;
         let sw = w + 1;
@@ -58,32 +62,39 @@ impl Integrals {
                 sat_cur[x + 1] = sat_prev[x + 1].wrapping_add(run);
             }
 
-            // Diagonals.
-            for x in 0..w {
-                let v = u32::from(row[x]);
-                let from_left = if x > 0 { dl_prev[x - 1] } else { 0 };
-                let from_right = if x + 1 < w { dr_prev[x + 1] } else { 0 };
-                dl[x] = v.wrapping_add(from_left);
-                dr[x] = v.wrapping_add(from_right);
+            // Diagonals: DL(y, x) = I[y][x] + DL(y−1, x−1), DR(y, x) = I[y][x] + DR(y−1, x+1),
+            // zero outside the image.
+            dl[0] = u32::from(row[0]);
+            for ((d, &v), &p) in dl[1..].iter_mut().zip(&row[1..]).zip(&dl_prev[..w - 1]) {
+                *d = u32::from(v).wrapping_add(p);
             }
+            for ((d, &v), &p) in dr[..w - 1].iter_mut().zip(&row[..w - 1]).zip(&dr_prev[1..]) {
+                *d = u32::from(v).wrapping_add(p);
+            }
+            dr[w - 1] = u32::from(row[w - 1]);
 
             // Tri(y, x) = Tri(y−1, x) + DL(y, x) + DR(y, x) − I[y][x].
             let (above, below) = tri.split_at_mut((y + 1) * w);
             let tri_prev = &above[y * w..];
             let tri_cur = &mut below[..w];
-            for x in 0..w {
-                tri_cur[x] =
-                    tri_prev[x].wrapping_add(dl[x]).wrapping_add(dr[x]).wrapping_sub(u32::from(row[x]));
+            for ((((t, &p), &l), &r), &v) in tri_cur.iter_mut().zip(tri_prev).zip(&dl).zip(&dr).zip(row) {
+                *t = p.wrapping_add(l).wrapping_add(r).wrapping_sub(u32::from(v));
             }
 
-            // FTri(y, x) = FTri(y−1, x) + DL(y, x−1) + DR(y, x), with DL(y, −1) = DR(y, w) = 0.
-            let base = y * sw;
-            for x in 0..=w {
-                let prev = if y > 0 { ftri[base - sw + x] } else { 0 };
-                let left = if x > 0 { dl[x - 1] } else { 0 };
-                let right = if x < w { dr[x] } else { 0 };
-                ftri[base + x] = prev.wrapping_add(left).wrapping_add(right);
+            // FTri(y, x) = FTri(y−1, x) + DL(y, x−1) + DR(y, x), with DL(y, −1) = DR(y, w) = 0
+            // and FTri(−1, ·) = 0.
+            let (above, below) = ftri.split_at_mut(y * sw);
+            let ftri_cur = &mut below[..sw];
+            if y == 0 {
+                ftri_cur.fill(0);
+            } else {
+                ftri_cur.copy_from_slice(&above[(y - 1) * sw..]);
             }
+            ftri_cur[0] = ftri_cur[0].wrapping_add(dr[0]);
+            for ((f, &l), &r) in ftri_cur[1..w].iter_mut().zip(&dl[..w - 1]).zip(&dr[1..]) {
+                *f = f.wrapping_add(l).wrapping_add(r);
+            }
+            ftri_cur[w] = ftri_cur[w].wrapping_add(dl[w - 1]);
 
             std::mem::swap(&mut dl, &mut dl_prev);
             std::mem::swap(&mut dr, &mut dr_prev);
@@ -135,10 +146,13 @@ impl Integrals {
         let side = (y - 1) * sw;
         let f_left = &self.ftri[side + x0 - t..][..n];
         let f_right = &self.ftri[side + x0 + t + 1..][..n];
-        for i in 0..n {
-            let square = s_br[i].wrapping_sub(s_tr[i]).wrapping_sub(s_bl[i]).wrapping_add(s_tl[i]);
-            let diamond = t_big[i].wrapping_sub(f_left[i]).wrapping_sub(f_right[i]).wrapping_add(t_small[i]);
-            out[i] = square.wrapping_add(diamond);
+        let corners = s_br.iter().zip(s_tr).zip(s_bl.iter().zip(s_tl));
+        for (o, ((&br, &tr), (&bl, &tl))) in out.iter_mut().zip(corners) {
+            *o = br.wrapping_sub(tr).wrapping_sub(bl).wrapping_add(tl);
+        }
+        let corners = t_big.iter().zip(t_small).zip(f_left.iter().zip(f_right));
+        for (o, ((&big, &small), (&left, &right))) in out.iter_mut().zip(corners) {
+            *o = o.wrapping_add(big.wrapping_sub(left).wrapping_sub(right).wrapping_add(small));
         }
     }
 }

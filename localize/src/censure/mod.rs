@@ -33,6 +33,10 @@ use suppress::SuppressParams;
 /// The largest threshold accepted by [`CensureConfig::validate`]: thresholds are converted to
 /// `f32`, which is exact up to 2^24.
 pub const THRESHOLD_LIMIT: u32 = 1 << 24;
+/// The largest `line_threshold_binarized` accepted by [`CensureConfig::validate`]: OpenCV
+/// multiplies it in 32-bit integers by a moment determinant of up to 81² = 6561, which
+/// overflows above this (and OpenCV's results then depend on undefined behaviour).
+pub const BINARIZED_THRESHOLD_LIMIT: u32 = i32::MAX as u32 / 6561;
 /// The largest `suppress_nonmax_size` accepted by [`CensureConfig::validate`], pixels.
 pub const SUPPRESS_NONMAX_LIMIT: u32 = 255;
 
@@ -50,7 +54,7 @@ pub struct CensureConfig {
     /// least this is dropped as lying on a line. Default 10 (dimensionless); valid 0…2^24.
     pub line_threshold_projected: u32,
     /// Line test on the binarized scale map, as `line_threshold_projected`. Default 8
-    /// (dimensionless); valid 0…2^24.
+    /// (dimensionless); valid 0…327310 ([`BINARIZED_THRESHOLD_LIMIT`]).
     pub line_threshold_binarized: u32,
     /// Non-maximum suppression window: a keypoint must be the strict extremum within
     /// ±`suppress_nonmax_size/2`. Default 5, pixels; valid 0…255.
@@ -82,7 +86,7 @@ impl CensureConfig {
         check("max_size", self.max_size, MAX_SIZE_MIN, MAX_SIZE_LIMIT)?;
         check("response_threshold", self.response_threshold, 0, THRESHOLD_LIMIT)?;
         check("line_threshold_projected", self.line_threshold_projected, 0, THRESHOLD_LIMIT)?;
-        check("line_threshold_binarized", self.line_threshold_binarized, 0, THRESHOLD_LIMIT)?;
+        check("line_threshold_binarized", self.line_threshold_binarized, 0, BINARIZED_THRESHOLD_LIMIT)?;
         check("suppress_nonmax_size", self.suppress_nonmax_size, 0, SUPPRESS_NONMAX_LIMIT)?;
         Ok(())
     }
@@ -240,15 +244,9 @@ mod tests {
                 ours.len(),
                 reference.len()
             );
-            // In fact the sets are identical, in OpenCV's order, responses to f32 rounding.
-            assert_eq!(ours.len(), reference.len(), "{frame}");
-            for (i, (o, r)) in ours.iter().zip(&reference).enumerate() {
-                assert_eq!(o[..3], r[..3], "{frame}: keypoint {i}");
-                assert!(
-                    (o[3] - r[3]).abs() <= 1e-5 * r[3].abs().max(1.0),
-                    "{frame}: response {i}: {o:?} {r:?}"
-                );
-            }
+            // In fact the lists are identical, in OpenCV's order, responses bit for bit (the CSV
+            // holds 9 significant digits, which round-trip an f32).
+            assert_eq!(ours, reference, "{frame}");
         }
     }
 
@@ -310,7 +308,8 @@ mod tests {
         // responses ripple along it, so non-maximum suppression keeps many points on it; the
         // line tests remove all but the few at its cut ends by the border. The counts are
         // OpenCV 5.1's on the same image (made with the same formula in numpy): 6 with the
-        // default thresholds, 64 with both at 2^24 (line tests practically off).
+        // default thresholds, 68 with both at their limits (line tests practically off).
+        // (At binarized 2^24 OpenCV's int product overflows and it keeps only 64.)
         let (w, h) = (240usize, 240usize);
         let gray: Vec<u8> = (0..w * h)
             .map(|i| {
@@ -324,11 +323,11 @@ mod tests {
         assert!(kps.iter().all(|k| k.x_px <= 72.0 || k.x_px >= 168.0), "{kps:?}");
         let lines_off = CensureConfig {
             line_threshold_projected: THRESHOLD_LIMIT,
-            line_threshold_binarized: THRESHOLD_LIMIT,
+            line_threshold_binarized: BINARIZED_THRESHOLD_LIMIT,
             ..CensureConfig::default()
         };
         let kps = Censure::new(lines_off).unwrap().detect_gray(w as u32, h as u32, &gray).unwrap();
-        assert_eq!(kps.len(), 64);
+        assert_eq!(kps.len(), 68);
     }
 
     #[test]
@@ -357,6 +356,11 @@ mod tests {
         assert!(err.contains("censure.max_size") && err.contains("3..=128"), "{err}");
         let err = Censure::new(CensureConfig { suppress_nonmax_size: 1000, ..d.clone() }).unwrap_err();
         assert!(err.contains("censure.suppress_nonmax_size"), "{err}");
-        assert!(CensureConfig { line_threshold_binarized: THRESHOLD_LIMIT + 1, ..d }.validate().is_err());
+        assert!(
+            CensureConfig { line_threshold_binarized: BINARIZED_THRESHOLD_LIMIT + 1, ..d.clone() }
+                .validate()
+                .is_err()
+        );
+        assert!(CensureConfig { line_threshold_projected: THRESHOLD_LIMIT + 1, ..d }.validate().is_err());
     }
 }

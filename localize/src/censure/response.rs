@@ -141,16 +141,18 @@ impl ResponseMaps {
                 let row_resp = &mut response[y * width + border..][..n];
                 let row_size = &mut size[y * width + border..][..n];
                 for f in &plan.filters {
-                    let (outer, inner) = (&sums[f.outer], &sums[f.inner]);
                     let reported = plan.reported_size[f.outer];
-                    for i in 0..n {
-                        let inner_sum = inner[i] as i32;
-                        let ring_sum = outer[i].wrapping_sub(inner[i]) as i32;
+                    let pixels = sums[f.outer]
+                        .iter()
+                        .zip(&sums[f.inner])
+                        .zip(row_resp.iter_mut().zip(row_size.iter_mut()));
+                    for ((&outer, &inner), (best, best_size)) in pixels {
+                        let inner_sum = inner as i32;
+                        let ring_sum = outer.wrapping_sub(inner) as i32;
                         let r = inner_sum as f32 * f.inv_inner_area - ring_sum as f32 * f.inv_ring_area;
-                        if r.abs() > row_resp[i].abs() {
-                            row_resp[i] = r;
-                            row_size[i] = reported;
-                        }
+                        let better = r.abs() > best.abs();
+                        *best = if better { r } else { *best };
+                        *best_size = if better { reported } else { *best_size };
                     }
                 }
             }
