@@ -9,8 +9,6 @@ pub const PAPER_KNN_K: usize = 20;
 
 /// Queries per parallel task: fixed, so the work split does not depend on the thread count.
 const QUERY_CHUNK: usize = 16;
-/// Queries scored together against each database row (register blocking).
-const QUERY_BLOCK: usize = 4;
 
 /// One neighbour: database row index and cosine distance `1 − a·b` of the normalised vectors.
 pub type Neighbor = (u32, f32);
@@ -33,13 +31,28 @@ pub trait KnnIndex: Send + Sync {
     fn search(&self, queries: &[f32], k: usize) -> Result<Vec<Vec<Neighbor>>>;
 }
 
-/// Exact search by blocked dot products over all rows, parallel over queries.
+/// Exact search by blocked dot products over all rows, parallel over blocks of rows and of
+/// queries.
+///
+/// Rows are stored L2-normalised and transposed in tiles of 32 rows, so that the kernel
+/// multiplies one query value into 32 row values at a time (SIMD over rows). Every score is
+/// the sequential sum over the dimensions, computed in the same order whatever the split, and
+/// the per-block top-k lists are merged by (score, index), so results are bitwise identical for
+/// any thread count.
 #[derive(Clone, Debug)]
 pub struct BruteForceIndex {
     dim: usize,
-    /// L2-normalised rows (zero rows stay zero).
-    rows: Vec<f32>,
+    len: usize,
+    /// Tiles of `TILE` rows, each `dim × TILE` floats, dimension-major; the last tile is
+    /// zero-padded.
+    tiles: Vec<f32>,
 }
+
+/// Rows per transposed tile.
+const TILE: usize = 32;
+/// Database rows per parallel task (a multiple of `TILE`), fixed so the split does not depend
+/// on the thread count.
+const ROW_BLOCK: usize = 256 * TILE;
 
 impl BruteForceIndex {
     /// Indexes `data` (`n × dim`, row-major). Rows are L2-normalised on the way in.
@@ -54,9 +67,18 @@ impl BruteForceIndex {
                 data.len(),
             ));
         }
-        let mut rows = data.to_vec();
-        rows.chunks_exact_mut(dim).for_each(normalize);
-        Ok(Self { dim, rows })
+        let len = data.len() / dim;
+        let mut tiles = vec![0.0f32; len.div_ceil(TILE) * TILE * dim];
+        let mut row = vec![0.0f32; dim];
+        for (i, src) in data.chunks_exact(dim).enumerate() {
+            row.copy_from_slice(src);
+            normalize(&mut row);
+            let tile = &mut tiles[i / TILE * TILE * dim..(i / TILE + 1) * TILE * dim];
+            for (d, v) in row.iter().enumerate() {
+                tile[d * TILE + i % TILE] = *v;
+            }
+        }
+        Ok(Self { dim, len, tiles })
     }
 }
 
@@ -76,7 +98,7 @@ impl KnnIndex for BruteForceIndex {
     }
 
     fn len(&self) -> usize {
-        self.rows.len() / self.dim
+        self.len
     }
 
     fn search(&self, queries: &[f32], k: usize) -> Result<Vec<Vec<Neighbor>>> {
@@ -90,95 +112,61 @@ impl KnnIndex for BruteForceIndex {
         }
         let mut q = queries.to_vec();
         q.chunks_exact_mut(dim).for_each(normalize);
-        let k = k.min(self.len());
-        let out: Vec<Vec<Vec<Neighbor>>> = q
-            .par_chunks(QUERY_CHUNK * dim)
-            .map(|chunk| {
-                let mut res = Vec::with_capacity(chunk.len() / dim);
-                for block in chunk.chunks(QUERY_BLOCK * dim) {
-                    res.extend(self.search_block(block, k));
-                }
-                res
+        let nq = q.len() / dim;
+        let k = k.min(self.len);
+        if k == 0 || nq == 0 {
+            return Ok(vec![Vec::new(); nq]);
+        }
+        let n_row_blocks = self.len.div_ceil(ROW_BLOCK);
+        let n_query_chunks = nq.div_ceil(QUERY_CHUNK);
+        // Task t covers query chunk t / n_row_blocks and row block t % n_row_blocks.
+        let parts: Vec<Vec<TopK>> = (0..n_query_chunks * n_row_blocks)
+            .into_par_iter()
+            .map(|t| {
+                let (qc, rb) = (t / n_row_blocks, t % n_row_blocks);
+                let qs = &q[qc * QUERY_CHUNK * dim..((qc + 1) * QUERY_CHUNK).min(nq) * dim];
+                self.search_rows(qs, rb * ROW_BLOCK, ((rb + 1) * ROW_BLOCK).min(self.len), k)
             })
             .collect();
-        Ok(out.into_iter().flatten().collect())
+        let mut out: Vec<Vec<Neighbor>> = Vec::with_capacity(nq);
+        for qc in 0..n_query_chunks {
+            let chunk = &parts[qc * n_row_blocks..(qc + 1) * n_row_blocks];
+            for j in 0..chunk[0].len() {
+                let mut all: Vec<(u32, f32)> =
+                    chunk.iter().flat_map(|p| p[j].items.iter().copied()).collect();
+                all.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+                all.truncate(k);
+                out.push(all.into_iter().map(|(i, s)| (i, 1.0 - s)).collect());
+            }
+        }
+        Ok(out)
     }
 }
 
 impl BruteForceIndex {
-    /// Scores up to `QUERY_BLOCK` normalised queries against every row.
-    fn search_block(&self, block: &[f32], k: usize) -> Vec<Vec<Neighbor>> {
+    /// The top-k of each normalised query in `qs` among rows `start..end` (`start` a multiple
+    /// of `TILE`).
+    fn search_rows(&self, qs: &[f32], start: usize, end: usize, k: usize) -> Vec<TopK> {
         let dim = self.dim;
-        let nq = block.len() / dim;
-        let mut tops: Vec<TopK> = (0..nq).map(|_| TopK::new(k)).collect();
-        if k == 0 {
-            return tops.into_iter().map(TopK::into_sorted).collect();
-        }
-        let qs: Vec<&[f32]> = block.chunks_exact(dim).collect();
-        for (i, row) in self.rows.chunks_exact(dim).enumerate() {
-            if nq == QUERY_BLOCK {
-                let d = dot4(row, [qs[0], qs[1], qs[2], qs[3]]);
-                for (t, s) in tops.iter_mut().zip(d) {
-                    t.push(i as u32, s);
+        let mut tops: Vec<TopK> = (0..qs.len() / dim).map(|_| TopK::new(k)).collect();
+        let mut scores = [0.0f32; TILE];
+        for t0 in (start..end).step_by(TILE) {
+            let tile = &self.tiles[t0 * dim..(t0 + TILE) * dim];
+            let valid = (end - t0).min(TILE);
+            for (top, q) in tops.iter_mut().zip(qs.chunks_exact(dim)) {
+                scores.fill(0.0);
+                for (col, &qd) in tile.chunks_exact(TILE).zip(q) {
+                    for (s, x) in scores.iter_mut().zip(col) {
+                        *s += x * qd;
+                    }
                 }
-            } else {
-                for (t, qv) in tops.iter_mut().zip(&qs) {
-                    t.push(i as u32, dot(row, qv));
+                for (r, &s) in scores[..valid].iter().enumerate() {
+                    top.push((t0 + r) as u32, s);
                 }
             }
         }
-        tops.into_iter().map(TopK::into_sorted).collect()
+        tops
     }
-}
-
-const LANES: usize = 8;
-
-/// Dot product with 8 independent lanes (vectorises; fixed summation order).
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let mut acc = [0.0f32; LANES];
-    let ca = a.chunks_exact(LANES);
-    let cb = b.chunks_exact(LANES);
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for l in 0..LANES {
-            acc[l] += x[l] * y[l];
-        }
-    }
-    let mut tail = 0.0;
-    for (x, y) in ra.iter().zip(rb) {
-        tail += x * y;
-    }
-    reduce(acc) + tail
-}
-
-/// Four dot products of `row` with four queries; each equals [`dot`] bit for bit.
-fn dot4(row: &[f32], q: [&[f32]; 4]) -> [f32; 4] {
-    let mut acc = [[0.0f32; LANES]; 4];
-    let n = row.len() / LANES * LANES;
-    let mut o = 0;
-    while o < n {
-        let r = &row[o..o + LANES];
-        for j in 0..4 {
-            let qj = &q[j][o..o + LANES];
-            for l in 0..LANES {
-                acc[j][l] += r[l] * qj[l];
-            }
-        }
-        o += LANES;
-    }
-    let mut out = [0.0f32; 4];
-    for j in 0..4 {
-        let mut tail = 0.0;
-        for (x, y) in row[n..].iter().zip(&q[j][n..]) {
-            tail += x * y;
-        }
-        out[j] = reduce(acc[j]) + tail;
-    }
-    out
-}
-
-fn reduce(acc: [f32; LANES]) -> f32 {
-    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
 }
 
 /// The k best (highest dot, then lowest index) entries, kept sorted.
@@ -203,10 +191,6 @@ impl TopK {
         let pos = self.items.partition_point(|&(_, s)| s >= score);
         self.items.insert(pos, (index, score));
         self.items.truncate(self.k);
-    }
-
-    fn into_sorted(self) -> Vec<Neighbor> {
-        self.items.into_iter().map(|(i, s)| (i, 1.0 - s)).collect()
     }
 }
 
@@ -244,8 +228,9 @@ mod tests {
 
     #[test]
     fn matches_a_naive_sort_and_orders_by_distance() {
-        for dim in [30usize, 128, 13] {
-            let data = random_rows(3000, dim, 1);
+        // 20 000 rows span three row blocks, so the block merge is exercised too.
+        for (n, dim) in [(3000, 30usize), (3000, 128), (20_000, 13)] {
+            let data = random_rows(n, dim, 1);
             let queries = random_rows(37, dim, 2);
             let idx = BruteForceIndex::new(&data, dim).unwrap();
             let got = idx.search(&queries, PAPER_KNN_K).unwrap();
@@ -278,7 +263,7 @@ mod tests {
 
     #[test]
     fn identical_for_any_thread_count() {
-        let data = random_rows(2000, 30, 8);
+        let data = random_rows(20_000, 30, 8);
         let queries = random_rows(70, 30, 9);
         let idx = BruteForceIndex::new(&data, 30).unwrap();
         let run = |threads: usize| {
