@@ -251,6 +251,39 @@ mod tests {
     }
 
     #[test]
+    fn matches_opencv_with_other_settings_and_sizes() {
+        // The extra cases of scripts/opencv_star_reference.py (CASES there): more scales,
+        // other thresholds and window, and a 632×200 crop.
+        let d = CensureConfig::default;
+        let cases = [
+            ("frame-a-max90", "frame-a", None, CensureConfig { max_size: 90, ..d() }),
+            (
+                "frame-b-tuned",
+                "frame-b",
+                None,
+                CensureConfig {
+                    response_threshold: 20,
+                    line_threshold_projected: 5,
+                    line_threshold_binarized: 12,
+                    suppress_nonmax_size: 3,
+                    ..d()
+                },
+            ),
+            ("frame-a-rows200", "frame-a", Some(200u32), d()),
+        ];
+        for (tag, frame, rows, config) in cases {
+            let reference = load_reference(&format!("censure-{tag}.csv"));
+            let (w, h, rgb) = load_rgb(&format!("{frame}.png"));
+            let view = RgbImageView::new(w, h, &rgb).unwrap();
+            let gray = gray_from_rgb(view).unwrap();
+            let h = rows.unwrap_or(h);
+            let kps = Censure::new(config).unwrap().detect_gray(w, h, &gray[..(w * h) as usize]).unwrap();
+            assert!(reference.len() > 10, "{tag}: reference has {} keypoints", reference.len());
+            assert_eq!(as_rows(&kps), reference, "{tag}");
+        }
+    }
+
+    #[test]
     fn a_different_threshold_fails_the_cross_check() {
         // responseThreshold 20 instead of the paper's 9 loses many keypoints: the two-way
         // matching must fall below the bar, so the cross-check above can fail.
