@@ -19,6 +19,23 @@
 //! Keypoints come with `angle_deg = −1` (no orientation), `octave = 0`, integer positions and
 //! `size_px` equal to the winning filter's outer half-size (4, 6, 8, 12, 16, 22 or 32 with the
 //! defaults), all as OpenCV reports them.
+//!
+//! ```
+//! use koala_localize::censure::Censure;
+//! use koala_localize::{Detector, RgbImageView};
+//!
+//! // A bright 7×7 square on a grey 632×480 frame is one keypoint, at its centre.
+//! let (w, h) = (632usize, 480usize);
+//! let mut rgb = vec![100u8; 3 * w * h];
+//! for y in 237..244 {
+//!     for x in 313..320 {
+//!         rgb[3 * (y * w + x)..][..3].copy_from_slice(&[250, 250, 250]);
+//!     }
+//! }
+//! let keypoints = Censure::paper().detect(RgbImageView::new(w as u32, h as u32, &rgb).unwrap());
+//! assert_eq!(keypoints.len(), 1);
+//! assert_eq!((keypoints[0].x_px, keypoints[0].y_px), (316.0, 240.0));
+//! ```
 
 mod integral;
 mod response;
@@ -285,8 +302,10 @@ mod tests {
 
     #[test]
     fn a_different_threshold_fails_the_cross_check() {
-        // responseThreshold 20 instead of the paper's 9 loses many keypoints: the two-way
-        // matching must fall below the bar, so the cross-check above can fail.
+        // responseThreshold 20 instead of the paper's 9 keeps 75 of frame-a's 125 keypoints
+        // (60 % of OpenCV's matched), and a non-max window of 3 instead of 5 gives 260 (48 % of
+        // ours matched): the two-way matching falls below the bar, so the cross-check above can
+        // fail. (Threshold 10 keeps 120, 96 %: only the exact comparison catches that one.)
         let config = CensureConfig { response_threshold: 20, ..CensureConfig::default() };
         let reference = load_reference("censure-frame-a.csv");
         let ours = as_rows(&detect_frame(config, "frame-a"));
