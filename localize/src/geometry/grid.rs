@@ -1,6 +1,7 @@
 //! A uniform 2-D grid for fixed-radius queries over planar points.
 
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 
 /// Points bucketed into square cells of side `cell_m`, for radius queries with radius ≤ `cell_m`.
 ///
@@ -12,7 +13,7 @@ pub struct Grid2 {
     /// Point indices sorted by (cell, index).
     order: Vec<u32>,
     /// Cell → range in `order`.
-    cells: HashMap<(i64, i64), (u32, u32)>,
+    cells: HashMap<(i64, i64), (u32, u32), BuildHasherDefault<CellHasher>>,
 }
 
 impl Grid2 {
@@ -26,7 +27,7 @@ impl Grid2 {
             .map(|(i, p)| (cell_of(*p, cell_m), i as u32))
             .collect();
         keyed.sort_unstable();
-        let mut cells = HashMap::with_capacity(keyed.len() / 2 + 1);
+        let mut cells = HashMap::with_capacity_and_hasher(keyed.len() / 2 + 1, Default::default());
         let mut start = 0usize;
         while start < keyed.len() {
             let key = keyed[start].0;
@@ -57,6 +58,34 @@ impl Grid2 {
                 }
             }
         }
+    }
+}
+
+/// A fast hasher for cell keys (SipHash dominates small queries): multiply-rotate per word,
+/// a final avalanche. Not DoS-resistant, which cell keys of a map do not need.
+#[derive(Default)]
+struct CellHasher(u64);
+
+impl Hasher for CellHasher {
+    fn finish(&self) -> u64 {
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        for b in bytes {
+            self.write_u64(*b as u64);
+        }
+    }
+
+    fn write_u64(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(23) ^ v).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    }
+
+    fn write_i64(&mut self, v: i64) {
+        self.write_u64(v as u64);
     }
 }
 

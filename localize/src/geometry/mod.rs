@@ -5,10 +5,11 @@
 //! Every step follows the paper (sections Map Creation, Position Estimation, Evaluation) with
 //! its values as defaults; each tunable is a plain serde struct with a `validate`.
 //!
-//! - [`remove_outliers`]: sliding window, drop |p − μ| > α·σ, α = 0.8. On a synthetic 60 Hz,
-//!   0.2 m/s curved track with 0.4 mm noise and a 3 cm jump every 20 samples it dropped 100 %
-//!   of the jumps and kept about 96 % of the good samples (window 15); on a standing robot it
-//!   keeps only about half the samples, as α < 1 implies for pure noise.
+//! - [`remove_outliers`]: sliding window, drop |p − μ| > α·σ, α = 0.8. On a synthetic curved
+//!   track at 0.2 m/s with 0.4 mm noise and a 3 cm jump every 20 samples it dropped 100 % of
+//!   the jumps and kept 99.75 % (60 Hz) / 99.89 % (200 Hz) of the good samples (window 15):
+//!   the motion along the track dominates σ. On a standing robot it keeps only about 45 %,
+//!   as α < 1 implies for pure noise.
 //! - [`cluster_keypoints`] / [`merge_clusters`]: candidates within 0.5 cm from other frames,
 //!   cosine distance to the seed < 0.1, at least 4 members; no transitive expansion.
 //! - [`BruteForceIndex`] ([`KnnIndex`]): exact cosine kNN, k = 20, parallel, thread-count
