@@ -4,7 +4,10 @@
 For each committed test frame localize/tests/data/frame-<name>.png this writes
 localize/tests/data/sift-frame-<name>.csv: OpenCV's keypoints and descriptors for
 `cv2.SIFT_create(nfeatures=70, contrastThreshold=0.03)` (all other parameters at their
-defaults), run on `cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)`, in OpenCV's output order.
+defaults), run on `cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)`, in OpenCV's output order; and
+localize/tests/data/sift-all-frame-<name>.csv: the same with nfeatures=0 (no cap), so that the
+contrast and edge thresholds are checked too (the 70 strongest keypoints of a frame are far
+above the contrast threshold).
 
 File format (parsed by localize/src/sift/reference_tests.rs):
     lines starting with '#' are comments (the OpenCV version is recorded there);
@@ -35,7 +38,14 @@ CONTRAST_THRESHOLD = 0.03
 def main() -> int:
     if not cv2.__version__.startswith("4."):
         print(f"warning: OpenCV {cv2.__version__} is not 4.x", file=sys.stderr)
-    sift = cv2.SIFT_create(nfeatures=N_FEATURES, contrastThreshold=CONTRAST_THRESHOLD)
+    for n_features, prefix in [(N_FEATURES, "sift"), (0, "sift-all")]:
+        if write_all(n_features, prefix) != 0:
+            return 1
+    return 0
+
+
+def write_all(n_features: int, prefix: str) -> int:
+    sift = cv2.SIFT_create(nfeatures=n_features, contrastThreshold=CONTRAST_THRESHOLD)
     for name in FRAMES:
         bgr = cv2.imread(str(DATA / f"frame-{name}.png"), cv2.IMREAD_COLOR)
         if bgr is None:
@@ -46,9 +56,9 @@ def main() -> int:
         keypoints, descriptors = sift.detectAndCompute(gray, None)
         if descriptors is None:
             descriptors = np.zeros((0, 128), np.float32)
-        out = DATA / f"sift-frame-{name}.csv"
+        out = DATA / f"{prefix}-frame-{name}.csv"
         with out.open("w") as f:
-            f.write(f"# cv2.SIFT_create(nfeatures={N_FEATURES}, contrastThreshold={CONTRAST_THRESHOLD})"
+            f.write(f"# cv2.SIFT_create(nfeatures={n_features}, contrastThreshold={CONTRAST_THRESHOLD})"
                     f" on COLOR_RGB2GRAY of frame-{name}.png, OpenCV {cv2.__version__}\n")
             f.write("x,y,size,angle,response,octave," + ",".join(f"d{i}" for i in range(128)) + "\n")
             for kp, d in zip(keypoints, descriptors):

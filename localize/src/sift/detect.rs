@@ -35,33 +35,22 @@ pub(crate) fn find_keypoints(pyr: &GaussianPyramid, p: &DetectParams, out: &mut 
     let n_layers = p.n_layers;
     // cvFloor(0.5 · contrastThreshold / nOctaveLayers · 255).
     let threshold = (0.5 * f64::from(p.contrast_threshold) / n_layers as f64 * 255.0).floor() as f32;
-    let mut dog: Vec<Plane> = Vec::with_capacity(n_layers + 2);
     let mut hist = [0f32; ORI_HIST_BINS];
+    let mut scan = ScanScratch::default();
+    let mut candidates: Vec<usize> = Vec::new();
     for (o, gauss) in pyr.octaves.iter().enumerate() {
-        // DoG layers of this octave (reusing the planes' buffers across octaves).
-        dog.resize_with(n_layers + 2, Plane::default);
-        for (i, d) in dog.iter_mut().enumerate() {
-            let (a, b) = (&gauss[i], &gauss[i + 1]);
-            d.width = a.width;
-            d.height = a.height;
-            d.data.clear();
-            d.data.extend(b.data.iter().zip(&a.data).map(|(&hi, &lo)| hi - lo));
-        }
         let (w, h) = (gauss[0].width, gauss[0].height);
         if w <= 2 * IMAGE_BORDER_PX || h <= 2 * IMAGE_BORDER_PX {
             continue;
         }
         for layer in 1..=n_layers {
-            let (prev, cur, next) = (&dog[layer - 1].data, &dog[layer].data, &dog[layer + 1].data);
+            let layers =
+                [&gauss[layer - 1].data, &gauss[layer].data, &gauss[layer + 1].data, &gauss[layer + 2].data];
             for r in IMAGE_BORDER_PX..h - IMAGE_BORDER_PX {
-                let row = r * w;
-                for c in IMAGE_BORDER_PX..w - IMAGE_BORDER_PX {
-                    let i = row + c;
-                    let val = cur[i];
-                    if val.abs() <= threshold || !is_extremum(val, i, w, prev, cur, next) {
-                        continue;
-                    }
-                    let Some((kpt, layer1, r1, c1)) = refine(&dog, o, layer, r, c, p) else {
+                candidates.clear();
+                row_candidates(layers, w, r, threshold, &mut scan, &mut candidates);
+                for &c in &candidates {
+                    let Some((kpt, layer1, r1, c1)) = refine(gauss, o, layer, r, c, p) else {
                         continue;
                     };
                     let scl_octv = kpt.size_px * 0.5 / (1u32 << o) as f32;
@@ -104,22 +93,84 @@ pub(crate) fn round_ties_even_i32(v: f32) -> i32 {
     v.round_ties_even() as i32
 }
 
-/// True when `val` (at index `i` of `cur`) is ≥ (or ≤, when negative) all 26 neighbours.
-#[inline]
-fn is_extremum(val: f32, i: usize, w: usize, prev: &[f32], cur: &[f32], next: &[f32]) -> bool {
-    let offsets = [i - w - 1, i - w, i - w + 1, i - 1, i + 1, i + w - 1, i + w, i + w + 1];
-    if val > 0.0 {
-        offsets.iter().all(|&k| val >= cur[k])
-            && val >= next[i]
-            && offsets.iter().all(|&k| val >= next[k])
-            && val >= prev[i]
-            && offsets.iter().all(|&k| val >= prev[k])
-    } else {
-        offsets.iter().all(|&k| val <= cur[k])
-            && val <= next[i]
-            && offsets.iter().all(|&k| val <= next[k])
-            && val <= prev[i]
-            && offsets.iter().all(|&k| val <= prev[k])
+/// Row buffers of [`row_candidates`].
+#[derive(Default)]
+struct ScanScratch {
+    dog_rows: [Vec<f32>; 3],
+    col_max: Vec<f32>,
+    col_min: Vec<f32>,
+    flags: Vec<u8>,
+}
+
+/// Pushes the columns of row `r` of the middle DoG layer whose value is beyond `threshold` in
+/// magnitude and ≥ (or ≤, when negative) all 26 neighbours, as OpenCV's test. DoG layer `l` is
+/// Gaussian `l + 1` minus Gaussian `l`, formed on the fly. First a branch-free pass keeps the
+/// extrema of the 3×3 block in the middle layer (a value is ≥ its neighbours exactly when it is
+/// ≥ the block's maximum, itself included); the few left are checked against the 18 neighbours
+/// in the layers below and above.
+fn row_candidates(
+    layers: [&Vec<f32>; 4],
+    w: usize,
+    r: usize,
+    threshold: f32,
+    scratch: &mut ScanScratch,
+    out: &mut Vec<usize>,
+) {
+    let max = |a: f32, b: f32| if a > b { a } else { b };
+    let min = |a: f32, b: f32| if a < b { a } else { b };
+    // Columns border−1 ..= w−border.
+    let (c0, c1) = (IMAGE_BORDER_PX - 1, w - IMAGE_BORDER_PX + 1);
+    let n = c1 - c0;
+    let ScanScratch { dog_rows, col_max, col_min, flags } = scratch;
+    for (k, d) in dog_rows.iter_mut().enumerate() {
+        let y = r + k - 1;
+        let (hi, lo) = (&layers[2][y * w + c0..y * w + c1], &layers[1][y * w + c0..y * w + c1]);
+        d.clear();
+        d.extend(hi.iter().zip(lo).map(|(&a, &b)| a - b));
+    }
+    col_max.resize(n, 0.0);
+    col_min.resize(n, 0.0);
+    let [d0, d1, d2] = &*dog_rows;
+    for ((((m, q), &a), &b), &c) in col_max.iter_mut().zip(col_min.iter_mut()).zip(d0).zip(d1).zip(d2) {
+        *m = max(max(a, b), c);
+        *q = min(min(a, b), c);
+    }
+    let centre = &d1[1..n - 1];
+    let (l, mid, rt) = (&col_max[..n - 2], &col_max[1..n - 1], &col_max[2..]);
+    let (ln, midn, rtn) = (&col_min[..n - 2], &col_min[1..n - 1], &col_min[2..]);
+    // 1 = 3×3 maximum, 2 = 3×3 minimum, 0 = neither; branch-free so that it vectorises.
+    flags.clear();
+    flags.resize(n - 2, 0);
+    let it = centre.iter().zip(l.iter().zip(mid).zip(rt)).zip(ln.iter().zip(midn).zip(rtn));
+    for (fl, (&v, ((&a, &b), &c))) in flags.iter_mut().zip(it.clone().map(|(p, _)| p)) {
+        *fl = u8::from((v > threshold) & (v >= max(max(a, b), c)));
+    }
+    for (fl, (&v, ((&e, &f), &g))) in flags.iter_mut().zip(it.map(|(p, q)| (p.0, q))) {
+        *fl |= u8::from((v < -threshold) & (v <= min(min(e, f), g))) << 1;
+    }
+    for (i, &fl) in flags.iter().enumerate() {
+        if fl == 0 {
+            continue;
+        }
+        let (v, is_max, is_min) = (centre[i], fl == 1, fl == 2);
+        // The 18 neighbours in DoG layers 0 and 2.
+        let col = c0 + 1 + i;
+        let dog = |l: usize, y: usize, x: usize| layers[l + 1][y * w + x] - layers[l][y * w + x];
+        let mut ok = true;
+        'outer: for l in [0usize, 2] {
+            for y in r - 1..=r + 1 {
+                for x in col - 1..=col + 1 {
+                    let u = dog(l, y, x);
+                    if (is_max && v < u) || (is_min && v > u) {
+                        ok = false;
+                        break 'outer;
+                    }
+                }
+            }
+        }
+        if ok {
+            out.push(col);
+        }
     }
 }
 
@@ -144,12 +195,13 @@ fn solve3(a: [[f32; 3]; 3], b: [f32; 3]) -> [f32; 3] {
 }
 
 /// Gradient (0–1 scale) and Hessian of the DoG at `(layer, r, c)`.
-fn derivatives(dog: &[Plane], layer: usize, r: usize, c: usize) -> ([f32; 3], [[f32; 3]; 3], f32) {
+fn derivatives(gauss: &[Plane], layer: usize, r: usize, c: usize) -> ([f32; 3], [[f32; 3]; 3], f32) {
     let deriv_scale = IMG_SCALE * 0.5;
     let second_deriv_scale = IMG_SCALE;
     let cross_deriv_scale = IMG_SCALE * 0.25;
-    let (img, prev, next) = (&dog[layer], &dog[layer - 1], &dog[layer + 1]);
-    let at = |p: &Plane, rr: usize, cc: usize| p.at(cc, rr);
+    // DoG layer l at (rr, cc) = Gaussian l+1 − Gaussian l.
+    let (img, prev, next) = (layer, layer - 1, layer + 1);
+    let at = |l: usize, rr: usize, cc: usize| gauss[l + 1].at(cc, rr) - gauss[l].at(cc, rr);
     let v = at(img, r, c);
     let d_d = [
         (at(img, r, c + 1) - at(img, r, c - 1)) * deriv_scale,
@@ -172,7 +224,7 @@ fn derivatives(dog: &[Plane], layer: usize, r: usize, c: usize) -> ([f32; 3], [[
 /// OpenCV's `adjustLocalExtrema`: up to five Newton steps, then the contrast and edge tests.
 /// Returns the keypoint (base-image pixels) and the final layer, row and column.
 fn refine(
-    dog: &[Plane],
+    gauss: &[Plane],
     octave: usize,
     layer0: usize,
     r0: usize,
@@ -180,13 +232,13 @@ fn refine(
     p: &DetectParams,
 ) -> Option<(Keypoint, usize, i32, i32)> {
     let n_layers = p.n_layers as i64;
-    let (w, h) = (dog[0].width as i64, dog[0].height as i64);
+    let (w, h) = (gauss[0].width as i64, gauss[0].height as i64);
     let border = IMAGE_BORDER_PX as i64;
     let (mut layer, mut r, mut c) = (layer0 as i64, r0 as i64, c0 as i64);
     let (mut xi, mut xr, mut xc) = (0f32, 0f32, 0f32);
     let mut converged = false;
     for _ in 0..MAX_INTERP_STEPS {
-        let (d_d, hess, _) = derivatives(dog, layer as usize, r as usize, c as usize);
+        let (d_d, hess, _) = derivatives(gauss, layer as usize, r as usize, c as usize);
         let x = solve3(hess, d_d);
         xi = -x[2];
         xr = -x[1];
@@ -210,7 +262,7 @@ fn refine(
         return None;
     }
     let (lu, ru, cu) = (layer as usize, r as usize, c as usize);
-    let (d_d, hess, v) = derivatives(dog, lu, ru, cu);
+    let (d_d, hess, v) = derivatives(gauss, lu, ru, cu);
     let t = d_d[0] * xc + d_d[1] * xr + d_d[2] * xi;
     let contr = v * IMG_SCALE + t * 0.5;
     if contr.abs() * (p.n_layers as f32) < p.contrast_threshold {

@@ -192,15 +192,7 @@ pub(crate) fn blur(src: &Plane, kernel: &[f32], scratch: &mut BlurScratch) -> Pl
             *p = s[ix];
         }
         let out = &mut rows.data[y * w..(y + 1) * w];
-        let k0 = kernel[0];
-        for (o, &p) in out.iter_mut().zip(&pad[..w]) {
-            *o = k0 * p;
-        }
-        for (k, &kk) in kernel.iter().enumerate().skip(1) {
-            for (o, &p) in out.iter_mut().zip(&pad[k..k + w]) {
-                *o += kk * p;
-            }
-        }
+        horizontal_taps(out, pad, kernel);
     }
     // Vertical pass, centre tap then symmetric pairs.
     let mut dst = Plane::zeros(w, h);
@@ -210,16 +202,60 @@ pub(crate) fn blur(src: &Plane, kernel: &[f32], scratch: &mut BlurScratch) -> Pl
         for (o, &p) in out.iter_mut().zip(rows.row(y)) {
             *o = kc * p;
         }
-        for j in 1..=r {
-            let kk = kernel[r + j];
-            let below = rows.row(reflect101((y + j) as i64, h));
-            let above = rows.row(reflect101(y as i64 - j as i64, h));
-            for ((o, &b), &a) in out.iter_mut().zip(below).zip(above) {
-                *o += kk * (b + a);
+        // Pairs two at a time: one pass over `out` per two taps, same summation order.
+        let pair = |j: usize| {
+            (
+                kernel[r + j],
+                rows.row(reflect101((y + j) as i64, h)),
+                rows.row(reflect101(y as i64 - j as i64, h)),
+            )
+        };
+        let mut j = 1;
+        while j < r {
+            let ((k1, b1, a1), (k2, b2, a2)) = (pair(j), pair(j + 1));
+            for ((((o, &b1), &a1), &b2), &a2) in out.iter_mut().zip(b1).zip(a1).zip(b2).zip(a2) {
+                *o = *o + k1 * (b1 + a1) + k2 * (b2 + a2);
+            }
+            j += 2;
+        }
+        if j <= r {
+            let (k1, b1, a1) = pair(j);
+            for ((o, &b1), &a1) in out.iter_mut().zip(b1).zip(a1) {
+                *o += k1 * (b1 + a1);
             }
         }
     }
     dst
+}
+
+/// `out[x] = Σₖ kernel[k]·pad[x + k]`, summed left to right; four taps per pass over `out`
+/// (the additions stay in the same order as one tap per pass).
+fn horizontal_taps(out: &mut [f32], pad: &[f32], kernel: &[f32]) {
+    let w = out.len();
+    let n = kernel.len();
+    let tap = |k: usize| (kernel[k], &pad[k..k + w]);
+    let mut k = 0;
+    {
+        let (k0, p0) = tap(0);
+        for (o, &p) in out.iter_mut().zip(p0) {
+            *o = k0 * p;
+        }
+        k += 1;
+    }
+    while k + 4 <= n {
+        let ((k1, p1), (k2, p2), (k3, p3), (k4, p4)) = (tap(k), tap(k + 1), tap(k + 2), tap(k + 3));
+        for ((((o, &a), &b), &c), &d) in out.iter_mut().zip(p1).zip(p2).zip(p3).zip(p4) {
+            *o = *o + k1 * a + k2 * b + k3 * c + k4 * d;
+        }
+        k += 4;
+    }
+    while k < n {
+        let (k1, p1) = tap(k);
+        for (o, &a) in out.iter_mut().zip(p1) {
+            *o += k1 * a;
+        }
+        k += 1;
+    }
 }
 
 /// The Gaussian scale space: `n_octaves` octaves of `n_layers + 3` images each.

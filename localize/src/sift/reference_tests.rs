@@ -110,30 +110,90 @@ fn compare(reference: &[RefKeypoint], kps: &[Keypoint], desc: &DescriptorSet) ->
     }
 }
 
-fn run_frame(frame: &str, config: SiftConfig) -> Agreement {
+/// Runs `config` on frame `frame` and compares with reference file `{prefix}-frame-{frame}.csv`
+/// (`sift`: nfeatures = 70; `sift-all`: nfeatures = 0).
+fn run_frame(prefix: &str, frame: &str, config: SiftConfig) -> Agreement {
     let (w, h, rgb) = load_frame(&format!("frame-{frame}.png"));
-    let reference = load_reference(&format!("sift-frame-{frame}.csv"));
+    let reference = load_reference(&format!("{prefix}-frame-{frame}.csv"));
     let sift = Sift::new(config).unwrap();
     let (kps, desc) = sift.detect_and_describe(RgbImageView::new(w, h, &rgb).unwrap());
     compare(&reference, &kps, &desc)
 }
 
+/// Fraction of reference keypoints that must be matched. Both frames reach 100 % (70 of 70,
+/// and 220 of 220 and 237 of 237 uncapped);
+/// the bar leaves room for one or two keypoints flipping at the `nfeatures` boundary or at a
+/// threshold when float rounding in the blurs differs on another machine.
+const MIN_MATCHED_FRACTION: f32 = 0.95;
+/// Largest relative size error of a matched pair (reached: 1e-3 on the capped sets; 2.7 % for
+/// one of the 237 uncapped keypoints of frame b, a refinement that ends a hair differently).
+const MAX_REL_SIZE_ERR: f32 = 0.05;
+/// Largest angle error of a matched pair, degrees (reached: 0.1°).
+const MAX_ANGLE_ERR_DEG: f32 = 1.0;
+/// Median descriptor distance over matched pairs (reached: 0; norms are ≈ 512).
+const MAX_MEDIAN_DESC_DIST: f32 = 3.0;
+/// Largest descriptor distance over matched pairs (reached: 2.6 on the capped sets, i.e. a few
+/// elements off by 1; 16.3 for the same uncapped keypoint of frame b).
+const MAX_DESC_DIST: f32 = 40.0;
+
+/// The agreement criteria; `Err` says which failed.
+fn check(a: &Agreement) -> Result<(), String> {
+    if a.n_ref < 60 || a.n_ours.abs_diff(a.n_ref) > (a.n_ref / 20).max(3) {
+        return Err(format!("counts: {a:?}"));
+    }
+    if (a.matched as f32) < MIN_MATCHED_FRACTION * a.n_ref as f32 {
+        return Err(format!("matched fraction: {a:?}"));
+    }
+    if a.max_rel_size_err >= MAX_REL_SIZE_ERR || a.max_angle_err_deg >= MAX_ANGLE_ERR_DEG {
+        return Err(format!("size or angle: {a:?}"));
+    }
+    if a.median_desc_dist >= MAX_MEDIAN_DESC_DIST || a.max_desc_dist >= MAX_DESC_DIST {
+        return Err(format!("descriptors: {a:?}"));
+    }
+    Ok(())
+}
+
 #[test]
 fn matches_opencv_on_frame_a() {
-    let a = run_frame("a", SiftConfig::default());
+    let a = run_frame("sift", "a", SiftConfig::default());
     eprintln!("frame-a: {a:?}");
-    assert!(a.n_ref >= 60 && a.n_ours.abs_diff(a.n_ref) <= 5, "{a:?}");
-    assert!(a.matched as f32 >= 0.9 * a.n_ref as f32, "{a:?}");
-    assert!(a.max_rel_size_err < 0.01 && a.max_angle_err_deg < 1.0, "{a:?}");
-    assert!(a.median_desc_dist < 5.0 && a.max_desc_dist < 50.0, "{a:?}");
+    check(&a).unwrap();
 }
 
 #[test]
 fn matches_opencv_on_frame_b() {
-    let b = run_frame("b", SiftConfig::default());
+    let b = run_frame("sift", "b", SiftConfig::default());
     eprintln!("frame-b: {b:?}");
-    assert!(b.n_ref >= 60 && b.n_ours.abs_diff(b.n_ref) <= 5, "{b:?}");
-    assert!(b.matched as f32 >= 0.9 * b.n_ref as f32, "{b:?}");
-    assert!(b.max_rel_size_err < 0.01 && b.max_angle_err_deg < 1.0, "{b:?}");
-    assert!(b.median_desc_dist < 5.0 && b.max_desc_dist < 50.0, "{b:?}");
+    check(&b).unwrap();
+}
+
+fn uncapped() -> SiftConfig {
+    SiftConfig { n_features: 0, ..SiftConfig::default() }
+}
+
+#[test]
+fn matches_opencv_without_feature_cap() {
+    for frame in ["a", "b"] {
+        let a = run_frame("sift-all", frame, uncapped());
+        eprintln!("all, frame-{frame}: {a:?}");
+        check(&a).unwrap();
+    }
+}
+
+/// The criteria can fail: each wrong parameter alone is caught (on the uncapped reference, as
+/// the 70 strongest keypoints of frame a are all far above even twice the contrast threshold).
+#[test]
+fn wrong_parameters_fail_the_cross_check() {
+    let wrong = [
+        SiftConfig { contrast_threshold: 0.06, ..uncapped() },
+        SiftConfig { contrast_threshold: 0.033, ..uncapped() },
+        SiftConfig { edge_threshold: 8.0, ..uncapped() },
+        SiftConfig { sigma: 1.7, ..uncapped() },
+        SiftConfig { n_octave_layers: 4, ..uncapped() },
+    ];
+    for config in wrong {
+        let a = run_frame("sift-all", "a", config.clone());
+        eprintln!("{config:?}: {a:?}");
+        assert!(check(&a).is_err(), "{config:?} passed: {a:?}");
+    }
 }
