@@ -15,6 +15,9 @@
 
 mod calibration;
 mod error;
+mod estimate;
+mod map;
+mod method;
 mod types;
 
 pub mod censure;
@@ -23,4 +26,7 @@ pub mod sift;
 
 pub use calibration::{PixelCalibration, Pose2};
 pub use error::LocalizeError;
+pub use estimate::{EstimateConfig, FailureReason, Localizer, Prediction, StageTiming};
+pub use map::{Map, MapBuilder, MapConfig, MapFrame, MapKeypoint, MapStats};
+pub use method::{Extractor, Method};
 pub use types::{Describer, DescriptorKind, DescriptorSet, Detector, Keypoint, RgbImageView};
