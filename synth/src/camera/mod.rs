@@ -110,9 +110,10 @@ pub struct Calibration {
     pub fx_px: f64,
     /// Focal length along rows, pixels.
     pub fy_px: f64,
-    /// Principal point column, pixels.
+    /// Principal point column, pixels, in OpenCV's convention (pixel centres at integer
+    /// coordinates: 315.5 is the middle of 632 columns).
     pub cx_px: f64,
-    /// Principal point row, pixels.
+    /// Principal point row, pixels, same convention (239.5 is the middle of 480 rows).
     pub cy_px: f64,
     /// Floor metres per pixel along image columns at the nominal height.
     pub m_per_px_x: f64,
@@ -257,8 +258,9 @@ impl Camera {
             height_px: g.height_px,
             fx_px: t.fx,
             fy_px: t.fy,
-            cx_px: t.cx,
-            cy_px: t.cy,
+            // OpenCV's convention: pixel centres at integer coordinates.
+            cx_px: t.cx - 0.5,
+            cy_px: t.cy - 0.5,
             m_per_px_x: g.m_per_px_x(),
             m_per_px_y: g.m_per_px_y(),
             height_m: g.height_m,

@@ -274,10 +274,10 @@ fn led_and_vignetting_profile_matches_the_model() {
             })
             .sum()
     };
-    let r_c = (cal.cx_px / cal.fx_px).hypot(cal.cy_px / cal.fy_px);
+    let r_c = ((cal.cx_px + 0.5) / cal.fx_px).hypot((cal.cy_px + 0.5) / cal.fy_px);
     let model = |x: usize, y: usize| -> f64 {
-        let xn = (x as f64 + 0.5 - mx - cal.cx_px) / cal.fx_px;
-        let yn = (y as f64 + 0.5 - my - cal.cy_px) / cal.fy_px;
+        let xn = (x as f64 + 0.5 - mx - (cal.cx_px + 0.5)) / cal.fx_px;
+        let yn = (y as f64 + 0.5 - my - (cal.cy_px + 0.5)) / cal.fy_px;
         let r2 = xn * xn + yn * yn;
         let cos4 = 1.0 / (1.0 + r2).powi(2);
         let vign = cos4 * (1.0 - config.optics.extra_vignetting * r2 / (r_c * r_c));
@@ -395,8 +395,8 @@ fn clean_render_is_the_ideal_floor() {
     let mut diffs = Vec::new();
     for v in (0..cal.height_px as usize).step_by(9) {
         for u in (0..cal.width_px as usize).step_by(7) {
-            let x = (u as f64 + 0.5 - cal.cx_px) * cal.m_per_px_x;
-            let y = -(v as f64 + 0.5 - cal.cy_px) * cal.m_per_px_y;
+            let x = (u as f64 + 0.5 - (cal.cx_px + 0.5)) * cal.m_per_px_x;
+            let y = -(v as f64 + 0.5 - (cal.cy_px + 0.5)) * cal.m_per_px_y;
             let p = [pose.x_m + c * x - s * y, pose.y_m + s * x + c * y];
             let truth = fl.sample(p).reflectance[1];
             // The ISP maps reflectance r at the centre to linear `digital_gain · r`.
@@ -430,8 +430,8 @@ fn granule_centroids_project_onto_their_label_ids() {
     for g in &granules {
         let (dx, dy) = (g.centroid_m[0] - cx_w, g.centroid_m[1] - cy_w);
         let (x, y) = (c * dx + s * dy, -s * dx + c * dy);
-        let u = cal.cx_px + x / cal.m_per_px_x;
-        let v = cal.cy_px - y / cal.m_per_px_y;
+        let u = (cal.cx_px + 0.5) + x / cal.m_per_px_x;
+        let v = (cal.cy_px + 0.5) - y / cal.m_per_px_y;
         if u < 3.0 || v < 3.0 || u > f64::from(cal.width_px) - 3.0 || v > f64::from(cal.height_px) - 3.0 {
             continue;
         }
