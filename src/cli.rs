@@ -28,6 +28,79 @@ pub enum Command {
     /// List and show scenarios.
     #[command(subcommand)]
     Scenario(ScenarioCommand),
+    /// Build a KOALA map from mapping datasets (MCAP files or folders with recorded poses).
+    Map(MapArgs),
+    /// Localize every frame of datasets against a map, with no prior: one prediction per frame.
+    Localize(LocalizeArgs),
+    /// Evaluate predictions against the datasets' ground truth with the paper's metrics.
+    Eval(EvalArgs),
+    /// Synthesise, map, localize and evaluate a scenario in one go, in memory.
+    Run(RunArgs),
+}
+
+/// `koala map`.
+#[derive(Debug, Args)]
+pub struct MapArgs {
+    /// Mapping datasets: MCAP files or folders.
+    #[arg(long, num_args = 1.., required = true)]
+    pub dataset: Vec<PathBuf>,
+    /// Detector-descriptor method: sift-sift or censure-sift.
+    #[arg(long, default_value = "sift-sift")]
+    pub method: String,
+    /// Output map file.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Use every n-th mapping frame.
+    #[arg(long, default_value_t = 1)]
+    pub frame_step: usize,
+}
+
+/// `koala localize`.
+#[derive(Debug, Args)]
+pub struct LocalizeArgs {
+    /// A map written by `koala map`.
+    #[arg(long)]
+    pub map: PathBuf,
+    /// Datasets to localize: MCAP files or folders.
+    #[arg(long, num_args = 1.., required = true)]
+    pub dataset: Vec<PathBuf>,
+    /// Output predictions CSV.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// `koala eval`.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// Predictions written by `koala localize`.
+    #[arg(long)]
+    pub predictions: PathBuf,
+    /// The datasets the predictions were made on (for the ground truth).
+    #[arg(long, num_args = 1.., required = true)]
+    pub dataset: Vec<PathBuf>,
+    /// Also write the report as JSON here, and as markdown beside it (`.md`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// `koala run`.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// A built-in scenario name or a path to a scenario TOML file.
+    #[arg(long)]
+    pub scenario: String,
+    /// Detector-descriptor method: sift-sift or censure-sift.
+    #[arg(long, default_value = "sift-sift")]
+    pub method: String,
+    /// Output folder for the report (JSON and markdown), the predictions and the map.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Use every n-th mapping frame (after the scenario's own stride).
+    #[arg(long, default_value_t = 1)]
+    pub frame_step: usize,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long)]
+    pub jobs: Option<usize>,
 }
 
 /// Dataset container format.

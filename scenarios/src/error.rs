@@ -43,6 +43,14 @@ pub enum ScenarioError {
     /// `--runs` or `--shard` asks for something the scenario does not have.
     #[error("{0}")]
     Selection(String),
+    /// An error from the localization framework, with what was being done.
+    #[error("{context}: {source}")]
+    Localize {
+        /// The stage or file, e.g. `map` or `MAP.koalamap`.
+        context: String,
+        /// The underlying error.
+        source: koala_localize::LocalizeError,
+    },
     /// An error from the simulator or the dataset I/O.
     #[error(transparent)]
     Synth(#[from] koala_synth::SynthError),

@@ -17,6 +17,7 @@
 #![deny(missing_docs)]
 
 mod error;
+pub mod localization;
 mod registry;
 mod scenario;
 pub mod synth;

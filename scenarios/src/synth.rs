@@ -201,16 +201,32 @@ impl PreparedRun {
         cache: &mut TileCache,
         index: u64,
     ) -> Frame {
-        let request = FrameRequest {
-            index,
-            noise_seed: derive_seed(self.plan.seed, "camera-noise", &[index]),
-            labels: scenario.dataset.labels,
-        };
+        self.render_frame_with(camera, cache, index, scenario.dataset.labels)
+    }
+
+    /// Renders one frame, with or without its label masks (the image is the same either way).
+    pub fn render_frame_with(
+        &self,
+        camera: &Camera,
+        cache: &mut TileCache,
+        index: u64,
+        labels: bool,
+    ) -> Frame {
+        let request =
+            FrameRequest { index, noise_seed: derive_seed(self.plan.seed, "camera-noise", &[index]), labels };
         camera.render(cache, &self.trajectory, &request)
     }
 
+    /// The recorded `world_from_camera` at `t_s`: mocap interpolated to the frame time,
+    /// composed with the camera mount, as a real dataset's ground truth would be. `None`
+    /// outside the mocap stream.
+    pub fn recorded_pose(&self, camera: &Camera, t_s: f64) -> Option<Isometry2<f64>> {
+        let robot_from_camera = pose3(camera.calibration().robot_from_camera);
+        interpolate_pose(&self.mocap, t_s).map(|p| p.world_from_robot() * robot_from_camera)
+    }
+
     /// Renders one frame into a dataset record: the encoded image, the exact pose, and the
-    /// recorded pose (mocap interpolated to the frame time, composed with the camera mount).
+    /// recorded pose.
     pub fn render_record(
         &self,
         scenario: &Scenario,
@@ -220,9 +236,7 @@ impl PreparedRun {
     ) -> Result<FrameRecord> {
         let frame = self.render_frame(scenario, camera, cache, index);
         let image = encode_rgb(&frame.rgb, frame.width_px, frame.height_px, scenario.dataset.image_format())?;
-        let robot_from_camera = pose3(camera.calibration().robot_from_camera);
-        let recorded = interpolate_pose(&self.mocap, frame.t_s)
-            .map(|p| flat(&(p.world_from_robot() * robot_from_camera)));
+        let recorded = self.recorded_pose(camera, frame.t_s).map(|p| flat(&p));
         Ok(FrameRecord {
             index,
             t_s: frame.t_s,

@@ -1,5 +1,7 @@
 //! One module per subcommand.
 
+mod localize;
+mod progress;
 mod render;
 mod scenario;
 mod synth;
@@ -12,5 +14,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Synth(args) => synth::run(&args, cli.json),
         Command::Render(args) => render::run(&args, cli.json),
         Command::Scenario(cmd) => scenario::run(&cmd, cli.json),
+        Command::Map(args) => localize::map(&args, cli.json),
+        Command::Localize(args) => localize::localize(&args, cli.json),
+        Command::Eval(args) => localize::eval(&args, cli.json),
+        Command::Run(args) => localize::run(&args, cli.json),
     }
 }

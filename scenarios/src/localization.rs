@@ -1,0 +1,761 @@
+//! The localization half of the runner: build a map from mapping frames, localize evaluation
+//! frames against it, and evaluate the predictions with the paper's metrics.
+//!
+//! Two front ends share one code path: datasets on disk (MCAP or folder, koala's or imported:
+//! `koala map`, `koala localize`, `koala eval`), and a scenario streamed from the simulator in
+//! memory with no dataset on disk (`koala run`). Frames are processed in batches in parallel;
+//! every result is a pure function of its frame and seed, so reports do not depend on the
+//! thread count.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Duration;
+
+use koala_localize::geometry::{Metrics, MetricsConfig, OutlierConfig, remove_outliers};
+use koala_localize::{
+    EstimateConfig, LocalizeError, Localizer, Map, MapBuilder, MapConfig, MapFrame, Method, PixelCalibration,
+    Pose2, Prediction, RgbImageView,
+};
+use koala_synth::dataset::{DatasetReader, RunKind, decode};
+use koala_synth::rng::derive_seed;
+use koala_synth::{Calibration, SynthError};
+use nalgebra::{Isometry2, Vector2};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, ScenarioError};
+use crate::scenario::{RunPlan, Scenario};
+use crate::synth::{PreparedRun, World};
+
+/// Frames decoded, rendered or localized at once (bounds memory).
+const BATCH_FRAMES: usize = 48;
+
+/// The localizer's calibration of a dataset's images.
+pub fn pixel_calibration(cal: &Calibration) -> PixelCalibration {
+    PixelCalibration {
+        width_px: cal.width_px,
+        height_px: cal.height_px,
+        cx_px: cal.cx_px,
+        cy_px: cal.cy_px,
+        m_per_px_x: cal.m_per_px_x,
+        m_per_px_y: cal.m_per_px_y,
+    }
+}
+
+fn pose(p: [f64; 3]) -> Pose2 {
+    Isometry2::new(Vector2::new(p[0], p[1]), p[2])
+}
+
+fn localize_err(context: &str, e: LocalizeError) -> ScenarioError {
+    ScenarioError::Localize { context: context.to_owned(), source: e }
+}
+
+/// Map-building options.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MapOptions {
+    /// Clustering and merging.
+    pub map: MapConfig,
+    /// Outlier removal on the recorded mapping poses (the paper's sliding window, α = 0.8).
+    pub outliers: OutlierConfig,
+    /// Use every n-th mapping frame (after the scenario's own stride). Default 1.
+    pub frame_step: usize,
+}
+
+impl Default for MapOptions {
+    fn default() -> Self {
+        Self { map: MapConfig::default(), outliers: OutlierConfig::default(), frame_step: 1 }
+    }
+}
+
+/// Progress of the localization pipeline, for progress bars.
+#[derive(Clone, Copy, Debug)]
+pub enum Stage<'a> {
+    /// A stage over `total` frames of `run` starts.
+    Started {
+        /// What is being done: `map`, `localize`.
+        what: &'a str,
+        /// The run.
+        run: &'a str,
+        /// Frames in it.
+        total: u64,
+    },
+    /// `done` frames of the current stage are finished.
+    Advanced {
+        /// Frames done.
+        done: u64,
+    },
+    /// The map is clustered and indexed.
+    Clustering,
+}
+
+/// One mapping frame waiting to be added.
+struct PendingFrame {
+    rgb: Vec<u8>,
+    world_from_camera: Pose2,
+    frame_id: u64,
+}
+
+fn add_batch(builder: &mut MapBuilder, cal: &PixelCalibration, batch: &[PendingFrame]) -> Result<()> {
+    let views: Vec<MapFrame<'_>> = batch
+        .iter()
+        .map(|f| {
+            let image = RgbImageView::new(cal.width_px, cal.height_px, &f.rgb).ok_or_else(|| {
+                ScenarioError::Selection("frame size does not match the calibration".into())
+            })?;
+            Ok(MapFrame { image, world_from_camera: f.world_from_camera, frame_id: f.frame_id })
+        })
+        .collect::<Result<_>>()?;
+    builder.add_frames(&views).map_err(|e| localize_err("map", e))
+}
+
+/// Frame ids in a map: the run's position in the high bits, the frame index in the low ones.
+fn frame_id(run: usize, index: u64) -> u64 {
+    ((run as u64) << 40) | (index & ((1 << 40) - 1))
+}
+
+/// Builds a map from mapping datasets on disk. Every frame needs a recorded pose; outliers among
+/// them are removed per run before any image is decoded.
+pub fn build_map_from_datasets(
+    paths: &[PathBuf],
+    method: Method,
+    options: &MapOptions,
+    progress: &(dyn Fn(Stage<'_>) + Sync),
+) -> Result<Map> {
+    let mut builder: Option<(MapBuilder, PixelCalibration)> = None;
+    for (run, path) in paths.iter().enumerate() {
+        let reader = DatasetReader::open(path)?;
+        let cal = pixel_calibration(&reader.meta().calibration);
+        if let Some((_, first)) = &builder {
+            if *first != cal {
+                return Err(SynthError::dataset(
+                    path,
+                    "its calibration differs from the first mapping dataset's",
+                )
+                .into());
+            }
+        } else {
+            let b = MapBuilder::new(method, cal.clone(), options.map.clone())
+                .map_err(|e| localize_err("map", e))?;
+            builder = Some((b, cal.clone()));
+        }
+        // First pass: the recorded poses only.
+        let mut poses = Vec::new();
+        for frame in reader.frames() {
+            let frame = frame?;
+            let recorded = frame.world_from_camera_recorded.ok_or_else(|| {
+                SynthError::dataset(
+                    path,
+                    format!("frame {} has no recorded pose: a map needs poses", frame.index),
+                )
+            })?;
+            poses.push(pose(recorded));
+        }
+        let keep = remove_outliers(&poses, &options.outliers).map_err(|e| localize_err("map.outliers", e))?;
+        let name = reader.meta().run_name.clone();
+        let kept: u64 = keep.iter().filter(|&&k| k).count() as u64;
+        progress(Stage::Started {
+            what: "map",
+            run: &name,
+            total: kept.div_ceil(options.frame_step.max(1) as u64),
+        });
+        // Second pass: decode and add the kept frames in batches.
+        let (b, cal) =
+            builder.as_mut().ok_or_else(|| ScenarioError::Selection("no mapping dataset".into()))?;
+        let mut pending = Vec::new();
+        let mut done = 0u64;
+        let mut kept_seen = 0usize;
+        for (i, frame) in reader.frames().enumerate() {
+            let frame = frame?;
+            if !keep.get(i).copied().unwrap_or(false) {
+                continue;
+            }
+            kept_seen += 1;
+            if !(kept_seen - 1).is_multiple_of(options.frame_step.max(1)) {
+                continue;
+            }
+            pending.push((frame.index, frame.image, poses[i]));
+            if pending.len() == BATCH_FRAMES {
+                done += flush_encoded(b, cal, run, &mut pending)?;
+                progress(Stage::Advanced { done });
+            }
+        }
+        done += flush_encoded(b, cal, run, &mut pending)?;
+        progress(Stage::Advanced { done });
+    }
+    let (b, _) =
+        builder.ok_or_else(|| ScenarioError::Selection("koala map needs at least one dataset".into()))?;
+    progress(Stage::Clustering);
+    b.finish().map_err(|e| localize_err("map", e))
+}
+
+fn flush_encoded(
+    builder: &mut MapBuilder,
+    cal: &PixelCalibration,
+    run: usize,
+    pending: &mut Vec<(u64, koala_synth::dataset::EncodedImage, Pose2)>,
+) -> Result<u64> {
+    let decoded: Vec<PendingFrame> = pending
+        .par_iter()
+        .map(|(index, image, p)| {
+            Ok(PendingFrame { rgb: decode(image)?, world_from_camera: *p, frame_id: frame_id(run, *index) })
+        })
+        .collect::<Result<_>>()?;
+    add_batch(builder, cal, &decoded)?;
+    let n = pending.len() as u64;
+    pending.clear();
+    Ok(n)
+}
+
+/// One localized frame.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PredictionRow {
+    /// Run name.
+    pub run: String,
+    /// Frame index.
+    pub index: u64,
+    /// Frame time, seconds.
+    pub t_s: f64,
+    /// Predicted `world_from_camera` [x_m, y_m, yaw_rad], if any.
+    pub predicted: Option<[f64; 3]>,
+    /// Keypoints found.
+    pub keypoints: usize,
+    /// Matches kept by the mode filter.
+    pub matches: usize,
+    /// RANSAC inliers.
+    pub inliers: usize,
+    /// Why there is no prediction (kebab-case), or empty.
+    pub failure: String,
+    /// Detection and description time, milliseconds.
+    pub extract_ms: f64,
+    /// kNN time, milliseconds.
+    pub knn_ms: f64,
+    /// Mode and RANSAC time, milliseconds.
+    pub ransac_ms: f64,
+}
+
+impl PredictionRow {
+    fn new(run: &str, index: u64, t_s: f64, p: &Prediction) -> Self {
+        let ms = |d: Duration| d.as_secs_f64() * 1e3;
+        Self {
+            run: run.to_owned(),
+            index,
+            t_s,
+            predicted: p.world_from_camera.map(|w| [w.translation.x, w.translation.y, w.rotation.angle()]),
+            keypoints: p.keypoints,
+            matches: p.matches,
+            inliers: p.inliers,
+            failure: p.failure.as_ref().map(failure_name).unwrap_or_default(),
+            extract_ms: ms(p.timing.extract),
+            knn_ms: ms(p.timing.knn),
+            ransac_ms: ms(p.timing.ransac),
+        }
+    }
+}
+
+fn failure_name(f: &koala_localize::FailureReason) -> String {
+    match f {
+        koala_localize::FailureReason::NoKeypoints => "no-keypoints".into(),
+        koala_localize::FailureReason::TooFewMatches { required, actual } => {
+            format!("too-few-matches({actual}<{required})")
+        }
+        koala_localize::FailureReason::RansacFailed => "ransac-failed".into(),
+    }
+}
+
+/// The CSV header of a predictions file.
+pub const PREDICTIONS_HEADER: &str =
+    "run,index,t_s,predicted,x_m,y_m,yaw_rad,keypoints,matches,inliers,failure,extract_ms,knn_ms,ransac_ms";
+
+/// Writes predictions as CSV, atomically.
+pub fn write_predictions(path: &Path, rows: &[PredictionRow]) -> Result<()> {
+    let mut text = String::from(PREDICTIONS_HEADER);
+    text.push('\n');
+    for r in rows {
+        let (flag, [x, y, yaw]) = match r.predicted {
+            Some(p) => (1, p.map(|v| format!("{v:.9}"))),
+            None => (0, [String::new(), String::new(), String::new()]),
+        };
+        writeln!(
+            text,
+            "{},{},{:.9},{flag},{x},{y},{yaw},{},{},{},{},{:.3},{:.3},{:.3}",
+            r.run,
+            r.index,
+            r.t_s,
+            r.keypoints,
+            r.matches,
+            r.inliers,
+            r.failure,
+            r.extract_ms,
+            r.knn_ms,
+            r.ransac_ms
+        )
+        .map_err(|e| ScenarioError::Selection(e.to_string()))?;
+    }
+    write_atomic(path, text.as_bytes())
+}
+
+/// Reads a predictions CSV written by [`write_predictions`].
+pub fn read_predictions(path: &Path) -> Result<Vec<PredictionRow>> {
+    let text = std::fs::read_to_string(path).map_err(|e| SynthError::io(path, e))?;
+    let bad = |line: usize, what: &str| SynthError::dataset(path, format!("line {line}: {what}"));
+    let mut lines = text.lines().enumerate();
+    match lines.next() {
+        Some((_, h)) if h.trim() == PREDICTIONS_HEADER => {}
+        _ => return Err(bad(1, &format!("expected the header `{PREDICTIONS_HEADER}`")).into()),
+    }
+    let mut rows = Vec::new();
+    for (i, line) in lines {
+        let n = i + 1;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != 14 {
+            return Err(bad(n, &format!("expected 14 fields, found {}", f.len())).into());
+        }
+        let num = |k: usize, name: &str| -> Result<f64> {
+            f[k].trim()
+                .parse::<f64>()
+                .map_err(|_| bad(n, &format!("field `{name}` is not a number: `{}`", f[k])).into())
+        };
+        let int = |k: usize, name: &str| -> Result<u64> {
+            f[k].trim()
+                .parse::<u64>()
+                .map_err(|_| bad(n, &format!("field `{name}` is not an integer: `{}`", f[k])).into())
+        };
+        let predicted = match f[3].trim() {
+            "1" => Some([num(4, "x_m")?, num(5, "y_m")?, num(6, "yaw_rad")?]),
+            "0" => None,
+            other => return Err(bad(n, &format!("field `predicted` must be 0 or 1, found `{other}`")).into()),
+        };
+        rows.push(PredictionRow {
+            run: f[0].to_owned(),
+            index: int(1, "index")?,
+            t_s: num(2, "t_s")?,
+            predicted,
+            keypoints: int(7, "keypoints")? as usize,
+            matches: int(8, "matches")? as usize,
+            inliers: int(9, "inliers")? as usize,
+            failure: f[10].to_owned(),
+            extract_ms: num(11, "extract_ms")?,
+            knn_ms: num(12, "knn_ms")?,
+            ransac_ms: num(13, "ransac_ms")?,
+        });
+    }
+    Ok(rows)
+}
+
+/// Writes bytes to a temporary sibling, then renames it into place.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| SynthError::io(dir, e))?;
+    }
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.partial"));
+    std::fs::write(&tmp, bytes).map_err(|e| SynthError::io(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| SynthError::io(path, e))?;
+    Ok(())
+}
+
+/// Ground truth of one evaluation frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TruthRow {
+    /// Run name.
+    pub run: String,
+    /// Area group of the run.
+    pub group: String,
+    /// Frame index.
+    pub index: u64,
+    /// Exact `world_from_camera`.
+    pub truth: Pose2,
+}
+
+fn localize_batch(
+    localizer: &Localizer,
+    cal: &PixelCalibration,
+    run: &str,
+    seed: u64,
+    frames: &[(u64, f64, Vec<u8>)],
+) -> Result<Vec<PredictionRow>> {
+    frames
+        .par_iter()
+        .map(|(index, t_s, rgb)| {
+            let image = RgbImageView::new(cal.width_px, cal.height_px, rgb).ok_or_else(|| {
+                ScenarioError::Selection(format!(
+                    "{run} frame {index}: size differs from the map's calibration"
+                ))
+            })?;
+            let p = localizer.localize(image, derive_seed(seed, "ransac", &[*index]));
+            Ok(PredictionRow::new(run, *index, *t_s, &p))
+        })
+        .collect()
+}
+
+/// Localizes every frame of evaluation datasets on disk.
+pub fn localize_datasets(
+    localizer: &Localizer,
+    paths: &[PathBuf],
+    progress: &(dyn Fn(Stage<'_>) + Sync),
+) -> Result<Vec<PredictionRow>> {
+    let cal = localizer.map().calibration.clone();
+    let mut rows = Vec::new();
+    for path in paths {
+        let reader = DatasetReader::open(path)?;
+        if pixel_calibration(&reader.meta().calibration) != cal {
+            return Err(SynthError::dataset(path, "its calibration differs from the map's").into());
+        }
+        let name = reader.meta().run_name.clone();
+        let seed = reader.meta().seed;
+        progress(Stage::Started { what: "localize", run: &name, total: reader.frame_count() as u64 });
+        let mut pending = Vec::new();
+        for frame in reader.frames() {
+            let frame = frame?;
+            pending.push(frame);
+            if pending.len() == BATCH_FRAMES {
+                rows.extend(decode_and_localize(localizer, &cal, &name, seed, &mut pending)?);
+                progress(Stage::Advanced { done: rows.len() as u64 });
+            }
+        }
+        rows.extend(decode_and_localize(localizer, &cal, &name, seed, &mut pending)?);
+        progress(Stage::Advanced { done: rows.len() as u64 });
+    }
+    Ok(rows)
+}
+
+fn decode_and_localize(
+    localizer: &Localizer,
+    cal: &PixelCalibration,
+    run: &str,
+    seed: u64,
+    pending: &mut Vec<koala_synth::dataset::FrameRecord>,
+) -> Result<Vec<PredictionRow>> {
+    let decoded: Vec<(u64, f64, Vec<u8>)> =
+        pending.par_iter().map(|f| Ok((f.index, f.t_s, decode(&f.image)?))).collect::<Result<_>>()?;
+    pending.clear();
+    localize_batch(localizer, cal, run, seed, &decoded)
+}
+
+/// Ground truth of evaluation datasets: the exact pose where the dataset has one, else the
+/// recorded pose. Frames with neither are refused.
+pub fn truth_from_datasets(paths: &[PathBuf]) -> Result<Vec<TruthRow>> {
+    let mut out = Vec::new();
+    for path in paths {
+        let reader = DatasetReader::open(path)?;
+        let meta = reader.meta();
+        let group = group_of(&meta.scenario_toml, &meta.run_name);
+        for frame in reader.frames() {
+            let frame = frame?;
+            let exact = frame.world_from_camera_exact;
+            let truth = if exact.iter().all(|v| v.is_finite()) {
+                exact
+            } else {
+                frame.world_from_camera_recorded.ok_or_else(|| {
+                    SynthError::dataset(
+                        path,
+                        format!("frame {} has no pose to evaluate against", frame.index),
+                    )
+                })?
+            };
+            out.push(TruthRow {
+                run: meta.run_name.clone(),
+                group: group.clone(),
+                index: frame.index,
+                truth: pose(truth),
+            });
+        }
+        if meta.run_kind == RunKind::Mapping {
+            eprintln!("note: {} is a mapping run; it is evaluated like any other", path.display());
+        }
+    }
+    Ok(out)
+}
+
+/// The area group of a run, from the scenario a dataset carries (empty when unknown).
+fn group_of(scenario_toml: &str, run: &str) -> String {
+    let Ok(s) = Scenario::from_toml_str(scenario_toml, Path::new("dataset metadata")) else {
+        return String::new();
+    };
+    s.evaluation.iter().find(|e| e.name == run).map(|e| e.group.clone()).unwrap_or_default()
+}
+
+/// Metrics of one run or group, with mean stage times.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MetricsRow {
+    /// Run or group name.
+    pub name: String,
+    /// The paper's metrics and percentiles.
+    pub metrics: Metrics,
+    /// Mean detection + description time, ms.
+    pub extract_ms: f64,
+    /// Mean kNN time, ms.
+    pub knn_ms: f64,
+    /// Mean mode + RANSAC time, ms.
+    pub ransac_ms: f64,
+}
+
+/// Map statistics in a report.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MapSummary {
+    /// Method.
+    pub method: String,
+    /// Mapping frames used.
+    pub frames: u64,
+    /// Keypoints detected before clustering.
+    pub keypoints: u64,
+    /// Map keypoints (clusters).
+    pub clusters: u64,
+    /// Bytes of map data.
+    pub bytes: usize,
+}
+
+/// An evaluation report: per run, per area group, and overall.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    /// Scenario name (or "datasets").
+    pub scenario: String,
+    /// Method.
+    pub method: String,
+    /// The map.
+    pub map: Option<MapSummary>,
+    /// Per run.
+    pub runs: Vec<MetricsRow>,
+    /// Per area group.
+    pub groups: Vec<MetricsRow>,
+    /// All frames pooled.
+    pub overall: MetricsRow,
+}
+
+fn metrics_row(name: &str, pairs: &[(Option<Pose2>, Pose2)], rows: &[&PredictionRow]) -> Result<MetricsRow> {
+    let metrics = Metrics::from_results(pairs, &MetricsConfig::default())
+        .map_err(|e| localize_err("eval.metrics", e))?;
+    let n = rows.len().max(1) as f64;
+    Ok(MetricsRow {
+        name: name.to_owned(),
+        metrics,
+        extract_ms: rows.iter().map(|r| r.extract_ms).sum::<f64>() / n,
+        knn_ms: rows.iter().map(|r| r.knn_ms).sum::<f64>() / n,
+        ransac_ms: rows.iter().map(|r| r.ransac_ms).sum::<f64>() / n,
+    })
+}
+
+/// (prediction, truth) pairs of some frames, and their prediction rows.
+type Joined<'a> = (Vec<(Option<Pose2>, Pose2)>, Vec<&'a PredictionRow>);
+
+/// Joins predictions with ground truth and computes the paper's metrics per run, per group and
+/// overall. Every truth frame must have a prediction row (with or without a pose).
+pub fn evaluate(
+    scenario: &str,
+    method: &str,
+    map: Option<MapSummary>,
+    predictions: &[PredictionRow],
+    truth: &[TruthRow],
+) -> Result<Report> {
+    let by_key: BTreeMap<(&str, u64), &PredictionRow> =
+        predictions.iter().map(|r| ((r.run.as_str(), r.index), r)).collect();
+    let mut runs: BTreeMap<&str, Joined<'_>> = BTreeMap::new();
+    let mut groups: BTreeMap<&str, Joined<'_>> = BTreeMap::new();
+    let mut all = (Vec::new(), Vec::new());
+    let mut order: Vec<&str> = Vec::new();
+    for t in truth {
+        let row = by_key.get(&(t.run.as_str(), t.index)).ok_or_else(|| {
+            ScenarioError::Selection(format!("no prediction for run `{}` frame {}", t.run, t.index))
+        })?;
+        let pair = (row.predicted.map(pose), t.truth);
+        if !runs.contains_key(t.run.as_str()) {
+            order.push(&t.run);
+        }
+        let r = runs.entry(&t.run).or_default();
+        r.0.push(pair);
+        r.1.push(row);
+        if !t.group.is_empty() {
+            let g = groups.entry(&t.group).or_default();
+            g.0.push(pair);
+            g.1.push(row);
+        }
+        all.0.push(pair);
+        all.1.push(*row);
+    }
+    let runs =
+        order.iter().map(|name| metrics_row(name, &runs[name].0, &runs[name].1)).collect::<Result<_>>()?;
+    let groups = groups.iter().map(|(name, (p, r))| metrics_row(name, p, r)).collect::<Result<_>>()?;
+    Ok(Report {
+        scenario: scenario.to_owned(),
+        method: method.to_owned(),
+        map,
+        runs,
+        groups,
+        overall: metrics_row("all", &all.0, &all.1)?,
+    })
+}
+
+impl Report {
+    /// The metric table as markdown, like the paper's Table 1 plus percentiles and timing.
+    pub fn to_markdown(&self) -> String {
+        let mut s = format!("# {} — {}\n\n", self.scenario, self.method);
+        if let Some(m) = &self.map {
+            let _ = writeln!(
+                s,
+                "Map: {} frames, {} keypoints, {} clusters, {:.1} MB.\n",
+                m.frames,
+                m.keypoints,
+                m.clusters,
+                m.bytes as f64 / 1e6
+            );
+        }
+        s.push_str("| | frames | TSR | PSR | position error | angle error | p90 position | extract | kNN | RANSAC |\n");
+        s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+        let rows = self.runs.iter().chain(self.groups.iter()).chain(std::iter::once(&self.overall));
+        for (k, r) in rows.enumerate() {
+            let label = if k < self.runs.len() {
+                format!("run `{}`", r.name)
+            } else if r.name == "all" {
+                "**all**".to_owned()
+            } else {
+                format!("area {}", r.name)
+            };
+            let m = &r.metrics;
+            let opt = |v: Option<f64>, f: &dyn Fn(f64) -> String| v.map(f).unwrap_or_else(|| "—".into());
+            let _ = writeln!(
+                s,
+                "| {label} | {} | {:.1} % | {:.1} % | {} | {} | {} | {:.1} ms | {:.1} ms | {:.2} ms |",
+                m.frames,
+                100.0 * m.tsr,
+                100.0 * m.psr,
+                opt(m.mean_position_error_m, &|v| format!("{:.3} m", v)),
+                opt(m.mean_angle_error_deg, &|v| format!("{:.2}°", v)),
+                opt(m.position_error_percentiles_m.map(|p| p.p90), &|v| format!("{:.3} m", v)),
+                r.extract_ms,
+                r.knn_ms,
+                r.ransac_ms
+            );
+        }
+        s
+    }
+}
+
+/// What [`run_scenario`] produces.
+pub struct RunOutput {
+    /// The metrics.
+    pub report: Report,
+    /// The localizer, holding the map.
+    pub localizer: Localizer,
+    /// Every evaluation frame's prediction.
+    pub predictions: Vec<PredictionRow>,
+    /// Every evaluation frame's exact pose.
+    pub truth: Vec<TruthRow>,
+}
+
+/// The whole experiment in memory: synthesise the scenario's mapping runs, build the map,
+/// synthesise and localize its evaluation runs, and evaluate against the exact truth. No
+/// dataset is written.
+pub fn run_scenario(
+    scenario: &Scenario,
+    method: Method,
+    options: &MapOptions,
+    estimate: &EstimateConfig,
+    progress: &(dyn Fn(Stage<'_>) + Sync),
+) -> Result<RunOutput> {
+    let world = World::new(scenario)?;
+    let cal = pixel_calibration(&world.camera.calibration());
+    let plans = scenario.runs()?;
+    let mut builder =
+        MapBuilder::new(method, cal.clone(), options.map.clone()).map_err(|e| localize_err("map", e))?;
+    for (run_no, plan) in plans.iter().enumerate().filter(|(_, p)| p.kind == RunKind::Mapping) {
+        let run = PreparedRun::new(scenario, &world.camera, plan.clone())?;
+        let poses: Vec<Option<Pose2>> = run
+            .frame_indices
+            .iter()
+            .map(|&k| run.recorded_pose(&world.camera, world.camera.frame_time_s(k)))
+            .collect();
+        let with_pose: Vec<(u64, Pose2)> =
+            run.frame_indices.iter().zip(&poses).filter_map(|(&k, p)| p.map(|p| (k, p))).collect();
+        let track: Vec<Pose2> = with_pose.iter().map(|(_, p)| *p).collect();
+        let keep = remove_outliers(&track, &options.outliers).map_err(|e| localize_err("map.outliers", e))?;
+        let frames: Vec<(u64, Pose2)> = with_pose
+            .into_iter()
+            .zip(keep)
+            .filter_map(|(f, k)| k.then_some(f))
+            .step_by(options.frame_step.max(1))
+            .collect();
+        progress(Stage::Started { what: "map", run: &plan.name, total: frames.len() as u64 });
+        let mut done = 0;
+        for batch in frames.chunks(BATCH_FRAMES) {
+            let rendered = render_batch(&world, &run, plan, batch.iter().map(|(k, _)| *k))?;
+            let pending: Vec<PendingFrame> = rendered
+                .into_iter()
+                .zip(batch)
+                .map(|((_, _, rgb), (k, p))| PendingFrame {
+                    rgb,
+                    world_from_camera: *p,
+                    frame_id: frame_id(run_no, *k),
+                })
+                .collect();
+            add_batch(&mut builder, &cal, &pending)?;
+            done += batch.len() as u64;
+            progress(Stage::Advanced { done });
+        }
+    }
+    progress(Stage::Clustering);
+    let map = builder.finish().map_err(|e| localize_err("map", e))?;
+    let summary = MapSummary {
+        method: method.name().to_owned(),
+        frames: map.stats.frames,
+        keypoints: map.stats.keypoints,
+        clusters: map.stats.clusters,
+        bytes: map.bytes(),
+    };
+    let localizer = Localizer::new(map, estimate.clone()).map_err(|e| localize_err("localize", e))?;
+    let mut rows = Vec::new();
+    let mut truth = Vec::new();
+    for plan in plans.iter().filter(|p| p.kind == RunKind::Evaluation) {
+        let run = PreparedRun::new(scenario, &world.camera, plan.clone())?;
+        progress(Stage::Started { what: "localize", run: &plan.name, total: run.frame_indices.len() as u64 });
+        for batch in run.frame_indices.chunks(BATCH_FRAMES) {
+            let rendered = render_batch(&world, &run, plan, batch.iter().copied())?;
+            for (k, exact, _) in &rendered {
+                truth.push(TruthRow {
+                    run: plan.name.clone(),
+                    group: plan.group.clone(),
+                    index: *k,
+                    truth: *exact,
+                });
+            }
+            let frames: Vec<(u64, f64, Vec<u8>)> =
+                rendered.into_iter().map(|(k, _, rgb)| (k, world.camera.frame_time_s(k), rgb)).collect();
+            rows.extend(localize_batch(&localizer, &cal, &plan.name, plan.seed, &frames)?);
+            progress(Stage::Advanced { done: rows.iter().filter(|r| r.run == plan.name).count() as u64 });
+        }
+    }
+    let report = evaluate(&scenario.name, method.name(), Some(summary), &rows, &truth)?;
+    Ok(RunOutput { report, localizer, predictions: rows, truth })
+}
+
+/// Renders frames of a run in parallel: (index, exact `world_from_camera`, rgb).
+fn render_batch(
+    world: &World,
+    run: &PreparedRun,
+    plan: &RunPlan,
+    indices: impl Iterator<Item = u64>,
+) -> Result<Vec<(u64, Pose2, Vec<u8>)>> {
+    let indices: Vec<u64> = indices.collect();
+    let floor = world.floor_for(plan);
+    let chunk = indices.len().div_ceil(rayon::current_num_threads().max(1)).max(1);
+    Ok(indices
+        .par_chunks(chunk)
+        .map(|task| {
+            let mut cache = world.camera.tile_cache(Arc::clone(floor));
+            task.iter()
+                .map(|&k| {
+                    let frame = run.render_frame_with(&world.camera, &mut cache, k, false);
+                    (k, pose(frame.world_from_camera), frame.rgb)
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect::<Vec<_>>()
+        .into_iter()
+        .flatten()
+        .collect())
+}
