@@ -18,6 +18,7 @@
 
 mod error;
 pub mod localization;
+pub mod plot;
 mod registry;
 mod scenario;
 pub mod synth;

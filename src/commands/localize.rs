@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use koala_localize::{EstimateConfig, Localizer, Map, Method};
 use koala_scenarios::localization::{
-    MapOptions, MapSummary, Report, build_map_from_datasets, evaluate, localize_datasets, read_predictions,
-    run_scenario, truth_from_datasets, write_atomic, write_predictions,
+    MapOptions, MapSummary, Report, build_map_from_datasets, evaluate, localize_datasets, plot_run,
+    read_predictions, run_scenario, truth_from_datasets, write_atomic, write_predictions,
 };
 
 use super::progress::StageBar;
@@ -88,6 +88,11 @@ pub fn run(args: &RunArgs, json: bool) -> anyhow::Result<()> {
     bar.finish();
     output.localizer.map().save(&out.join("map.koalamap"))?;
     write_predictions(&out.join("predictions.csv"), &output.predictions)?;
+    for plot in plot_run(&out, &output)? {
+        if !json {
+            eprintln!("plot -> {}", plot.display());
+        }
+    }
     emit(&output.report, Some(&out.join("report.json")), json)
 }
 
