@@ -32,12 +32,35 @@ pub enum LocalizeError {
         /// The actual one.
         actual: usize,
     },
+    /// A map file cannot be read or written, or its bytes are not a valid map.
+    #[error("map file {}: {reason}", path.display())]
+    MapFile {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong, e.g. `checksum mismatch` or `truncated: 10 bytes, at least 52 needed`.
+        reason: String,
+    },
+    /// A map file was built with another method than the one asked for.
+    #[error("map file {} was built with `{found}`, not `{expected}`", path.display())]
+    MethodMismatch {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The method asked for.
+        expected: crate::method::Method,
+        /// The method the map was built with.
+        found: crate::method::Method,
+    },
 }
 
 impl LocalizeError {
     /// Shorthand for [`LocalizeError::InvalidParameter`].
     pub fn invalid(field: impl Into<String>, reason: impl Into<String>) -> Self {
         Self::InvalidParameter { field: field.into(), reason: reason.into() }
+    }
+
+    /// Shorthand for [`LocalizeError::MapFile`].
+    pub fn map_file(path: &std::path::Path, reason: impl Into<String>) -> Self {
+        Self::MapFile { path: path.to_path_buf(), reason: reason.into() }
     }
 
     /// Shorthand for [`LocalizeError::ShapeMismatch`].

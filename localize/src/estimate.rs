@@ -1,33 +1,54 @@
 //! Position estimation (the paper): detect and describe the frame, k = 20 nearest map
 //! descriptors per keypoint, the mode of the match positions, RANSAC Euclidean, refit.
 //!
-//! CONTRACT (lead's skeleton; the map engineer fills in the bodies and may add items).
+//! Every (frame keypoint, one of its k map neighbours) pair is a candidate match, so a frame
+//! keypoint can match several map points: the mode filter keeps the candidates whose map
+//! position lies near the densest map location, and RANSAC's consensus picks, among those,
+//! the ones that agree on one rigid transform (a wrong neighbour of a keypoint whose right
+//! neighbour is also kept is an outlier to that transform). Nothing forces one match per
+//! keypoint, as in the paper.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::calibration::Pose2;
-use crate::error::Result;
-use crate::geometry::{ModeConfig, RansacConfig};
-use crate::map::Map;
+use crate::error::{LocalizeError, Result};
+use crate::geometry::{
+    BruteForceIndex, KnnIndex, ModeConfig, PAPER_KNN_K, RansacConfig, mode_of_matches, ransac_euclidean,
+};
+use crate::map::{Map, check_calibration};
+use crate::method::Extractor;
 use crate::types::RgbImageView;
 
 /// Position-estimation tunables (paper defaults).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EstimateConfig {
-    /// Nearest map descriptors per frame keypoint. Default 20.
+    /// Nearest map descriptors per frame keypoint, ≥ 1. Default 20.
     pub k: usize,
-    /// Mode filter.
+    /// Mode filter. Default [`ModeConfig::default`] (radius: the footprint diagonal).
     pub mode: ModeConfig,
-    /// RANSAC.
+    /// RANSAC. Default [`RansacConfig::default`] (3 samples, 0.002 m, 100 trials).
     pub ransac: RansacConfig,
 }
 
 impl Default for EstimateConfig {
     fn default() -> Self {
-        Self { k: 20, mode: ModeConfig::default(), ransac: RansacConfig::default() }
+        Self { k: PAPER_KNN_K, mode: ModeConfig::default(), ransac: RansacConfig::default() }
+    }
+}
+
+impl EstimateConfig {
+    /// Checks the ranges; errors name `k`, `mode.<field>` or `ransac.<field>`.
+    pub fn validate(&self) -> Result<()> {
+        if self.k == 0 {
+            return Err(LocalizeError::invalid("k", "0 < 1"));
+        }
+        self.mode.validate()?;
+        self.ransac.validate()
     }
 }
 
@@ -59,6 +80,13 @@ pub struct StageTiming {
     pub ransac: Duration,
 }
 
+impl StageTiming {
+    /// All stages together.
+    pub fn total(&self) -> Duration {
+        self.extract + self.knn + self.ransac
+    }
+}
+
 /// The result of localizing one frame.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Prediction {
@@ -76,23 +104,238 @@ pub struct Prediction {
     pub timing: StageTiming,
 }
 
+impl Prediction {
+    fn failed(keypoints: usize, matches: usize, failure: FailureReason, timing: StageTiming) -> Self {
+        Self { world_from_camera: None, keypoints, matches, inliers: 0, failure: Some(failure), timing }
+    }
+}
+
 /// Localizes single frames against a map, with no prior.
-pub struct Localizer {}
+pub struct Localizer {
+    map: Map,
+    config: EstimateConfig,
+    extractor: Extractor,
+    index: BruteForceIndex,
+}
 
 impl Localizer {
-    /// A localizer over `map` (builds its kNN index).
-    pub fn new(_map: Map, _config: EstimateConfig) -> Result<Self> {
-        unimplemented!()
+    /// A localizer over `map` (builds its kNN index). Errors: an invalid `config`, a map whose
+    /// descriptors do not match its keypoints or its method's descriptor kind, or an invalid
+    /// calibration. An empty map is accepted: every frame then fails with
+    /// [`FailureReason::TooFewMatches`] (or [`FailureReason::NoKeypoints`]).
+    pub fn new(map: Map, config: EstimateConfig) -> Result<Self> {
+        config.validate()?;
+        check_calibration(&map.calibration)?;
+        let kind = map.method.descriptor_kind();
+        if map.descriptors.kind != kind {
+            return Err(LocalizeError::invalid(
+                "map.descriptors.kind",
+                format!("{:?} does not belong to method `{}`", map.descriptors.kind, map.method),
+            ));
+        }
+        let n = map.keypoints.len();
+        if map.descriptors.data.len() != n * kind.dim() {
+            return Err(LocalizeError::shape(
+                "map.descriptors.data.len",
+                n * kind.dim(),
+                map.descriptors.data.len(),
+            ));
+        }
+        let index = BruteForceIndex::new(&map.descriptors.data, kind.dim())?;
+        Ok(Self { extractor: map.method.extractor()?, map, config, index })
     }
 
     /// The map.
     pub fn map(&self) -> &Map {
-        unimplemented!()
+        &self.map
     }
 
-    /// Localizes one corrected frame. `seed` seeds this frame's RANSAC stream, so any frame
-    /// can be reproduced alone.
-    pub fn localize(&self, _image: RgbImageView<'_>, _seed: u64) -> Prediction {
-        unimplemented!()
+    /// The settings.
+    pub fn config(&self) -> &EstimateConfig {
+        &self.config
+    }
+
+    /// Localizes one corrected frame. `seed` seeds this frame's RANSAC stream
+    /// (`ChaCha8Rng::seed_from_u64(seed)`), so any frame can be reproduced alone.
+    ///
+    /// Steps: extract; k nearest map descriptors of every frame keypoint; every (keypoint,
+    /// neighbour) pair is a candidate match from the keypoint's camera-frame position (the
+    /// map's calibration) to the neighbour's world position; keep the candidates near the mode
+    /// of the world positions; RANSAC Euclidean on them and a least-squares refit on the
+    /// inliers. The frame should have the map calibration's size; it is not checked.
+    pub fn localize(&self, image: RgbImageView<'_>, seed: u64) -> Prediction {
+        let mut timing = StageTiming::default();
+        let t0 = Instant::now();
+        let (kps, desc) = self.extractor.extract(image);
+        timing.extract = t0.elapsed();
+        if kps.is_empty() {
+            return Prediction::failed(0, 0, FailureReason::NoKeypoints, timing);
+        }
+        let required = self.config.ransac.min_samples;
+        let t1 = Instant::now();
+        // The query dimension is the map's (same method), so the search cannot fail on shape.
+        let neighbours = self.index.search(&desc.data, self.config.k).unwrap_or_default();
+        timing.knn = t1.elapsed();
+        let t2 = Instant::now();
+        let cal = &self.map.calibration;
+        let mut in_camera = Vec::with_capacity(kps.len() * self.config.k);
+        let mut in_world = Vec::with_capacity(kps.len() * self.config.k);
+        for (kp, list) in kps.iter().zip(&neighbours) {
+            let c = cal.pixel_to_camera([kp.x_px as f64, kp.y_px as f64]);
+            for &(j, _) in list {
+                in_camera.push(c);
+                in_world.push(self.map.keypoints[j as usize].position_in_world_m);
+            }
+        }
+        let kept = match mode_of_matches(&in_world, &self.config.mode) {
+            Ok(Some(m)) => m.kept,
+            _ => Vec::new(),
+        };
+        if kept.len() < required {
+            timing.ransac = t2.elapsed();
+            let failure = FailureReason::TooFewMatches { required, actual: kept.len() };
+            return Prediction::failed(kps.len(), kept.len(), failure, timing);
+        }
+        let src: Vec<[f64; 2]> = kept.iter().map(|&i| in_camera[i]).collect();
+        let dst: Vec<[f64; 2]> = kept.iter().map(|&i| in_world[i]).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let fit = ransac_euclidean(&src, &dst, &self.config.ransac, &mut rng);
+        timing.ransac = t2.elapsed();
+        match fit {
+            Ok(Some(fit)) => Prediction {
+                world_from_camera: Some(fit.world_from_camera),
+                keypoints: kps.len(),
+                matches: kept.len(),
+                inliers: fit.inlier_count,
+                failure: None,
+                timing,
+            },
+            // The config was validated and the count checked, so an error cannot occur here;
+            // treat it as a failed RANSAC rather than panic.
+            Ok(None) | Err(_) => {
+                Prediction::failed(kps.len(), kept.len(), FailureReason::RansacFailed, timing)
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::OnceLock;
+
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    use super::*;
+    use crate::calibration::PixelCalibration;
+    use crate::geometry::pose_errors;
+    use crate::map::test_floor::{TestFloor, zigzag_poses};
+    use crate::map::{MapBuilder, MapConfig, MapFrame};
+    use crate::method::Method;
+
+    /// Pixel noise of the rendered frames, ± grey levels.
+    const NOISE: u8 = 3;
+    /// Neighbours per keypoint on the test's 14 × 10 cm floor. The mapped area is hardly larger
+    /// than the mode radius (5.7 cm), so the mode filter cannot drop the k − 1 wrong
+    /// neighbours of each keypoint as it does on the paper's 144 m²: with k = 20 about 95 % of
+    /// the kept candidates are wrong and 100 RANSAC trials of 3 rarely draw 3 right ones.
+    const SMALL_MAP_K: usize = 2;
+    /// Success: within 1 cm and 2°.
+    const MAX_POSITION_ERROR_M: f64 = 0.01;
+    const MAX_ANGLE_ERROR_DEG: f64 = 2.0;
+
+    fn floor() -> &'static TestFloor {
+        static FLOOR: OnceLock<TestFloor> = OnceLock::new();
+        FLOOR.get_or_init(|| TestFloor::new(11, 0.14, 0.10))
+    }
+
+    fn build_map(method: Method) -> Map {
+        let cal = PixelCalibration::paper();
+        let poses = zigzag_poses([0.03, 0.11], [0.03, 0.07], 0.01, 0.007, 5);
+        let images: Vec<Vec<u8>> =
+            poses.iter().enumerate().map(|(i, p)| floor().render(&cal, p, NOISE, 1000 + i as u64)).collect();
+        let frames: Vec<MapFrame<'_>> = images
+            .iter()
+            .zip(&poses)
+            .enumerate()
+            .map(|(i, (img, p))| MapFrame {
+                image: RgbImageView::new(cal.width_px, cal.height_px, img).unwrap(),
+                world_from_camera: *p,
+                frame_id: i as u64,
+            })
+            .collect();
+        let mut b = MapBuilder::new(method, cal, MapConfig::default()).unwrap();
+        b.add_frames(&frames).unwrap();
+        b.finish().unwrap()
+    }
+
+    fn localizer(method: Method) -> &'static Localizer {
+        static SIFT: OnceLock<Localizer> = OnceLock::new();
+        static CENSURE: OnceLock<Localizer> = OnceLock::new();
+        let cell = match method {
+            Method::SiftSift => &SIFT,
+            Method::CensureSift => &CENSURE,
+        };
+        cell.get_or_init(|| {
+            Localizer::new(build_map(method), EstimateConfig { k: SMALL_MAP_K, ..Default::default() })
+                .unwrap()
+        })
+    }
+
+    /// Localizes `n` held-out frames at seeded poses in the mapped area; returns the successes
+    /// (within 1 cm / 2°) and the number of predictions.
+    fn held_out(method: Method, n: usize, any_yaw: bool, seed: u64) -> (usize, usize) {
+        let cal = PixelCalibration::paper();
+        let loc = localizer(method);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (mut ok, mut predicted) = (0, 0);
+        for i in 0..n {
+            let x = 0.04 + rng.random::<f64>() * 0.06;
+            let y = 0.035 + rng.random::<f64>() * 0.03;
+            let yaw = if any_yaw {
+                rng.random::<f64>() * std::f64::consts::TAU
+            } else {
+                (rng.random_range(0..2) as f64) * std::f64::consts::PI + (rng.random::<f64>() - 0.5) * 0.1
+            };
+            let truth = Pose2::new(nalgebra::Vector2::new(x, y), yaw);
+            let img = floor().render(&cal, &truth, NOISE, 50_000 + i as u64);
+            let p = loc.localize(RgbImageView::new(cal.width_px, cal.height_px, &img).unwrap(), i as u64);
+            if let Some(pose) = p.world_from_camera {
+                predicted += 1;
+                let (dp, da) = pose_errors(&pose, &truth);
+                eprintln!(
+                    "{method} {i}: err {:.2} mm {:.2}° ({} kps, {} matches, {} inliers)",
+                    dp * 1e3,
+                    da,
+                    p.keypoints,
+                    p.matches,
+                    p.inliers
+                );
+                if dp <= MAX_POSITION_ERROR_M && da <= MAX_ANGLE_ERROR_DEG {
+                    ok += 1;
+                }
+            } else {
+                eprintln!("{method} {i}: {:?} ({} kps)", p.failure, p.keypoints);
+            }
+        }
+        (ok, predicted)
+    }
+
+    #[test]
+    fn sift_sift_localizes_held_out_frames_at_the_mapping_yaw() {
+        let map = localizer(Method::SiftSift).map();
+        eprintln!("map: {:?}, {} keypoints", map.stats, map.keypoints.len());
+        let (ok, predicted) = held_out(Method::SiftSift, 12, false, 77);
+        eprintln!("sift-sift: {ok}/12 within 1 cm / 2°, {predicted} predictions");
+        assert!(ok >= 10, "{ok}/12");
+    }
+
+    #[test]
+    fn censure_sift_localizes_held_out_frames_at_the_mapping_yaw() {
+        let map = localizer(Method::CensureSift).map();
+        eprintln!("map: {:?}", map.stats);
+        let (ok, predicted) = held_out(Method::CensureSift, 12, false, 78);
+        eprintln!("censure-sift: {ok}/12 within 1 cm / 2°, {predicted} predictions");
+        assert!(ok >= 10, "{ok}/12");
     }
 }

@@ -2,29 +2,45 @@
 //! the world from the frame pose and the calibration, cluster and merge them, and save a
 //! versioned, checksummed map file.
 //!
-//! CONTRACT (lead's skeleton; the map engineer fills in the bodies and may add items).
+//! [`MapBuilder::add_frames`] extracts each frame's keypoints in parallel and places each one
+//! at `world_from_camera · pixel_to_camera(keypoint)`; [`MapBuilder::finish`] clusters them as
+//! the paper does (0.5 cm, cosine distance < 0.1, at least 4 keypoints from different frames,
+//! no transitive expansion; see [`cluster_keypoints`]) and merges each cluster into one
+//! [`MapKeypoint`]. Keypoints that join no cluster are dropped, as in the paper, so a map of
+//! too few or non-overlapping frames can be empty; an empty map is valid (it saves and loads)
+//! and a [`crate::Localizer`] over it reports a failure for every frame, never panics.
+//!
+//! The file format is described in [`Map::save`].
 
+mod file;
+#[cfg(test)]
+pub(crate) mod test_floor;
+
+use std::collections::HashMap;
 use std::path::Path;
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::calibration::{PixelCalibration, Pose2};
-use crate::error::Result;
-use crate::geometry::ClusterConfig;
-use crate::method::Method;
+use crate::error::{LocalizeError, Result};
+use crate::geometry::{ClusterConfig, WorldKeypoints, cluster_keypoints, merge_clusters, normalize};
+use crate::method::{Extractor, Method};
 use crate::types::{DescriptorSet, RgbImageView};
 
 /// Map-building tunables.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MapConfig {
-    /// Clustering (the paper's 0.5 cm, cosine < 0.1, ≥ 4 members).
+    /// Clustering (the paper's 0.5 cm, cosine < 0.1, ≥ 4 members). Default
+    /// [`ClusterConfig::default`].
     pub cluster: ClusterConfig,
 }
 
-impl Default for MapConfig {
-    fn default() -> Self {
-        Self { cluster: ClusterConfig::default() }
+impl MapConfig {
+    /// Checks the ranges; errors name `cluster.<field>`.
+    pub fn validate(&self) -> Result<()> {
+        self.cluster.validate()
     }
 }
 
@@ -62,24 +78,194 @@ pub struct MapStats {
 }
 
 /// Accumulates mapping frames.
-pub struct MapBuilder {}
+pub struct MapBuilder {
+    method: Method,
+    calibration: PixelCalibration,
+    config: MapConfig,
+    extractor: Extractor,
+    /// Frame id → dense index (in order of first appearance), for clustering.
+    frame_index: HashMap<u64, u32>,
+    positions_in_world_m: Vec<[f64; 2]>,
+    frame_ids: Vec<u32>,
+    /// L2-normalised descriptors, `len × dim`.
+    descriptors: Vec<f32>,
+}
 
 impl MapBuilder {
-    /// A builder for `method` with the calibration of the mapping images.
-    pub fn new(_method: Method, _calibration: PixelCalibration, _config: MapConfig) -> Result<Self> {
-        unimplemented!()
+    /// A builder for `method` with the calibration of the mapping images. Errors: an invalid
+    /// `config` ([`MapConfig::validate`]) or a calibration with a zero size or a non-finite or
+    /// non-positive scale (`calibration.<field>`).
+    pub fn new(method: Method, calibration: PixelCalibration, config: MapConfig) -> Result<Self> {
+        config.validate()?;
+        check_calibration(&calibration)?;
+        Ok(Self {
+            method,
+            calibration,
+            config,
+            extractor: method.extractor()?,
+            frame_index: HashMap::new(),
+            positions_in_world_m: Vec::new(),
+            frame_ids: Vec::new(),
+            descriptors: Vec::new(),
+        })
+    }
+
+    /// The method.
+    pub fn method(&self) -> Method {
+        self.method
+    }
+
+    /// Frames added so far.
+    pub fn frames(&self) -> usize {
+        self.frame_index.len()
+    }
+
+    /// Keypoints placed so far (before clustering).
+    pub fn keypoints(&self) -> usize {
+        self.frame_ids.len()
     }
 
     /// Detects, describes and places the keypoints of a batch of frames (in parallel; the
     /// result does not depend on the thread count or on how frames are batched).
-    pub fn add_frames(&mut self, _frames: &[MapFrame<'_>]) -> Result<()> {
-        unimplemented!()
+    ///
+    /// Keypoints are stored frame by frame in input order, each frame's in the detector's
+    /// order, with L2-normalised descriptors. Errors (and then nothing of the batch is added):
+    /// a frame id seen before ([`LocalizeError::InvalidParameter`] `frames.frame_id`), an image
+    /// whose size differs from the calibration's or whose data does not match its size
+    /// ([`LocalizeError::ShapeMismatch`]), a pose that is not finite.
+    pub fn add_frames(&mut self, frames: &[MapFrame<'_>]) -> Result<()> {
+        let mut batch_ids = HashMap::with_capacity(frames.len());
+        for (i, f) in frames.iter().enumerate() {
+            if self.frame_index.contains_key(&f.frame_id) || batch_ids.insert(f.frame_id, i).is_some() {
+                return Err(LocalizeError::invalid(
+                    "frames.frame_id",
+                    format!("frame id {} is not unique in the map", f.frame_id),
+                ));
+            }
+            self.check_frame(f)?;
+        }
+        if u32::try_from(self.frame_index.len() + frames.len()).is_err() {
+            return Err(LocalizeError::invalid("frames", "more than 2^32 frames in one map"));
+        }
+        let dim = self.method.descriptor_kind().dim();
+        let cal = &self.calibration;
+        let extractor = &self.extractor;
+        let placed: Vec<(Vec<[f64; 2]>, Vec<f32>)> = frames
+            .par_iter()
+            .map(|f| {
+                let (kps, desc) = extractor.extract(f.image);
+                let positions = kps
+                    .iter()
+                    .map(|k| {
+                        let c = cal.pixel_to_camera([k.x_px as f64, k.y_px as f64]);
+                        let p = f.world_from_camera * nalgebra::Point2::new(c[0], c[1]);
+                        [p.x, p.y]
+                    })
+                    .collect();
+                let mut data = desc.data;
+                data.chunks_exact_mut(dim).for_each(normalize);
+                (positions, data)
+            })
+            .collect();
+        for (f, (positions, data)) in frames.iter().zip(placed) {
+            let id = self.frame_index.len() as u32;
+            self.frame_index.insert(f.frame_id, id);
+            self.frame_ids.extend(std::iter::repeat_n(id, positions.len()));
+            self.positions_in_world_m.extend(positions);
+            self.descriptors.extend(data);
+        }
+        Ok(())
     }
 
-    /// Clusters, merges and indexes.
-    pub fn finish(self) -> Result<Map> {
-        unimplemented!()
+    fn check_frame(&self, f: &MapFrame<'_>) -> Result<()> {
+        let cal = &self.calibration;
+        if f.image.width != cal.width_px {
+            return Err(LocalizeError::shape(
+                "frames.image.width",
+                cal.width_px as usize,
+                f.image.width as usize,
+            ));
+        }
+        if f.image.height != cal.height_px {
+            return Err(LocalizeError::shape(
+                "frames.image.height",
+                cal.height_px as usize,
+                f.image.height as usize,
+            ));
+        }
+        let expected = 3 * f.image.width as usize * f.image.height as usize;
+        if f.image.data.len() != expected {
+            return Err(LocalizeError::shape("frames.image.data.len", expected, f.image.data.len()));
+        }
+        let t = f.world_from_camera.translation.vector;
+        if !(t.x.is_finite() && t.y.is_finite() && f.world_from_camera.rotation.angle().is_finite()) {
+            return Err(LocalizeError::invalid(
+                "frames.world_from_camera",
+                format!("frame {}: pose is not finite", f.frame_id),
+            ));
+        }
+        Ok(())
     }
+
+    /// Clusters and merges; the [`Map`]'s keypoints come in cluster seed order.
+    pub fn finish(self) -> Result<Map> {
+        let kind = self.method.descriptor_kind();
+        let kps = WorldKeypoints {
+            positions_in_world_m: &self.positions_in_world_m,
+            frame_ids: &self.frame_ids,
+            descriptors: &self.descriptors,
+            dim: kind.dim(),
+        };
+        let clusters = cluster_keypoints(&kps, &self.config.cluster)?;
+        let merged = merge_clusters(&kps, &clusters)?;
+        let mut keypoints = Vec::with_capacity(merged.len());
+        let mut data = Vec::with_capacity(merged.len() * kind.dim());
+        for m in merged {
+            keypoints.push(MapKeypoint {
+                position_in_world_m: m.position_in_world_m,
+                member_count: m.member_count,
+                spread_m: m.spread_m,
+            });
+            data.extend_from_slice(&m.descriptor);
+        }
+        let stats = MapStats {
+            frames: self.frame_index.len() as u64,
+            keypoints: self.frame_ids.len() as u64,
+            clusters: keypoints.len() as u64,
+        };
+        Ok(Map {
+            method: self.method,
+            calibration: self.calibration,
+            keypoints,
+            descriptors: DescriptorSet { kind, data },
+            stats,
+            config: self.config,
+        })
+    }
+}
+
+/// Checks a calibration's sizes and scales; errors name `calibration.<field>`.
+pub(crate) fn check_calibration(cal: &PixelCalibration) -> Result<()> {
+    if cal.width_px == 0 || cal.height_px == 0 {
+        return Err(LocalizeError::invalid(
+            "calibration.width_px",
+            format!("{}×{} px is empty", cal.width_px, cal.height_px),
+        ));
+    }
+    for (field, v) in [("m_per_px_x", cal.m_per_px_x), ("m_per_px_y", cal.m_per_px_y)] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(LocalizeError::invalid(
+                format!("calibration.{field}"),
+                format!("{v} is not finite and > 0"),
+            ));
+        }
+    }
+    for (field, v) in [("cx_px", cal.cx_px), ("cy_px", cal.cy_px)] {
+        if !v.is_finite() {
+            return Err(LocalizeError::invalid(format!("calibration.{field}"), format!("{v} is not finite")));
+        }
+    }
+    Ok(())
 }
 
 /// A built map: merged keypoints and their descriptors.
@@ -95,22 +281,74 @@ pub struct Map {
     pub descriptors: DescriptorSet,
     /// Build statistics.
     pub stats: MapStats,
+    /// The settings it was built with.
+    pub config: MapConfig,
 }
 
 impl Map {
-    /// Saves atomically (temporary file, then rename): magic, version, method, descriptor kind,
-    /// calibration, counts, data and a checksum.
-    pub fn save(&self, _path: &Path) -> Result<()> {
-        unimplemented!()
+    /// Saves atomically (a temporary file in the same folder, synced, then renamed over
+    /// `path`). Format version 1, all numbers little-endian:
+    ///
+    /// | bytes | content |
+    /// |---|---|
+    /// | 8 | magic `KOALAMAP` |
+    /// | 4 | format version, u32 (1) |
+    /// | 8 | header length H, u64 |
+    /// | H | JSON header: method, descriptor kind, dimension, calibration, keypoint count n, stats, map config |
+    /// | 16 n | positions, f64 x then y per keypoint |
+    /// | 4 n | member counts, u32 |
+    /// | 8 n | spreads, f64 metres |
+    /// | 4 n·dim | descriptors, f32, row-major |
+    /// | 32 | SHA-256 of every byte before it |
+    pub fn save(&self, path: &Path) -> Result<()> {
+        file::save(self, path)
     }
 
-    /// Loads and verifies a map file.
-    pub fn load(_path: &Path) -> Result<Self> {
-        unimplemented!()
+    /// Loads and verifies a map file. Refuses, with [`LocalizeError::MapFile`] naming the file
+    /// and the fault: a bad magic, an unknown version, a malformed header, a size that does not
+    /// match the header's counts (truncated or trailing bytes), a checksum mismatch. Never
+    /// panics, whatever the bytes.
+    pub fn load(path: &Path) -> Result<Self> {
+        file::load(path)
     }
 
-    /// Bytes of the map's data in memory.
+    /// [`Map::load`], then refuses a map built with another method than `method`
+    /// ([`LocalizeError::MethodMismatch`]).
+    pub fn load_for(path: &Path, method: Method) -> Result<Self> {
+        let map = file::load(path)?;
+        if map.method != method {
+            return Err(LocalizeError::MethodMismatch {
+                path: path.to_path_buf(),
+                expected: method,
+                found: map.method,
+            });
+        }
+        Ok(map)
+    }
+
+    /// The map encoded as the file's bytes ([`Map::save`] writes exactly these).
+    pub fn to_bytes(&self) -> Result<Vec<u8>> {
+        file::encode(self)
+    }
+
+    /// Decodes and verifies a map file's bytes; `path` only names the source in errors.
+    pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self> {
+        file::decode(bytes, path)
+    }
+
+    /// Number of map keypoints.
+    pub fn len(&self) -> usize {
+        self.keypoints.len()
+    }
+
+    /// True when the map holds no keypoint.
+    pub fn is_empty(&self) -> bool {
+        self.keypoints.is_empty()
+    }
+
+    /// Bytes of the map's data in memory (keypoints and descriptors; not the kNN index).
     pub fn bytes(&self) -> usize {
-        unimplemented!()
+        self.keypoints.len() * std::mem::size_of::<MapKeypoint>()
+            + self.descriptors.data.len() * std::mem::size_of::<f32>()
     }
 }

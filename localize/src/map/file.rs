@@ -1,0 +1,223 @@
+//! The versioned, checksummed map file (layout in [`Map::save`]).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use super::{Map, MapConfig, MapKeypoint, MapStats, check_calibration};
+use crate::calibration::PixelCalibration;
+use crate::error::{LocalizeError, Result};
+use crate::method::Method;
+use crate::types::{DescriptorKind, DescriptorSet};
+
+/// The first 8 bytes of every map file.
+pub const MAP_FILE_MAGIC: &[u8; 8] = b"KOALAMAP";
+/// The format version this build writes and the only one it reads.
+pub const MAP_FILE_VERSION: u32 = 1;
+
+/// Magic, version, header length.
+const PREAMBLE_LEN: usize = 8 + 4 + 8;
+/// SHA-256.
+const CHECKSUM_LEN: usize = 32;
+/// Bytes per keypoint besides its descriptor: position, member count, spread.
+const KEYPOINT_RECORD_LEN: usize = 16 + 4 + 8;
+/// Headers larger than this are refused before parsing (a real one is about 1 KiB).
+const MAX_HEADER_LEN: u64 = 1 << 20;
+
+/// The JSON header.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Header {
+    method: Method,
+    descriptor_kind: DescriptorKind,
+    dim: usize,
+    calibration: PixelCalibration,
+    keypoint_count: u64,
+    stats: MapStats,
+    config: MapConfig,
+}
+
+pub(super) fn encode(map: &Map) -> Result<Vec<u8>> {
+    let kind = map.descriptors.kind;
+    let dim = kind.dim();
+    let n = map.keypoints.len();
+    if map.descriptors.data.len() != n * dim {
+        return Err(LocalizeError::shape("map.descriptors.data.len", n * dim, map.descriptors.data.len()));
+    }
+    let header = Header {
+        method: map.method,
+        descriptor_kind: kind,
+        dim,
+        calibration: map.calibration.clone(),
+        keypoint_count: n as u64,
+        stats: map.stats.clone(),
+        config: map.config.clone(),
+    };
+    let header = serde_json::to_vec(&header)
+        .map_err(|e| LocalizeError::invalid("map", format!("header does not serialise: {e}")))?;
+    let mut out =
+        Vec::with_capacity(PREAMBLE_LEN + header.len() + n * (KEYPOINT_RECORD_LEN + 4 * dim) + CHECKSUM_LEN);
+    out.extend_from_slice(MAP_FILE_MAGIC);
+    out.extend_from_slice(&MAP_FILE_VERSION.to_le_bytes());
+    out.extend_from_slice(&(header.len() as u64).to_le_bytes());
+    out.extend_from_slice(&header);
+    for k in &map.keypoints {
+        out.extend_from_slice(&k.position_in_world_m[0].to_le_bytes());
+        out.extend_from_slice(&k.position_in_world_m[1].to_le_bytes());
+    }
+    for k in &map.keypoints {
+        out.extend_from_slice(&k.member_count.to_le_bytes());
+    }
+    for k in &map.keypoints {
+        out.extend_from_slice(&k.spread_m.to_le_bytes());
+    }
+    for v in &map.descriptors.data {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    let digest = Sha256::digest(&out);
+    out.extend_from_slice(&digest);
+    Ok(out)
+}
+
+pub(super) fn save(map: &Map, path: &Path) -> Result<()> {
+    let bytes = encode(map)?;
+    let io = |e: std::io::Error, what: &str| LocalizeError::map_file(path, format!("{what}: {e}"));
+    let tmp = temp_path(path);
+    let write = || -> Result<()> {
+        let mut f = std::fs::File::create(&tmp).map_err(|e| io(e, "cannot create temporary file"))?;
+        f.write_all(&bytes).map_err(|e| io(e, "cannot write temporary file"))?;
+        f.sync_all().map_err(|e| io(e, "cannot sync temporary file"))?;
+        std::fs::rename(&tmp, path).map_err(|e| io(e, "cannot rename temporary file over it"))
+    };
+    let r = write();
+    if r.is_err() {
+        // Best effort: the error above is the one to report.
+        let _ = std::fs::remove_file(&tmp);
+    }
+    r
+}
+
+/// `.<name>.tmp-<pid>` beside `path`.
+fn temp_path(path: &Path) -> PathBuf {
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "map".into());
+    path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
+}
+
+pub(super) fn load(path: &Path) -> Result<Map> {
+    let bytes =
+        std::fs::read(path).map_err(|e| LocalizeError::map_file(path, format!("cannot read: {e}")))?;
+    decode(&bytes, path)
+}
+
+pub(super) fn decode(bytes: &[u8], path: &Path) -> Result<Map> {
+    let bad = |reason: String| LocalizeError::map_file(path, reason);
+    let min_len = PREAMBLE_LEN + CHECKSUM_LEN;
+    if bytes.len() < 8 || &bytes[..8] != MAP_FILE_MAGIC {
+        return Err(bad("not a koala map file (bad magic)".into()));
+    }
+    if bytes.len() < min_len {
+        return Err(bad(format!("truncated: {} bytes, at least {min_len} needed", bytes.len())));
+    }
+    let version = u32::from_le_bytes(take::<4>(bytes, 8));
+    if version != MAP_FILE_VERSION {
+        return Err(bad(format!("unknown format version {version} (this build reads {MAP_FILE_VERSION})")));
+    }
+    let header_len = u64::from_le_bytes(take::<8>(bytes, 12));
+    let room = (bytes.len() - min_len) as u64;
+    if header_len > room.min(MAX_HEADER_LEN) {
+        return Err(bad(format!(
+            "header length {header_len} does not fit (file {} bytes, limit {MAX_HEADER_LEN}): truncated or corrupt",
+            bytes.len()
+        )));
+    }
+    let header_end = PREAMBLE_LEN + header_len as usize;
+    let header: std::result::Result<Header, _> = serde_json::from_slice(&bytes[PREAMBLE_LEN..header_end]);
+    // With a readable header, a size mismatch says "truncated" more precisely than the checksum.
+    if let Ok(h) = &header {
+        let expected = data_len(h).and_then(|d| d.checked_add(header_end + CHECKSUM_LEN));
+        match expected {
+            None => return Err(bad(format!("header counts overflow: {} keypoints", h.keypoint_count))),
+            Some(e) if e > bytes.len() => {
+                return Err(bad(format!("truncated: {} bytes, the header describes {e}", bytes.len())));
+            }
+            Some(e) if e < bytes.len() => {
+                return Err(bad(format!(
+                    "{} trailing bytes after the data the header describes",
+                    bytes.len() - e
+                )));
+            }
+            Some(_) => {}
+        }
+    }
+    let body_end = bytes.len() - CHECKSUM_LEN;
+    if Sha256::digest(&bytes[..body_end]).as_slice() != &bytes[body_end..] {
+        return Err(bad("checksum mismatch: the file is corrupt".into()));
+    }
+    let h = header.map_err(|e| bad(format!("malformed header: {e}")))?;
+    if h.descriptor_kind != h.method.descriptor_kind() {
+        return Err(bad(format!(
+            "descriptor kind {:?} does not belong to method `{}`",
+            h.descriptor_kind, h.method
+        )));
+    }
+    if h.dim != h.descriptor_kind.dim() {
+        return Err(bad(format!(
+            "dimension {} is not {:?}'s {}",
+            h.dim,
+            h.descriptor_kind,
+            h.descriptor_kind.dim()
+        )));
+    }
+    check_calibration(&h.calibration).map_err(|e| bad(format!("header: {e}")))?;
+    h.config.validate().map_err(|e| bad(format!("header: {e}")))?;
+    if h.stats.clusters != h.keypoint_count {
+        return Err(bad(format!(
+            "header: stats.clusters {} != keypoint_count {}",
+            h.stats.clusters, h.keypoint_count
+        )));
+    }
+    // The size check above passed, so every count fits in usize and in the file.
+    let n = h.keypoint_count as usize;
+    let mut at = header_end;
+    let mut keypoints = Vec::with_capacity(n);
+    for i in 0..n {
+        let x = f64::from_le_bytes(take::<8>(bytes, at + 16 * i));
+        let y = f64::from_le_bytes(take::<8>(bytes, at + 16 * i + 8));
+        keypoints.push(MapKeypoint { position_in_world_m: [x, y], member_count: 0, spread_m: 0.0 });
+    }
+    at += 16 * n;
+    for (i, k) in keypoints.iter_mut().enumerate() {
+        k.member_count = u32::from_le_bytes(take::<4>(bytes, at + 4 * i));
+    }
+    at += 4 * n;
+    for (i, k) in keypoints.iter_mut().enumerate() {
+        k.spread_m = f64::from_le_bytes(take::<8>(bytes, at + 8 * i));
+    }
+    at += 8 * n;
+    let data: Vec<f32> =
+        bytes[at..body_end].chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+    Ok(Map {
+        method: h.method,
+        calibration: h.calibration,
+        keypoints,
+        descriptors: DescriptorSet { kind: h.descriptor_kind, data },
+        stats: h.stats,
+        config: h.config,
+    })
+}
+
+/// Data bytes for the header's counts, `None` on overflow.
+fn data_len(h: &Header) -> Option<usize> {
+    let n = usize::try_from(h.keypoint_count).ok()?;
+    let per = h.dim.checked_mul(4)?.checked_add(KEYPOINT_RECORD_LEN)?;
+    n.checked_mul(per)
+}
+
+/// `N` bytes at `at`; callers have checked the bounds.
+fn take<const N: usize>(bytes: &[u8], at: usize) -> [u8; N] {
+    let mut out = [0u8; N];
+    out.copy_from_slice(&bytes[at..at + N]);
+    out
+}
