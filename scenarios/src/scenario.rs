@@ -353,3 +353,56 @@ fn at_prefixed(origin: &Path, prefix: &str, e: SynthError) -> ScenarioError {
         other => at(origin, other),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tiny() -> Scenario {
+        let text = include_str!("../../tests/data/tiny.toml");
+        Scenario::from_toml_str(text, Path::new("tiny.toml")).unwrap()
+    }
+
+    #[test]
+    fn adding_a_run_changes_no_other_seed() {
+        let a = tiny();
+        let mut b = a.clone();
+        let mut extra = b.evaluation[0].clone();
+        extra.name = "eval-extra".into();
+        b.evaluation.insert(0, extra);
+        let seeds = |s: &Scenario| -> Vec<(String, u64)> {
+            s.runs().unwrap().into_iter().map(|r| (r.name, r.seed)).collect()
+        };
+        let (sa, sb) = (seeds(&a), seeds(&b));
+        for (name, seed) in &sa {
+            assert!(sb.contains(&(name.clone(), *seed)), "{name} changed seed");
+        }
+        assert_eq!(sb.len(), sa.len() + 1);
+        assert_ne!(a.floor_seed(), a.wear_seed());
+    }
+
+    #[test]
+    fn cells_split_the_mapped_rectangle_into_named_runs() {
+        let s = tiny();
+        let names: Vec<String> = s.runs().unwrap().into_iter().map(|r| r.name).collect();
+        assert_eq!(names, ["map-0", "map-1", "eval"]);
+    }
+
+    #[test]
+    fn auto_lane_spacing_follows_the_camera_footprint() {
+        let mut s = tiny();
+        let paper = s.mapping[0].path.lane_spacing_m;
+        s.camera.geometry.footprint_height_m *= 2.0;
+        let text = s.to_toml().unwrap();
+        let wider = Scenario::from_toml_str(&text, Path::new("x.toml")).unwrap();
+        assert!((wider.mapping[0].path.lane_spacing_m / paper - 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn duplicate_run_names_are_refused() {
+        let mut s = tiny();
+        s.evaluation.push(s.evaluation[0].clone());
+        let err = s.validate(Path::new("dup.toml")).unwrap_err().to_string();
+        assert!(err.contains("dup.toml") && err.contains("`eval`"), "{err}");
+    }
+}

@@ -372,3 +372,38 @@ fn write_run(
     let path = writer.finish()?;
     Ok(RunSummary { name: run.plan.name.clone(), kind: run.plan.kind, path, frames: total, skipped: false })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_parse_and_refuse_nonsense() {
+        assert_eq!("1/4".parse::<Shard>().unwrap(), Shard { index: 1, count: 4 });
+        for bad in ["4/4", "1", "a/2", "0/0", "-1/2"] {
+            assert!(bad.parse::<Shard>().is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn shards_partition_the_runs() {
+        let scenario = crate::load("paper-36m2").unwrap();
+        let all = scenario.runs().unwrap().len();
+        let opts = |shard| SynthOptions {
+            out_dir: PathBuf::new(),
+            format: None,
+            runs: Vec::new(),
+            shard: Some(shard),
+            jobs: None,
+            overwrite: false,
+        };
+        let mut names: Vec<String> = (0..3)
+            .flat_map(|i| select_runs(&scenario, &opts(Shard { index: i, count: 3 })).unwrap())
+            .map(|r| r.name)
+            .collect();
+        assert_eq!(names.len(), all);
+        names.sort();
+        names.dedup();
+        assert_eq!(names.len(), all);
+    }
+}

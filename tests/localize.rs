@@ -1,0 +1,146 @@
+//! `koala run`, `koala map`, `koala localize` and `koala eval` end to end.
+
+use std::path::Path;
+
+use crate::util::{blessing, golden_dir, koala_err, koala_ok, tiny_scenario};
+
+/// How far the true success rate may drop below the golden report before the test fails.
+const TSR_TOLERANCE: f64 = 0.02;
+
+fn report(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// The reviewed part of a report: rounded metrics per run, per area and overall.
+fn rounded(report: &serde_json::Value) -> String {
+    let mut s = String::new();
+    let rows = report["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .chain(report["groups"].as_array().unwrap())
+        .chain([&report["overall"]]);
+    for r in rows {
+        let m = &r["metrics"];
+        let f = |v: &serde_json::Value, scale: f64, d: usize| {
+            v.as_f64().map_or("-".to_owned(), |x| format!("{:.d$}", x * scale))
+        };
+        s += &format!(
+            "{} frames={} tsr={}% psr={}% pos_err_mm={} ang_err_deg={}\n",
+            r["name"].as_str().unwrap(),
+            m["frames"],
+            f(&m["tsr"], 100.0, 1),
+            f(&m["psr"], 100.0, 1),
+            f(&m["mean_position_error_m"], 1000.0, 1),
+            f(&m["mean_angle_error_deg"], 1.0, 2),
+        );
+    }
+    s
+}
+
+#[test]
+fn run_ci_small_sift_sift_matches_the_golden_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    koala_ok(&["run", "--scenario", "ci-small", "--method", "sift-sift", "--out", out.to_str().unwrap()]);
+    for file in [
+        "report.json",
+        "report.md",
+        "predictions.csv",
+        "map.koalamap",
+        "map-view.png",
+        "trajectory-eval-a.png",
+    ] {
+        assert!(out.join(file).is_file(), "{file} missing");
+    }
+    let got = report(&out.join("report.json"));
+    let text = rounded(&got);
+    let golden = golden_dir().join("run-ci-small-sift-sift.txt");
+    if blessing() {
+        std::fs::write(&golden, &text).unwrap();
+        return;
+    }
+    let want = std::fs::read_to_string(&golden)
+        .unwrap_or_else(|e| panic!("{}: {e} (bless with KOALA_BLESS=1)", golden.display()));
+    let tsr = |s: &str| -> f64 {
+        let line = s.lines().find(|l| l.starts_with("all ")).unwrap();
+        line.split("tsr=").nth(1).unwrap().split('%').next().unwrap().parse::<f64>().unwrap() / 100.0
+    };
+    assert!(
+        tsr(&text) >= tsr(&want) - TSR_TOLERANCE,
+        "TSR dropped from {:.3} to {:.3}:\n{text}\ngolden:\n{want}",
+        tsr(&want),
+        tsr(&text)
+    );
+    // Sanity of the golden itself: SIFT-SIFT localizes a good share of ci-small frames.
+    assert!(tsr(&want) > 0.2, "golden TSR {}", tsr(&want));
+}
+
+#[test]
+fn map_localize_eval_on_datasets_and_bad_inputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let scenario = tiny_scenario();
+    koala_ok(&["synth", "--scenario", scenario.to_str().unwrap(), "--out", data.to_str().unwrap()]);
+    let map = dir.path().join("tiny.koalamap");
+    let m0 = data.join("map-0.mcap");
+    let m1 = data.join("map-1.mcap");
+    let eval = data.join("eval.mcap");
+    let s = |p: &Path| p.to_str().unwrap().to_owned();
+    koala_ok(&["map", "--dataset", &s(&m0), &s(&m1), "--method", "censure-sift", "--out", &s(&map)]);
+    let preds = dir.path().join("predictions.csv");
+    koala_ok(&["localize", "--map", &s(&map), "--dataset", &s(&eval), "--out", &s(&preds)]);
+    let text = std::fs::read_to_string(&preds).unwrap();
+    assert_eq!(text.lines().count(), 1 + 6, "{text}");
+    let json: serde_json::Value = serde_json::from_str(&koala_ok(&[
+        "--json",
+        "eval",
+        "--predictions",
+        &s(&preds),
+        "--dataset",
+        &s(&eval),
+    ]))
+    .unwrap();
+    assert_eq!(json["overall"]["metrics"]["frames"], 6);
+
+    // A corrupt map.
+    let mut bytes = std::fs::read(&map).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x55;
+    let bad = dir.path().join("bad.koalamap");
+    std::fs::write(&bad, &bytes).unwrap();
+    let err = koala_err(&["localize", "--map", &s(&bad), "--dataset", &s(&eval), "--out", &s(&preds)]);
+    assert!(err.contains("bad.koalamap"), "{err}");
+
+    // A dataset without poses: an imported folder with frames only.
+    let folder = dir.path().join("folder");
+    koala_ok(&[
+        "synth",
+        "--scenario",
+        scenario.to_str().unwrap(),
+        "--out",
+        folder.to_str().unwrap(),
+        "--format",
+        "folder",
+        "--runs",
+        "eval",
+    ]);
+    let run = folder.join("eval");
+    for f in ["poses.csv", "poses_tum.txt", "exact.csv", "exact_tum.txt", "meta.json"] {
+        let _ = std::fs::remove_file(run.join(f));
+    }
+    let err = koala_err(&[
+        "map",
+        "--dataset",
+        &s(&run),
+        "--method",
+        "sift-sift",
+        "--out",
+        &s(&dir.path().join("x.koalamap")),
+    ]);
+    assert!(err.contains("eval") && err.contains("pose"), "{err}");
+
+    // An unknown method.
+    let err = koala_err(&["map", "--dataset", &s(&m0), "--method", "sift-surf", "--out", &s(&map)]);
+    assert!(err.contains("sift-surf") && err.contains("censure-sift"), "{err}");
+}
