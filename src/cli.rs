@@ -67,6 +67,9 @@ pub struct LocalizeArgs {
     /// Output predictions CSV.
     #[arg(long)]
     pub out: PathBuf,
+    /// Refuse a map built with another method than this one.
+    #[arg(long)]
+    pub method: Option<String>,
 }
 
 /// `koala eval`.

@@ -112,6 +112,20 @@ fn map_localize_eval_on_datasets_and_bad_inputs() {
     let err = koala_err(&["localize", "--map", &s(&bad), "--dataset", &s(&eval), "--out", &s(&preds)]);
     assert!(err.contains("bad.koalamap"), "{err}");
 
+    // A map built with another method.
+    let err = koala_err(&[
+        "localize",
+        "--map",
+        &s(&map),
+        "--method",
+        "sift-sift",
+        "--dataset",
+        &s(&eval),
+        "--out",
+        &s(&preds),
+    ]);
+    assert!(err.contains("tiny.koalamap") && err.contains("censure-sift"), "{err}");
+
     // A dataset without poses: an imported folder with frames only.
     let folder = dir.path().join("folder");
     koala_ok(&[

@@ -51,7 +51,10 @@ pub fn map(args: &MapArgs, json: bool) -> anyhow::Result<()> {
 }
 
 pub fn localize(args: &LocalizeArgs, json: bool) -> anyhow::Result<()> {
-    let map = Map::load(&args.map)?;
+    let map = match &args.method {
+        Some(name) => Map::load_for(&args.map, method(name)?)?,
+        None => Map::load(&args.map)?,
+    };
     let localizer = Localizer::new(map, EstimateConfig::default())?;
     let bar = StageBar::new(json);
     let rows = localize_datasets(&localizer, &args.dataset, &|s| bar.update(s))?;
