@@ -240,6 +240,8 @@ mod tests {
     /// neighbours of each keypoint as it does on the paper's 144 m²: with k = 20 about 95 % of
     /// the kept candidates are wrong and 100 RANSAC trials of 3 rarely draw 3 right ones.
     const SMALL_MAP_K: usize = 2;
+    /// Inliers that the test calls a confident prediction (frames on the map get 50 or more).
+    const CONFIDENT_INLIERS: usize = 15;
     /// Success: within 1 cm and 2°.
     const MAX_POSITION_ERROR_M: f64 = 0.01;
     const MAX_ANGLE_ERROR_DEG: f64 = 2.0;
@@ -337,5 +339,61 @@ mod tests {
         let (ok, predicted) = held_out(Method::CensureSift, 12, false, 78);
         eprintln!("censure-sift: {ok}/12 within 1 cm / 2°, {predicted} predictions");
         assert!(ok >= 10, "{ok}/12");
+    }
+
+    #[test]
+    fn frames_off_the_map_give_few_inliers_or_fail() {
+        // Another floor entirely: nothing of it is in the map.
+        let other = TestFloor::new(99, 0.14, 0.10);
+        let cal = PixelCalibration::paper();
+        let loc = localizer(Method::SiftSift);
+        let mut inliers = Vec::new();
+        for i in 0..8u64 {
+            let truth = Pose2::new(nalgebra::Vector2::new(0.04 + 0.008 * i as f64, 0.05), 0.0);
+            let img = other.render(&cal, &truth, NOISE, 70_000 + i);
+            let p = loc.localize(RgbImageView::new(cal.width_px, cal.height_px, &img).unwrap(), i);
+            eprintln!(
+                "off-map {i}: {:?} {:?} ({} matches, {} inliers)",
+                p.world_from_camera.map(|w| w.translation.vector),
+                p.failure,
+                p.matches,
+                p.inliers
+            );
+            assert_eq!(p.failure.is_none(), p.world_from_camera.is_some());
+            inliers.push(p.inliers);
+        }
+        let (ok, _) = held_out(Method::SiftSift, 4, false, 79);
+        assert_eq!(ok, 4);
+        let max_off = *inliers.iter().max().unwrap();
+        eprintln!("off-map inliers: {inliers:?}");
+        assert!(max_off < CONFIDENT_INLIERS, "an off-map frame got {max_off} inliers");
+    }
+
+    #[test]
+    fn an_empty_map_fails_every_frame_without_panicking() {
+        let empty = MapBuilder::new(Method::SiftSift, PixelCalibration::paper(), MapConfig::default())
+            .unwrap()
+            .finish()
+            .unwrap();
+        let loc = Localizer::new(empty, EstimateConfig::default()).unwrap();
+        let cal = PixelCalibration::paper();
+        let img = floor().render(&cal, &Pose2::new(nalgebra::Vector2::new(0.05, 0.05), 0.3), NOISE, 1);
+        let p = loc.localize(RgbImageView::new(cal.width_px, cal.height_px, &img).unwrap(), 0);
+        assert_eq!(p.failure, Some(FailureReason::TooFewMatches { required: 3, actual: 0 }));
+        assert!(p.keypoints > 0 && p.world_from_camera.is_none());
+        let black = vec![0u8; img.len()];
+        let p = loc.localize(RgbImageView::new(cal.width_px, cal.height_px, &black).unwrap(), 0);
+        assert_eq!(p.failure, Some(FailureReason::NoKeypoints));
+        assert!(Localizer::new(build_empty_with_bad_shape(), EstimateConfig::default()).is_err());
+        assert!(EstimateConfig { k: 0, ..Default::default() }.validate().is_err());
+    }
+
+    fn build_empty_with_bad_shape() -> Map {
+        let mut m = MapBuilder::new(Method::SiftSift, PixelCalibration::paper(), MapConfig::default())
+            .unwrap()
+            .finish()
+            .unwrap();
+        m.descriptors.data = vec![0.0; 5];
+        m
     }
 }
