@@ -102,11 +102,22 @@ pub struct Prediction {
     pub failure: Option<FailureReason>,
     /// Per-stage time.
     pub timing: StageTiming,
+    /// World positions of the map keypoints of the matches kept by the mode filter (the
+    /// "queried matches" of the paper's Figure 7).
+    pub matched_in_world_m: Vec<[f64; 2]>,
 }
 
 impl Prediction {
     fn failed(keypoints: usize, matches: usize, failure: FailureReason, timing: StageTiming) -> Self {
-        Self { world_from_camera: None, keypoints, matches, inliers: 0, failure: Some(failure), timing }
+        Self {
+            world_from_camera: None,
+            keypoints,
+            matches,
+            inliers: 0,
+            failure: Some(failure),
+            timing,
+            matched_in_world_m: Vec::new(),
+        }
     }
 }
 
@@ -209,12 +220,14 @@ impl Localizer {
                 inliers: fit.inlier_count,
                 failure: None,
                 timing,
+                matched_in_world_m: dst,
             },
             // The config was validated and the count checked, so an error cannot occur here;
             // treat it as a failed RANSAC rather than panic.
-            Ok(None) | Err(_) => {
-                Prediction::failed(kps.len(), kept.len(), FailureReason::RansacFailed, timing)
-            }
+            Ok(None) | Err(_) => Prediction {
+                matched_in_world_m: dst,
+                ..Prediction::failed(kps.len(), kept.len(), FailureReason::RansacFailed, timing)
+            },
         }
     }
 }

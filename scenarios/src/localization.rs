@@ -255,7 +255,7 @@ impl PredictionRow {
             extract_ms: ms(p.timing.extract),
             knn_ms: ms(p.timing.knn),
             ransac_ms: ms(p.timing.ransac),
-            matched_map_points: Vec::new(),
+            matched_map_points: p.matched_in_world_m.clone(),
         }
     }
 }
