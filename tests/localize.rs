@@ -62,18 +62,27 @@ fn run_ci_small_sift_sift_matches_the_golden_report() {
     }
     let want = std::fs::read_to_string(&golden)
         .unwrap_or_else(|e| panic!("{}: {e} (bless with KOALA_BLESS=1)", golden.display()));
-    let tsr = |s: &str| -> f64 {
+    let overall = |s: &str, key: &str| -> f64 {
         let line = s.lines().find(|l| l.starts_with("all ")).unwrap();
-        line.split("tsr=").nth(1).unwrap().split('%').next().unwrap().parse::<f64>().unwrap() / 100.0
+        line.split(&format!("{key}="))
+            .nth(1)
+            .unwrap()
+            .split(['%', ' '])
+            .next()
+            .unwrap()
+            .parse::<f64>()
+            .unwrap()
     };
+    let (tsr, want_tsr) = (overall(&text, "tsr") / 100.0, overall(&want, "tsr") / 100.0);
     assert!(
-        tsr(&text) >= tsr(&want) - TSR_TOLERANCE,
-        "TSR dropped from {:.3} to {:.3}:\n{text}\ngolden:\n{want}",
-        tsr(&want),
-        tsr(&text)
+        tsr >= want_tsr - TSR_TOLERANCE,
+        "TSR dropped from {want_tsr:.3} to {tsr:.3}:\n{text}\ngolden:\n{want}"
     );
-    // Sanity of the golden itself: SIFT-SIFT localizes a good share of ci-small frames.
-    assert!(tsr(&want) > 0.2, "golden TSR {}", tsr(&want));
+    // The share of frames with a prediction moves only with the pipeline: it must stay within
+    // the same tolerance both ways, and so must the number of frames evaluated.
+    let (psr, want_psr) = (overall(&text, "psr") / 100.0, overall(&want, "psr") / 100.0);
+    assert!((psr - want_psr).abs() <= TSR_TOLERANCE, "PSR moved from {want_psr:.3} to {psr:.3}:\n{text}");
+    assert_eq!(overall(&text, "frames"), overall(&want, "frames"));
 }
 
 #[test]

@@ -32,6 +32,9 @@ pub fn map(args: &MapArgs, json: bool) -> anyhow::Result<()> {
     let options = MapOptions { frame_step: args.frame_step.max(1), ..MapOptions::default() };
     let map = build_map_from_datasets(&args.dataset, method, &options, &|s| bar.update(s))?;
     bar.finish();
+    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
     map.save(&args.out).with_context(|| format!("writing {}", args.out.display()))?;
     let s = summary(&map);
     if json {
@@ -89,6 +92,7 @@ pub fn run(args: &RunArgs, json: bool) -> anyhow::Result<()> {
         .install(|| run_scenario(&scenario, method, &options, &EstimateConfig::default(), &|s| bar.update(s)))
         .with_context(|| format!("running scenario `{}` with {method}", scenario.name))?;
     bar.finish();
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     output.localizer.map().save(&out.join("map.koalamap"))?;
     write_predictions(&out.join("predictions.csv"), &output.predictions)?;
     for plot in plot_run(&out, &output)? {
