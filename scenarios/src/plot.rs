@@ -211,7 +211,9 @@ pub fn map_view(
 ) -> Result<()> {
     let (lo, hi) = bounds(true_footprint.iter(), 0.03);
     let mut c = Canvas::new(lo, hi);
-    let inside = |p: &[f64; 2]| p[0] >= lo[0] && p[1] >= lo[1] && p[0] <= hi[0] + 1.0 && p[1] <= hi[1] + 1.0;
+    let span = (hi[0] - lo[0]).max(hi[1] - lo[1]);
+    let inside =
+        |p: &[f64; 2]| p[0] >= lo[0] && p[1] >= lo[1] && p[0] <= lo[0] + span && p[1] <= lo[1] + span;
     for p in map_points.iter().filter(|p| inside(p)) {
         c.dot(*p, 2, MAP_POINT);
     }
