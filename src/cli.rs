@@ -70,6 +70,9 @@ pub struct LocalizeArgs {
     /// Refuse a map built with another method than this one.
     #[arg(long)]
     pub method: Option<String>,
+    /// Nearest map descriptors per frame keypoint (the paper's k).
+    #[arg(long, default_value_t = 20)]
+    pub k: usize,
 }
 
 /// `koala eval`.
@@ -104,6 +107,9 @@ pub struct RunArgs {
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// Nearest map descriptors per frame keypoint (the paper's k).
+    #[arg(long, default_value_t = 20)]
+    pub k: usize,
 }
 
 /// Dataset container format.

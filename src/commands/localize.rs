@@ -58,7 +58,7 @@ pub fn localize(args: &LocalizeArgs, json: bool) -> anyhow::Result<()> {
         Some(name) => Map::load_for(&args.map, method(name)?)?,
         None => Map::load(&args.map)?,
     };
-    let localizer = Localizer::new(map, EstimateConfig::default())?;
+    let localizer = Localizer::new(map, EstimateConfig { k: args.k, ..EstimateConfig::default() })?;
     let bar = StageBar::new(json);
     let rows = localize_datasets(&localizer, &args.dataset, &|s| bar.update(s))?;
     bar.finish();
@@ -89,7 +89,10 @@ pub fn run(args: &RunArgs, json: bool) -> anyhow::Result<()> {
     let bar = StageBar::new(json);
     let options = MapOptions { frame_step: args.frame_step.max(1), ..MapOptions::default() };
     let output = pool
-        .install(|| run_scenario(&scenario, method, &options, &EstimateConfig::default(), &|s| bar.update(s)))
+        .install(|| {
+            let estimate = EstimateConfig { k: args.k, ..EstimateConfig::default() };
+            run_scenario(&scenario, method, &options, &estimate, &|s| bar.update(s))
+        })
         .with_context(|| format!("running scenario `{}` with {method}", scenario.name))?;
     bar.finish();
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
