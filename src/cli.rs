@@ -107,9 +107,10 @@ pub struct RunArgs {
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(long)]
     pub jobs: Option<usize>,
-    /// Nearest map descriptors per frame keypoint (the paper's k).
-    #[arg(long, default_value_t = 20)]
-    pub k: usize,
+    /// Nearest map descriptors per frame keypoint, overriding the scenario's `estimate.k`
+    /// (the paper's 20).
+    #[arg(long)]
+    pub k: Option<usize>,
 }
 
 /// Dataset container format.

@@ -45,7 +45,7 @@ impl EstimateConfig {
     /// Checks the ranges; errors name `k`, `mode.<field>` or `ransac.<field>`.
     pub fn validate(&self) -> Result<()> {
         if self.k == 0 {
-            return Err(LocalizeError::invalid("k", "0 < 1"));
+            return Err(LocalizeError::invalid("k", "must be at least 1"));
         }
         self.mode.validate()?;
         self.ransac.validate()

@@ -2,6 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
+use koala_localize::EstimateConfig;
 use koala_synth::camera::{Camera, CameraConfig};
 use koala_synth::dataset::{DatasetFormat, ImageFormat, RunKind};
 use koala_synth::mocap::MocapConfig;
@@ -54,6 +55,10 @@ pub struct Scenario {
     /// Evaluation runs.
     #[serde(default)]
     pub evaluation: Vec<EvaluationRun>,
+    /// Position estimation for `koala run` (see `koala_localize::EstimateConfig`; the paper's
+    /// k = 20, mode filter and RANSAC by default).
+    #[serde(default)]
+    pub estimate: EstimateConfig,
 }
 
 /// Image encoding of dataset frames.
@@ -231,6 +236,14 @@ impl Scenario {
         self.wear.validate().map_err(|e| at(origin, e))?;
         self.camera.validate().map_err(|e| at(origin, e))?;
         self.mocap.validate().map_err(|e| at_prefixed(origin, "mocap", e))?;
+        self.estimate.validate().map_err(|e| match e {
+            koala_localize::LocalizeError::InvalidParameter { field, reason } => ScenarioError::Invalid {
+                path: origin.to_path_buf(),
+                field: if field.starts_with("estimate") { field } else { format!("estimate.{field}") },
+                reason,
+            },
+            other => ScenarioError::Localize { context: origin.display().to_string(), source: other },
+        })?;
         self.dataset.image_format().validate("dataset.image").map_err(|e| at(origin, e))?;
         if self.dataset.image == ImageKind::Jpeg && !(1..=100).contains(&self.dataset.jpeg_quality) {
             return Err(invalid("dataset.jpeg_quality".into(), "must be within 1..=100".into()));

@@ -90,7 +90,10 @@ pub fn run(args: &RunArgs, json: bool) -> anyhow::Result<()> {
     let options = MapOptions { frame_step: args.frame_step.max(1), ..MapOptions::default() };
     let output = pool
         .install(|| {
-            let estimate = EstimateConfig { k: args.k, ..EstimateConfig::default() };
+            let mut estimate = scenario.estimate.clone();
+            if let Some(k) = args.k {
+                estimate.k = k;
+            }
             run_scenario(&scenario, method, &options, &estimate, &|s| bar.update(s))
         })
         .with_context(|| format!("running scenario `{}` with {method}", scenario.name))?;
