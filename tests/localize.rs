@@ -83,6 +83,8 @@ fn run_ci_small_sift_sift_matches_the_golden_report() {
     let (psr, want_psr) = (overall(&text, "psr") / 100.0, overall(&want, "psr") / 100.0);
     assert!((psr - want_psr).abs() <= TSR_TOLERANCE, "PSR moved from {want_psr:.3} to {psr:.3}:\n{text}");
     assert_eq!(overall(&text, "frames"), overall(&want, "frames"));
+    // And the golden itself is a working localizer: SIFT-SIFT localizes a good share of frames.
+    assert!(want_tsr > 0.2, "golden TSR {want_tsr}");
 }
 
 #[test]
