@@ -416,17 +416,18 @@ pub fn localize_datasets(
         let name = reader.meta().run_name.clone();
         let seed = reader.meta().seed;
         progress(Stage::Started { what: "localize", run: &name, total: reader.frame_count() as u64 });
+        let first = rows.len();
         let mut pending = Vec::new();
         for frame in reader.frames() {
             let frame = frame?;
             pending.push(frame);
             if pending.len() == BATCH_FRAMES {
                 rows.extend(decode_and_localize(localizer, &cal, &name, seed, &mut pending)?);
-                progress(Stage::Advanced { done: rows.len() as u64 });
+                progress(Stage::Advanced { done: (rows.len() - first) as u64 });
             }
         }
         rows.extend(decode_and_localize(localizer, &cal, &name, seed, &mut pending)?);
-        progress(Stage::Advanced { done: rows.len() as u64 });
+        progress(Stage::Advanced { done: (rows.len() - first) as u64 });
     }
     Ok(rows)
 }
@@ -445,7 +446,7 @@ fn decode_and_localize(
 }
 
 /// Ground truth of evaluation datasets: the exact pose where the dataset has one, else the
-/// recorded pose. Frames with neither are refused.
+/// recorded pose. Frames with neither are refused. A mapping run is evaluated like any other.
 pub fn truth_from_datasets(paths: &[PathBuf]) -> Result<Vec<TruthRow>> {
     let mut out = Vec::new();
     for path in paths {
@@ -471,9 +472,6 @@ pub fn truth_from_datasets(paths: &[PathBuf]) -> Result<Vec<TruthRow>> {
                 index: frame.index,
                 truth: pose(truth),
             });
-        }
-        if meta.run_kind == RunKind::Mapping {
-            eprintln!("note: {} is a mapping run; it is evaluated like any other", path.display());
         }
     }
     Ok(out)
@@ -719,6 +717,7 @@ pub fn run_scenario(
     for plan in plans.iter().filter(|p| p.kind == RunKind::Evaluation) {
         let run = PreparedRun::new(scenario, &world.camera, plan.clone())?;
         progress(Stage::Started { what: "localize", run: &plan.name, total: run.frame_indices.len() as u64 });
+        let mut done = 0u64;
         for batch in run.frame_indices.chunks(BATCH_FRAMES) {
             let rendered = render_batch(&world, &run, plan, batch.iter().copied())?;
             for (k, exact, _) in &rendered {
@@ -732,7 +731,8 @@ pub fn run_scenario(
             let frames: Vec<(u64, f64, Vec<u8>)> =
                 rendered.into_iter().map(|(k, _, rgb)| (k, world.camera.frame_time_s(k), rgb)).collect();
             rows.extend(localize_batch(&localizer, &cal, &plan.name, plan.seed, &frames)?);
-            progress(Stage::Advanced { done: rows.iter().filter(|r| r.run == plan.name).count() as u64 });
+            done += frames.len() as u64;
+            progress(Stage::Advanced { done });
         }
     }
     let report = evaluate(&scenario.name, method.name(), Some(summary), &rows, &truth)?;
