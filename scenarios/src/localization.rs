@@ -21,13 +21,12 @@ use koala_localize::{
 use koala_synth::dataset::{DatasetReader, RunKind, decode};
 use koala_synth::rng::derive_seed;
 use koala_synth::{Calibration, SynthError};
-use nalgebra::{Isometry2, Vector2};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, ScenarioError};
 use crate::scenario::{RunPlan, Scenario};
-use crate::synth::{PreparedRun, World};
+use crate::synth::{PreparedRun, World, pose3};
 
 /// Frames decoded, rendered or localized at once (bounds memory).
 const BATCH_FRAMES: usize = 48;
@@ -42,10 +41,6 @@ pub fn pixel_calibration(cal: &Calibration) -> PixelCalibration {
         m_per_px_x: cal.m_per_px_x,
         m_per_px_y: cal.m_per_px_y,
     }
-}
-
-fn pose(p: [f64; 3]) -> Pose2 {
-    Isometry2::new(Vector2::new(p[0], p[1]), p[2])
 }
 
 fn localize_err(context: &str, e: LocalizeError) -> ScenarioError {
@@ -151,7 +146,7 @@ pub fn build_map_from_datasets(
                     format!("frame {} has no recorded pose: a map needs poses", frame.index),
                 )
             })?;
-            poses.push(pose(recorded));
+            poses.push(pose3(recorded));
         }
         let keep = remove_outliers(&poses, &options.outliers).map_err(|e| localize_err("map.outliers", e))?;
         let name = reader.meta().run_name.clone();
@@ -470,7 +465,7 @@ pub fn truth_from_datasets(paths: &[PathBuf]) -> Result<Vec<TruthRow>> {
                 run: meta.run_name.clone(),
                 group: group.clone(),
                 index: frame.index,
-                truth: pose(truth),
+                truth: pose3(truth),
             });
         }
     }
@@ -567,7 +562,7 @@ pub fn evaluate(
         let row = by_key.get(&(t.run.as_str(), t.index)).ok_or_else(|| {
             ScenarioError::Selection(format!("no prediction for run `{}` frame {}", t.run, t.index))
         })?;
-        let pair = (row.predicted.map(pose), t.truth);
+        let pair = (row.predicted.map(pose3), t.truth);
         if !runs.contains_key(t.run.as_str()) {
             order.push(&t.run);
         }
@@ -756,7 +751,7 @@ fn render_batch(
             task.iter()
                 .map(|&k| {
                     let frame = run.render_frame_with(&world.camera, &mut cache, k, false);
-                    (k, pose(frame.world_from_camera), frame.rgb)
+                    (k, pose3(frame.world_from_camera), frame.rgb)
                 })
                 .collect::<Vec<_>>()
         })
@@ -804,7 +799,7 @@ pub fn plot_run(out_dir: &Path, output: &RunOutput) -> Result<Vec<PathBuf>> {
         .or_else(|| output.truth.first());
     if let Some(t) = shown {
         let points: Vec<[f64; 2]> = map.keypoints.iter().map(|k| k.position_in_world_m).collect();
-        let estimate = by_key.get(&(t.run.as_str(), t.index)).and_then(|r| r.predicted).map(pose);
+        let estimate = by_key.get(&(t.run.as_str(), t.index)).and_then(|r| r.predicted).map(pose3);
         let matches =
             by_key.get(&(t.run.as_str(), t.index)).map(|r| r.matched_map_points.clone()).unwrap_or_default();
         let path = out_dir.join("map-view.png");

@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use koala_localize::EstimateConfig;
-use koala_synth::camera::{Camera, CameraConfig};
+use koala_synth::camera::CameraConfig;
 use koala_synth::dataset::{DatasetFormat, ImageFormat, RunKind};
 use koala_synth::mocap::MocapConfig;
 use koala_synth::rng::{derive_seed, stream_id};
@@ -192,7 +192,7 @@ impl Scenario {
     pub fn from_toml_str(text: &str, origin: &Path) -> Result<Self> {
         let mut scenario: Scenario = toml::from_str(text)
             .map_err(|e| ScenarioError::Parse { path: origin.to_path_buf(), message: e.to_string() })?;
-        scenario.resolve(origin)?;
+        scenario.resolve();
         scenario.validate(origin)?;
         Ok(scenario)
     }
@@ -206,17 +206,16 @@ impl Scenario {
     }
 
     /// Fills in derived values (the automatic lane spacing).
-    fn resolve(&mut self, origin: &Path) -> Result<()> {
-        let camera = Camera::new(self.camera.clone()).map_err(|e| at(origin, e))?;
-        let cal = camera.calibration();
-        let across_m = f64::from(cal.height_px) * cal.m_per_px_y;
-        let border_m = DETECTOR_BORDER_PX * cal.m_per_px_y;
+    /// Values out of range here are refused by [`Scenario::validate`] afterwards.
+    fn resolve(&mut self) {
+        let geometry = &self.camera.geometry;
+        let across_m = geometry.footprint_height_m;
+        let border_m = DETECTOR_BORDER_PX * geometry.m_per_px_y();
         for group in &mut self.mapping {
             if group.auto_lane_spacing {
                 group.path.lane_spacing_m = default_lane_spacing_m(across_m, border_m);
             }
         }
-        Ok(())
     }
 
     /// Checks every value; errors name the file and the dotted field.
@@ -244,7 +243,6 @@ impl Scenario {
             },
             other => ScenarioError::Localize { context: origin.display().to_string(), source: other },
         })?;
-        self.dataset.image_format().validate("dataset.image").map_err(|e| at(origin, e))?;
         if self.dataset.image == ImageKind::Jpeg && !(1..=100).contains(&self.dataset.jpeg_quality) {
             return Err(invalid("dataset.jpeg_quality".into(), "must be within 1..=100".into()));
         }

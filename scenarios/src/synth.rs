@@ -249,7 +249,8 @@ impl PreparedRun {
     }
 }
 
-fn pose3(p: [f64; 3]) -> Isometry2<f64> {
+/// `[x_m, y_m, yaw_rad]` as an isometry.
+pub(crate) fn pose3(p: [f64; 3]) -> Isometry2<f64> {
     Isometry2::new(Vector2::new(p[0], p[1]), p[2])
 }
 
@@ -276,7 +277,7 @@ pub fn synthesize(
     for plan in runs {
         let path = run_path(&options.out_dir, &plan.name, format);
         if is_complete(&path) && !options.overwrite {
-            let frames = world_frame_count(scenario, &world.camera, &plan)?;
+            let frames = trajectory_of(&plan)?.frame_count(world.camera.fps(), plan.frame_stride);
             let summary = RunSummary { name: plan.name, kind: plan.kind, path, frames, skipped: true };
             progress(Progress::RunFinished { summary: &summary });
             summaries.push(summary);
@@ -294,8 +295,13 @@ pub fn synthesize(
     Ok(summaries)
 }
 
-fn world_frame_count(scenario: &Scenario, camera: &Camera, plan: &RunPlan) -> Result<u64> {
-    Ok(PreparedRun::new(scenario, camera, plan.clone())?.frame_indices.len() as u64)
+/// The exact path of a run.
+fn trajectory_of(plan: &RunPlan) -> Result<Trajectory> {
+    let seed = derive_seed(plan.seed, "trajectory", &[]);
+    Ok(match &plan.path {
+        RunPath::Mapping(spec) => Trajectory::mapping(spec, seed)?,
+        RunPath::Evaluation(spec) => Trajectory::evaluation(spec, seed)?,
+    })
 }
 
 fn remove(path: &Path) -> Result<()> {

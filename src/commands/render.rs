@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::{Context, bail};
+use koala_scenarios::localization::write_atomic;
 use koala_synth::camera::{Camera, FrameRequest};
 use koala_synth::rng::{derive_seed, mix64};
 use koala_synth::{ConstantVelocity, Floor, RobotPose};
@@ -89,18 +90,12 @@ fn sibling(path: &Path, tag: &str) -> PathBuf {
     path.with_file_name(format!("{stem}.{tag}.png"))
 }
 
-/// Writes a PNG atomically: a temporary sibling, then a rename.
+/// Writes a PNG atomically (a temporary sibling, then a rename).
 fn save_rgb(path: &Path, w: u32, h: u32, rgb: Vec<u8>) -> anyhow::Result<()> {
     let img =
         image::RgbImage::from_raw(w, h, rgb).context("frame buffer size does not match its dimensions")?;
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.partial"));
-    img.save_with_format(&tmp, image::ImageFormat::Png)
-        .with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    let mut png = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).context("encoding the PNG")?;
+    write_atomic(path, &png)?;
     Ok(())
 }
