@@ -56,6 +56,7 @@ def _common(p: argparse.ArgumentParser, steps: int, eval_every: int, patience: i
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (defaults come from the config dataclasses)."""
+    from .augment import SEG_AUGMENT_MODES
     from .train_seg import SegConfig
     from .train_sim import SimConfig
 
@@ -75,6 +76,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     seg.add_argument(
         "--crop", type=_positive_int, default=d.crop, help=f"crop side, px, multiple of 8 (default {d.crop})"
+    )
+    seg.add_argument(
+        "--augment",
+        choices=SEG_AUGMENT_MODES,
+        default=d.augment,
+        help="crop augmentation: basic (quarter turns, a flip) or paper (flips, free rotation, shear, "
+        f"translation: the paper's route) (default {d.augment})",
     )
 
     sim = sub.add_parser("sim", help="train the SIM descriptor net and export it")
@@ -152,7 +160,16 @@ def _train(args, argv: list[str]) -> int:
         from .train_seg import SegConfig, train_seg
 
         data = load_seg(args.data)
-        cfg = SegConfig(args.steps, args.batch, args.crop, args.lr, args.eval_every, args.patience, args.seed)
+        cfg = SegConfig(
+            steps=args.steps,
+            batch=args.batch,
+            crop=args.crop,
+            lr=args.lr,
+            eval_every=args.eval_every,
+            patience=args.patience,
+            seed=args.seed,
+            augment=args.augment,
+        )
         result = train_seg(data, cfg, log)
     else:
         from .data import load_sim
@@ -184,6 +201,9 @@ def _train(args, argv: list[str]) -> int:
         "best_val_loss": result.best_val_loss,
     }
     if args.command == "seg":
+        from .augment import seg_augment_params
+
+        training["augment"] = seg_augment_params(cfg.augment)
         model = seg_model(result.params, args.name, training)
     else:
         model = sim_model(result.params, args.name, data.meta, training)
@@ -214,6 +234,7 @@ def _train(args, argv: list[str]) -> int:
         "onnx": {"path": str(args.out), "sha256": sha256_file(args.out), "bytes": args.out.stat().st_size},
     }
     if args.command == "seg":
+        report["augment"] = training["augment"]
         report["val_pixel_accuracy"] = result.best_metrics.get("pixel_accuracy")
         report["val_iou"] = result.best_metrics.get("iou")
     else:

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from .augment import seg_batch, seg_image_tensor
+from .augment import SEG_AUGMENT_MODES, seg_batch, seg_image_tensor
 from .data import SEG_CLASSES, SegDataset
 from .errors import UserError
 from .loop import TrainResult, fit
@@ -37,6 +37,9 @@ class SegConfig:
     """Validation passes without improvement before stopping."""
     seed: int = 0
     """Seeds the initialisation (JAX) and the crops (numpy PCG64)."""
+    augment: str = "basic"
+    """Crop augmentation (`SEG_AUGMENT_MODES`): `basic` (quarter turns, a flip) or `paper` (the
+    paper's flips, free rotation, shear and translation; `augment.seg_batch_paper`)."""
 
 
 def _usable(image_hw: tuple[int, int]) -> tuple[int, int]:
@@ -114,6 +117,8 @@ def train_seg(data: SegDataset, cfg: SegConfig, log=None) -> TrainResult:
     ):
         if value <= 0:
             raise UserError(f"{name} {value}: must be positive")
+    if cfg.augment not in SEG_AUGMENT_MODES:
+        raise UserError(f"--augment {cfg.augment}: must be one of {', '.join(SEG_AUGMENT_MODES)}")
 
     rng = np.random.Generator(np.random.PCG64(cfg.seed))
     params = init_seg(jax.random.PRNGKey(cfg.seed))
@@ -121,7 +126,7 @@ def train_seg(data: SegDataset, cfg: SegConfig, log=None) -> TrainResult:
     opt_state = opt.init(params)
 
     def next_batch(_i):
-        return seg_batch(rng, data.train.images, data.train.masks, cfg.batch, cfg.crop)
+        return seg_batch(rng, data.train.images, data.train.masks, cfg.batch, cfg.crop, cfg.augment)
 
     def train_step(p, state, batch, _i):
         return step(p, state, *batch)

@@ -6,10 +6,11 @@ import jax
 import numpy as np
 import pytest
 
-from koala_train.augment import seg_image_tensor
+from koala_train.augment import PAPER_MAX_SHEAR, PAPER_MAX_TRANSLATE, seg_image_tensor
 from koala_train.check import compare, session
-from koala_train.cli import main
+from koala_train.cli import build_parser, main
 from koala_train.data import SEG_CLASSES, load_seg
+from koala_train.errors import UserError
 from koala_train.export import load_model, seg_model
 from koala_train.models import init_seg, seg_forward
 from koala_train.ops import JaxOps
@@ -131,6 +132,8 @@ def test_cli_trains_exports_and_checks(seg_dir, tmp_path, capsys):
     _, meta, _ = load_model(out)
     training = json.loads(meta["koala.training"])
     assert training["seed"] == 5 and training["steps_run"] == 6 and training["scenario"] == "synthetic"
+    assert training["config"]["augment"] == "basic" and training["augment"]["mode"] == "basic"
+    assert rep["config"]["augment"] == "basic" and rep["augment"]["mode"] == "basic"
     assert not list(tmp_path.glob(".*.tmp")), "temporary files left behind"
 
     first = out.read_bytes()
@@ -160,3 +163,54 @@ def test_crop_larger_than_images(seg_dir, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--crop 128" in err and "images.npy" in err and "Traceback" not in err
     assert not (tmp_path / "m.onnx").exists()
+
+
+def _tiny_argv(seg_dir, tmp_path, *extra):
+    return [
+        "seg",
+        "--data",
+        str(seg_dir),
+        "--out",
+        str(tmp_path / "seg.onnx"),
+        "--report",
+        str(tmp_path / "seg.json"),
+        "--steps",
+        "2",
+        "--batch",
+        "2",
+        "--crop",
+        "32",
+        "--eval-every",
+        "2",
+        "--quiet",
+        *extra,
+    ]
+
+
+def test_cli_augment_paper(seg_dir, tmp_path):
+    assert build_parser().parse_args(_tiny_argv(seg_dir, tmp_path)).augment == "basic"
+    argv = _tiny_argv(seg_dir, tmp_path, "--augment", "paper")
+    assert build_parser().parse_args(argv).augment == "paper"
+    assert main(argv) == 0
+    rep = json.loads((tmp_path / "seg.json").read_text())
+    assert rep["config"]["augment"] == "paper"
+    assert rep["augment"]["mode"] == "paper" and rep["augment"]["max_shear"] == PAPER_MAX_SHEAR
+    assert rep["augment"]["max_translate"] == PAPER_MAX_TRANSLATE
+    _, meta, _ = load_model(tmp_path / "seg.onnx")
+    training = json.loads(meta["koala.training"])
+    assert training["config"]["augment"] == "paper" and training["augment"] == rep["augment"]
+    assert "--augment paper" in training["command"]
+
+
+def test_cli_augment_bad_value(seg_dir, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(_tiny_argv(seg_dir, tmp_path, "--augment", "rotate"))
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert "--augment" in err and "invalid choice" in err and "'rotate'" in err
+    assert not (tmp_path / "seg.onnx").exists()
+
+
+def test_train_seg_refuses_unknown_augment(seg_dir):
+    with pytest.raises(UserError, match="--augment rotate"):
+        train_seg(load_seg(seg_dir), SegConfig(steps=1, crop=32, augment="rotate"))
