@@ -117,14 +117,22 @@ pub struct RunArgs {
     /// A built-in scenario name or a path to a scenario TOML file.
     #[arg(long)]
     pub scenario: String,
-    /// Detector-descriptor method (see `koala methods`).
+    /// Detector-descriptor method (see `koala methods`); several, comma-separated, or `all`
+    /// run in one pass over the frames (SEG runs once per frame for all of them), each with
+    /// its own map, predictions and report, plus a `summary.md` table comparing them.
     #[arg(long, default_value = "seg-sim-3")]
     pub method: String,
     #[command(flatten)]
     pub models: ModelArgs,
-    /// Output folder for the report (JSON and markdown), the predictions and the map.
+    /// Output folder for the report (JSON and markdown), the predictions and the map (default
+    /// `out/run-SCENARIO-METHOD`; with several methods `out/run-SCENARIO`, one sub-folder per
+    /// method).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Read the frames from the datasets `koala synth --scenario SCENARIO --out DIR` wrote,
+    /// instead of rendering them in memory (each run's name and seed are checked).
+    #[arg(long, value_name = "DIR")]
+    pub data: Option<PathBuf>,
     /// Use every n-th mapping frame (after the scenario's own stride).
     #[arg(long, default_value_t = 1)]
     pub frame_step: usize,
@@ -268,8 +276,9 @@ pub struct TrainSegArgs {
     pub source: TrainSource,
     #[command(flatten)]
     pub trainer: TrainerArgs,
-    /// The paper's route: 20 frames (16 training, 4 validation), instead of many frames with
-    /// exact masks (augmented with crops, quarter turns and flips).
+    /// The paper's route: 20 frames (16 training, 4 validation) with the paper's augmentation
+    /// (flips, crops, free rotation, shear, translation: the trainer's `--augment paper`),
+    /// instead of many frames with exact masks (crops, quarter turns and flips).
     #[arg(long)]
     pub paper_set: bool,
     /// Take every n-th frame (default 20; every 5th taken frame is for validation).

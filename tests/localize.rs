@@ -104,6 +104,87 @@ fn run_ci_small_seg_sim_3_matches_the_golden_report() {
     check_ci_small_run("seg-sim-3", 0.2);
 }
 
+/// predictions.csv without its timing columns (`extract_ms`, `knn_ms`, `ransac_ms`).
+fn predictions_without_timing(path: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let timing: Vec<usize> =
+        header.iter().enumerate().filter(|(_, h)| h.ends_with("_ms")).map(|(i, _)| i).collect();
+    assert_eq!(timing.len(), 3, "{header:?}");
+    lines
+        .map(|l| {
+            let cells: Vec<&str> = l.split(',').collect();
+            cells
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| !timing.contains(i))
+                .map(|(_, c)| *c)
+                .collect::<Vec<_>>()
+                .join(",")
+        })
+        .collect()
+}
+
+#[test]
+fn run_several_methods_on_datasets_equals_each_method_alone_in_memory() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = |p: &Path| p.to_str().unwrap().to_owned();
+    let data = dir.path().join("data");
+    let scenario = s(&Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/tiny-dense.toml"));
+    koala_ok(&["synth", "--scenario", &scenario, "--out", &s(&data)]);
+    let many = dir.path().join("many");
+    let methods = ["sift-sift", "seg-sim-3", "seg-sift"];
+    koala_ok(&[
+        "run",
+        "--scenario",
+        &scenario,
+        "--data",
+        &s(&data),
+        "--method",
+        &methods.join(","),
+        "--out",
+        &s(&many),
+    ]);
+    let summary = std::fs::read_to_string(many.join("summary.md")).unwrap();
+    let mut localized = 0;
+    for m in methods {
+        assert!(summary.contains(&format!("| {m} |")), "{summary}");
+        let alone = dir.path().join(m);
+        koala_ok(&["run", "--scenario", &scenario, "--method", m, "--out", &s(&alone)]);
+        let (a, b) = (report(&alone.join("report.json")), report(&many.join(m).join("report.json")));
+        assert_eq!(rounded(&a), rounded(&b), "{m}");
+        assert_eq!(a["map"], b["map"], "{m}");
+        let preds = predictions_without_timing(&alone.join("predictions.csv"));
+        assert_eq!(preds, predictions_without_timing(&many.join(m).join("predictions.csv")), "{m}");
+        localized += preds.iter().filter(|l| l.split(',').nth(3) == Some("1")).count();
+        // The map of the shared pass is byte-identical to `koala map` with this method alone
+        // on the same datasets (the in-memory run's recorded poses are not byte-identical to
+        // the stored ones, so its map is compared through the predictions above).
+        let single = dir.path().join(format!("{m}.koalamap"));
+        koala_ok(&["map", "--dataset", &s(&data.join("map.mcap")), "--method", m, "--out", &s(&single)]);
+        let same =
+            std::fs::read(&single).unwrap() == std::fs::read(many.join(m).join("map.koalamap")).unwrap();
+        assert!(same, "{m}: the shared pass built another map than `koala map`");
+    }
+
+    assert!(localized > 0, "no method localized a frame: the comparison is vacuous");
+
+    // Datasets of another scenario, a missing run, a repeated or unknown method.
+    let other = dir.path().join("other.toml");
+    std::fs::write(&other, std::fs::read_to_string(&scenario).unwrap().replace("seed = 13", "seed = 14"))
+        .unwrap();
+    let err = koala_err(&["run", "--scenario", &s(&other), "--data", &s(&data), "--method", "sift-sift"]);
+    assert!(err.contains("map.mcap") && err.contains("seed"), "{err}");
+    std::fs::remove_file(data.join("eval.mcap")).unwrap();
+    let err = koala_err(&["run", "--scenario", &scenario, "--data", &s(&data), "--method", "sift-sift"]);
+    assert!(err.contains("eval") && err.contains("koala synth"), "{err}");
+    let err = koala_err(&["run", "--scenario", &scenario, "--method", "sift-sift,sift-sift"]);
+    assert!(err.contains("twice"), "{err}");
+    let err = koala_err(&["run", "--scenario", &scenario, "--method", "sift-sift,orb"]);
+    assert!(err.contains("orb"), "{err}");
+}
+
 #[test]
 fn map_localize_eval_on_datasets_and_bad_inputs() {
     let dir = tempfile::tempdir().unwrap();

@@ -27,7 +27,7 @@ use crate::geometry::{
 };
 use crate::map::{Map, check_calibration};
 use crate::method::Extractor;
-use crate::types::RgbImageView;
+use crate::types::{DescriptorSet, Keypoint, RgbImageView};
 
 /// Position-estimation tunables (paper defaults).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -230,6 +230,11 @@ impl Localizer {
         &self.map
     }
 
+    /// The extractor (its models loaded), e.g. for [`crate::Extractor::extract_many`].
+    pub fn extractor(&self) -> &Extractor {
+        &self.extractor
+    }
+
     /// The settings.
     pub fn config(&self) -> &EstimateConfig {
         &self.config
@@ -263,17 +268,36 @@ impl Localizer {
 
     /// [`Localizer::localize`], with extraction errors returned.
     pub fn try_localize(&self, image: RgbImageView<'_>, seed: u64) -> Result<Prediction> {
-        let mut timing = StageTiming::default();
         let t0 = Instant::now();
         let (kps, desc) = self.extractor.extract(image)?;
-        timing.extract = t0.elapsed();
+        Ok(self.localize_features(&kps, &desc, t0.elapsed(), seed))
+    }
+
+    /// The estimation steps of [`Localizer::localize`] on a frame's keypoints and descriptors
+    /// already extracted by this localizer's method and models (e.g. by
+    /// [`crate::Extractor::extract_many`], which serves several maps from one pass);
+    /// `extract_time` is recorded as the extraction stage. Descriptors of another kind or
+    /// length than the map's give no prediction ([`FailureReason::TooFewMatches`]).
+    pub fn localize_features(
+        &self,
+        kps: &[Keypoint],
+        desc: &DescriptorSet,
+        extract_time: Duration,
+        seed: u64,
+    ) -> Prediction {
+        let mut timing = StageTiming { extract: extract_time, ..StageTiming::default() };
         if kps.is_empty() {
-            return Ok(Prediction::failed(0, 0, FailureReason::NoKeypoints, timing));
+            return Prediction::failed(0, 0, FailureReason::NoKeypoints, timing);
         }
         let required = self.config.ransac.min_samples;
         let t1 = Instant::now();
-        // The query dimension is the map's (same method), so the search cannot fail on shape.
-        let neighbours = self.index.search(&desc.data, self.config.k).unwrap_or_default();
+        // Descriptors of another kind than the map's match nothing (the search refuses a
+        // length that is not a multiple of the map's dimension).
+        let neighbours = if desc.kind == self.map.descriptors.kind {
+            self.index.search(&desc.data, self.config.k).unwrap_or_default()
+        } else {
+            Vec::new()
+        };
         timing.knn = t1.elapsed();
         let t2 = Instant::now();
         let cal = &self.map.calibration;
@@ -293,14 +317,14 @@ impl Localizer {
         if kept.len() < required {
             timing.ransac = t2.elapsed();
             let failure = FailureReason::TooFewMatches { required, actual: kept.len() };
-            return Ok(Prediction::failed(kps.len(), kept.len(), failure, timing));
+            return Prediction::failed(kps.len(), kept.len(), failure, timing);
         }
         let src: Vec<[f64; 2]> = kept.iter().map(|&i| in_camera[i]).collect();
         let dst: Vec<[f64; 2]> = kept.iter().map(|&i| in_world[i]).collect();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let fit = ransac_euclidean(&src, &dst, &self.config.ransac, &mut rng);
         timing.ransac = t2.elapsed();
-        Ok(match fit {
+        match fit {
             Ok(Some(fit)) if fit.inlier_count < self.config.min_inliers => {
                 let failure = FailureReason::TooFewInliers {
                     required: self.config.min_inliers,
@@ -327,7 +351,7 @@ impl Localizer {
                 matched_in_world_m: dst,
                 ..Prediction::failed(kps.len(), kept.len(), FailureReason::RansacFailed, timing)
             },
-        })
+        }
     }
 }
 

@@ -97,8 +97,18 @@ impl SegDetector {
     /// Segments a frame and finds its blob keypoints.
     pub fn detect_with_map(&self, image: RgbImageView<'_>) -> Result<(ClassMap, SegDetections)> {
         let map = self.segment(image)?;
-        let found = detect_blobs(&map, &self.calibration, &self.config)?;
+        let found = self.detect_in(&map)?;
         Ok((map, found))
+    }
+
+    /// The blob keypoints of a frame already segmented (by this detector's model).
+    pub fn detect_in(&self, map: &ClassMap) -> Result<SegDetections> {
+        detect_blobs(map, &self.calibration, &self.config)
+    }
+
+    /// The blob rules.
+    pub fn config(&self) -> &SegConfig {
+        &self.config
     }
 }
 

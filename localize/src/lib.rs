@@ -32,5 +32,5 @@ pub use error::LocalizeError;
 pub use estimate::{EstimateConfig, FailureReason, Localizer, Prediction, StageTiming};
 pub use learned::{SIM_DIM, SegDetector, SimDescriber};
 pub use map::{Map, MapBuilder, MapConfig, MapFrame, MapKeypoint, MapStats};
-pub use method::{Extraction, Extractor, ExtractorOptions, MODELS_DIR_ENV, Method, ModelStamp};
+pub use method::{Extraction, Extractor, ExtractorOptions, Features, MODELS_DIR_ENV, Method, ModelStamp};
 pub use types::{Describer, DescriptorKind, DescriptorSet, Detector, Keypoint, RgbImageView};

@@ -20,6 +20,7 @@ use std::fmt;
 use std::path::PathBuf;
 use std::str::FromStr;
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 
@@ -28,7 +29,7 @@ use crate::censure::Censure;
 use crate::error::{LocalizeError, Result};
 use crate::learned::{SegDetector, SimDescriber};
 use crate::model::RuntimeOptions;
-use crate::seg::{ClassMap, SegConfig};
+use crate::seg::{ClassMap, SegConfig, SegDetections};
 use crate::sift::Sift;
 use crate::types::{Describer, DescriptorKind, DescriptorSet, Detector, Keypoint, RgbImageView};
 
@@ -281,51 +282,126 @@ impl Extractor {
 
     /// [`Extractor::extract`], also returning the SEG class map.
     pub fn extract_full(&self, image: RgbImageView<'_>) -> Result<Extraction> {
+        let mut work = SharedWork::default();
+        let (keypoints, descriptors) = self.run(image, &mut work)?;
+        let class_map = work.seg.pop().map(|s| s.map);
+        Ok(Extraction { keypoints, descriptors, class_map })
+    }
+
+    /// Runs several extractors on one frame, sharing the work they have in common: a SEG
+    /// network is run once per model file (by SHA-256), and its blobs are found once per
+    /// blob-rule setting. Each result, in the order of `extractors`, equals that extractor's
+    /// own [`Extractor::extract`] bit for bit; its `elapsed` is the time of its own steps, so
+    /// shared work is charged to the first extractor that needs it.
+    pub fn extract_many(extractors: &[Extractor], image: RgbImageView<'_>) -> Result<Vec<Features>> {
+        let mut work = SharedWork::default();
+        extractors
+            .iter()
+            .map(|e| {
+                let t0 = Instant::now();
+                let (keypoints, descriptors) = e.run(image, &mut work)?;
+                Ok(Features { keypoints, descriptors, elapsed: t0.elapsed() })
+            })
+            .collect()
+    }
+
+    fn run(&self, image: RgbImageView<'_>, work: &mut SharedWork) -> Result<(Vec<Keypoint>, DescriptorSet)> {
         let kind = self.method.descriptor_kind();
-        let empty = |class_map| Extraction {
-            keypoints: Vec::new(),
-            descriptors: DescriptorSet { kind, data: Vec::new() },
-            class_map,
-        };
+        let empty = || (Vec::new(), DescriptorSet { kind, data: Vec::new() });
         let expected =
             (image.width as usize).checked_mul(image.height as usize).and_then(|n| n.checked_mul(3));
         if expected != Some(image.data.len()) || image.width == 0 || image.height == 0 {
-            return Ok(empty(None));
+            return Ok(empty());
         }
-        let full = |keypoints, descriptors, class_map| Extraction { keypoints, descriptors, class_map };
         Ok(match self.inner.as_ref() {
-            Inner::SiftSift(sift) => {
-                let (k, d) = sift.detect_and_describe(image);
-                full(k, d, None)
-            }
+            Inner::SiftSift(sift) => sift.detect_and_describe(image),
             Inner::CensureSift { censure, sift } => {
                 let kps = censure.detect(image);
                 if kps.is_empty() {
-                    return Ok(empty(None));
+                    return Ok(empty());
                 }
-                let (k, d) = sift.describe(image, &kps);
-                full(k, d, None)
+                sift.describe(image, &kps)
             }
             Inner::SegSift { seg, sift } => {
-                let (map, found) = seg.detect_with_map(image)?;
+                let (_, found) = work.detections(seg, image)?;
                 if found.keypoints.is_empty() {
-                    return Ok(empty(Some(map)));
+                    return Ok(empty());
                 }
-                let (k, d) = sift.describe(image, &found.keypoints);
-                full(k, d, Some(map))
+                let kps = found.keypoints.clone();
+                sift.describe(image, &kps)
             }
             Inner::SiftSim { sift, seg, sim } => {
                 let kps = sift.detect(image);
-                let map = seg.segment(image)?;
-                let d = sim.describe(image, &map, &kps)?;
-                full(kps, d, Some(map))
+                let map = work.class_map(seg, image)?;
+                let d = sim.describe(image, map, &kps)?;
+                (kps, d)
             }
             Inner::SegSim { seg, sim } => {
-                let (map, found) = seg.detect_with_map(image)?;
-                let d = sim.describe(image, &map, &found.keypoints)?;
-                full(found.keypoints, d, Some(map))
+                let (map, found) = work.detections(seg, image)?;
+                let d = sim.describe(image, map, &found.keypoints)?;
+                (found.keypoints.clone(), d)
             }
         })
+    }
+}
+
+/// One extractor's output on a frame from [`Extractor::extract_many`].
+#[derive(Clone, Debug)]
+pub struct Features {
+    /// The described keypoints, in the detector's order.
+    pub keypoints: Vec<Keypoint>,
+    /// Their descriptors.
+    pub descriptors: DescriptorSet,
+    /// Time this extractor's own steps took (shared work is charged to its first user).
+    pub elapsed: Duration,
+}
+
+/// SEG outputs of one frame, kept while several extractors run on it.
+#[derive(Default)]
+struct SharedWork {
+    seg: Vec<SegWork>,
+}
+
+struct SegWork {
+    sha256: String,
+    map: ClassMap,
+    /// Blobs found per blob-rule setting.
+    found: Vec<(SegConfig, SegDetections)>,
+}
+
+impl SharedWork {
+    /// The index of `seg`'s class map of `image`, segmenting on first use.
+    fn segmented(&mut self, seg: &SegDetector, image: RgbImageView<'_>) -> Result<usize> {
+        let sha = &seg.model().info().sha256;
+        if let Some(i) = self.seg.iter().position(|w| &w.sha256 == sha) {
+            return Ok(i);
+        }
+        let map = seg.segment(image)?;
+        self.seg.push(SegWork { sha256: sha.clone(), map, found: Vec::new() });
+        Ok(self.seg.len() - 1)
+    }
+
+    fn class_map(&mut self, seg: &SegDetector, image: RgbImageView<'_>) -> Result<&ClassMap> {
+        let i = self.segmented(seg, image)?;
+        Ok(&self.seg[i].map)
+    }
+
+    fn detections(
+        &mut self,
+        seg: &SegDetector,
+        image: RgbImageView<'_>,
+    ) -> Result<(&ClassMap, &SegDetections)> {
+        let i = self.segmented(seg, image)?;
+        let w = &mut self.seg[i];
+        let j = match w.found.iter().position(|(c, _)| c == seg.config()) {
+            Some(j) => j,
+            None => {
+                let found = seg.detect_in(&w.map)?;
+                w.found.push((seg.config().clone(), found));
+                w.found.len() - 1
+            }
+        };
+        Ok((&w.map, &w.found[j].1))
     }
 }
 
@@ -357,6 +433,35 @@ mod tests {
         let (ck, _) =
             Method::CensureSift.extractor(&PixelCalibration::paper()).unwrap().extract(view).unwrap();
         assert_ne!(ck, kps);
+    }
+
+    #[test]
+    fn a_shared_pass_gives_each_method_what_it_gives_alone() {
+        let (w, h, rgb) = frame_a();
+        let view = RgbImageView::new(w, h, &rgb).unwrap();
+        let options = ExtractorOptions {
+            models_dir: std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models"),
+            runtime: RuntimeOptions::default(),
+            seg: SegConfig::default(),
+        };
+        let cal = PixelCalibration::paper();
+        // Every method whose models are shipped; SEG runs once for all of them. sift-sift
+        // comes twice: repeated extractors are fine.
+        let mut extractors: Vec<Extractor> =
+            Method::ALL.iter().filter_map(|m| m.extractor_with(&cal, &options).ok()).collect();
+        assert!(extractors.iter().filter(|e| e.method().uses_seg()).count() >= 3);
+        extractors.push(extractors[0].clone());
+        let shared = Extractor::extract_many(&extractors, view).unwrap();
+        assert_eq!(shared.len(), extractors.len());
+        for (e, got) in extractors.iter().zip(&shared) {
+            let (kps, desc) = e.extract(view).unwrap();
+            assert!(!kps.is_empty(), "{}", e.method());
+            assert_eq!(got.keypoints, kps, "{}", e.method());
+            assert_eq!(got.descriptors, desc, "{}", e.method());
+        }
+        // A SEG keypoint set differs from a SIFT one, so the sharing kept them apart.
+        let seg = extractors.iter().position(|e| e.method() == Method::SegSift).unwrap();
+        assert_ne!(shared[seg].keypoints, shared[0].keypoints);
     }
 
     #[test]

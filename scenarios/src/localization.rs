@@ -15,8 +15,8 @@ use std::time::Duration;
 
 use koala_localize::geometry::{Metrics, MetricsConfig, OutlierConfig, remove_outliers};
 use koala_localize::{
-    EstimateConfig, Extractor, ExtractorOptions, LocalizeError, Localizer, Map, MapBuilder, MapConfig,
-    MapFrame, Method, PixelCalibration, Pose2, Prediction, RgbImageView,
+    DescriptorSet, EstimateConfig, Extractor, ExtractorOptions, Features, Keypoint, LocalizeError, Localizer,
+    Map, MapBuilder, MapConfig, MapFrame, Method, PixelCalibration, Pose2, Prediction, RgbImageView,
 };
 use koala_synth::dataset::{DatasetReader, RunKind, decode};
 use koala_synth::rng::derive_seed;
@@ -108,7 +108,14 @@ struct PendingFrame {
     frame_id: u64,
 }
 
-fn add_batch(builder: &mut MapBuilder, cal: &PixelCalibration, batch: &[PendingFrame]) -> Result<()> {
+/// Extracts a batch of mapping frames once for every builder's method (SEG shared, see
+/// [`Extractor::extract_many`]) and adds each method's features to its builder.
+fn add_batch(
+    builders: &mut [MapBuilder],
+    extractors: &[Extractor],
+    cal: &PixelCalibration,
+    batch: &[PendingFrame],
+) -> Result<()> {
     let views: Vec<MapFrame<'_>> = batch
         .iter()
         .map(|f| {
@@ -118,7 +125,21 @@ fn add_batch(builder: &mut MapBuilder, cal: &PixelCalibration, batch: &[PendingF
             Ok(MapFrame { image, world_from_camera: f.world_from_camera, frame_id: f.frame_id })
         })
         .collect::<Result<_>>()?;
-    builder.add_frames(&views).map_err(|e| localize_err("map", e))
+    let extracted: Vec<Vec<Features>> = views
+        .par_iter()
+        .map(|v| Extractor::extract_many(extractors, v.image).map_err(|e| localize_err("map", e)))
+        .collect::<Result<_>>()?;
+    let mut per_method: Vec<Vec<(Vec<Keypoint>, DescriptorSet)>> =
+        (0..extractors.len()).map(|_| Vec::with_capacity(views.len())).collect();
+    for frame in extracted {
+        for (m, f) in frame.into_iter().enumerate() {
+            per_method[m].push((f.keypoints, f.descriptors));
+        }
+    }
+    for (b, features) in builders.iter_mut().zip(per_method) {
+        b.add_extracted(&views, features).map_err(|e| localize_err("map", e))?;
+    }
+    Ok(())
 }
 
 /// Frame ids in a map: the run's position in the high bits, the frame index in the low ones.
@@ -160,11 +181,27 @@ pub fn build_map_from_datasets(
     options: &MapOptions,
     progress: &(dyn Fn(Stage<'_>) + Sync),
 ) -> Result<Map> {
-    let mut builder: Option<(MapBuilder, PixelCalibration)> = None;
+    let mut maps = build_maps_from_datasets(paths, &[method], options, progress)?;
+    maps.pop().ok_or_else(|| ScenarioError::Selection("no map was built".into()))
+}
+
+/// [`build_map_from_datasets`] for several methods at once, in their order: every frame is
+/// decoded once, and methods that run the same SEG model share its output. Each map equals
+/// the one built for its method alone.
+pub fn build_maps_from_datasets(
+    paths: &[PathBuf],
+    methods: &[Method],
+    options: &MapOptions,
+    progress: &(dyn Fn(Stage<'_>) + Sync),
+) -> Result<Vec<Map>> {
+    if methods.is_empty() {
+        return Err(ScenarioError::Selection("no method to build a map for".into()));
+    }
+    let mut state: Option<(Vec<MapBuilder>, Vec<Extractor>, PixelCalibration)> = None;
     for (run, path) in paths.iter().enumerate() {
         let reader = DatasetReader::open(path)?;
         let cal = pixel_calibration(&reader.meta().calibration);
-        if let Some((_, first)) = &builder {
+        if let Some((_, _, first)) = &state {
             if *first != cal {
                 return Err(SynthError::dataset(
                     path,
@@ -173,13 +210,8 @@ pub fn build_map_from_datasets(
                 .into());
             }
         } else {
-            let b = MapBuilder::with_extractor(
-                options.extractor(method, &cal)?,
-                cal.clone(),
-                options.map.clone(),
-            )
-            .map_err(|e| localize_err("map", e))?;
-            builder = Some((b, cal.clone()));
+            let (builders, extractors) = new_builders(methods, options, &cal)?;
+            state = Some((builders, extractors, cal.clone()));
         }
         // First pass: the recorded poses only.
         let (poses, keep) = recorded_poses(&reader, path, &options.outliers, "a map", "map.outliers")?;
@@ -191,8 +223,8 @@ pub fn build_map_from_datasets(
             total: kept.div_ceil(options.frame_step.max(1) as u64),
         });
         // Second pass: decode and add the kept frames in batches.
-        let (b, cal) =
-            builder.as_mut().ok_or_else(|| ScenarioError::Selection("no mapping dataset".into()))?;
+        let (builders, extractors, cal) =
+            state.as_mut().ok_or_else(|| ScenarioError::Selection("no mapping dataset".into()))?;
         let mut pending = Vec::new();
         let mut done = 0u64;
         let mut kept_seen = 0usize;
@@ -207,21 +239,39 @@ pub fn build_map_from_datasets(
             }
             pending.push((frame.index, frame.image, poses[i]));
             if pending.len() == BATCH_FRAMES {
-                done += flush_encoded(b, cal, run, &mut pending)?;
+                done += flush_encoded(builders, extractors, cal, run, &mut pending)?;
                 progress(Stage::Advanced { done });
             }
         }
-        done += flush_encoded(b, cal, run, &mut pending)?;
+        done += flush_encoded(builders, extractors, cal, run, &mut pending)?;
         progress(Stage::Advanced { done });
     }
-    let (b, _) =
-        builder.ok_or_else(|| ScenarioError::Selection("koala map needs at least one dataset".into()))?;
+    let (builders, _, _) =
+        state.ok_or_else(|| ScenarioError::Selection("koala map needs at least one dataset".into()))?;
     progress(Stage::Clustering);
-    b.finish().map_err(|e| localize_err("map", e))
+    builders.into_iter().map(|b| b.finish().map_err(|e| localize_err("map", e))).collect()
+}
+
+/// One builder and one extractor (models loaded once) per method.
+fn new_builders(
+    methods: &[Method],
+    options: &MapOptions,
+    cal: &PixelCalibration,
+) -> Result<(Vec<MapBuilder>, Vec<Extractor>)> {
+    let extractors = methods.iter().map(|m| options.extractor(*m, cal)).collect::<Result<Vec<_>>>()?;
+    let builders = extractors
+        .iter()
+        .map(|e| {
+            MapBuilder::with_extractor(e.clone(), cal.clone(), options.map.clone())
+                .map_err(|e| localize_err("map", e))
+        })
+        .collect::<Result<_>>()?;
+    Ok((builders, extractors))
 }
 
 fn flush_encoded(
-    builder: &mut MapBuilder,
+    builders: &mut [MapBuilder],
+    extractors: &[Extractor],
     cal: &PixelCalibration,
     run: usize,
     pending: &mut Vec<(u64, koala_synth::dataset::EncodedImage, Pose2)>,
@@ -232,7 +282,7 @@ fn flush_encoded(
             Ok(PendingFrame { rgb: decode(image)?, world_from_camera: *p, frame_id: frame_id(run, *index) })
         })
         .collect::<Result<_>>()?;
-    add_batch(builder, cal, &decoded)?;
+    add_batch(builders, extractors, cal, &decoded)?;
     let n = pending.len() as u64;
     pending.clear();
     Ok(n)
@@ -413,14 +463,17 @@ pub struct TruthRow {
     pub truth: Pose2,
 }
 
+/// Localizes a batch of frames against every localizer's map, extracting each frame once for
+/// all of them (SEG shared): one list of rows per localizer.
 fn localize_batch(
-    localizer: &Localizer,
+    localizers: &[Localizer],
     cal: &PixelCalibration,
     run: &str,
     seed: u64,
     frames: &[(u64, f64, Vec<u8>)],
-) -> Result<Vec<PredictionRow>> {
-    frames
+) -> Result<Vec<Vec<PredictionRow>>> {
+    let extractors: Vec<Extractor> = localizers.iter().map(|l| l.extractor().clone()).collect();
+    let per_frame: Vec<Vec<PredictionRow>> = frames
         .par_iter()
         .map(|(index, t_s, rgb)| {
             let image = RgbImageView::new(cal.width_px, cal.height_px, rgb).ok_or_else(|| {
@@ -428,12 +481,27 @@ fn localize_batch(
                     "{run} frame {index}: size differs from the map's calibration"
                 ))
             })?;
-            let p = localizer
-                .try_localize(image, derive_seed(seed, "ransac", &[*index]))
+            let extracted = Extractor::extract_many(&extractors, image)
                 .map_err(|e| localize_err(&format!("{run} frame {index}"), e))?;
-            Ok(PredictionRow::new(run, *index, *t_s, &p))
+            let frame_seed = derive_seed(seed, "ransac", &[*index]);
+            Ok(localizers
+                .iter()
+                .zip(extracted)
+                .map(|(l, f)| {
+                    let p = l.localize_features(&f.keypoints, &f.descriptors, f.elapsed, frame_seed);
+                    PredictionRow::new(run, *index, *t_s, &p)
+                })
+                .collect())
         })
-        .collect()
+        .collect::<Result<_>>()?;
+    let mut rows: Vec<Vec<PredictionRow>> =
+        (0..localizers.len()).map(|_| Vec::with_capacity(frames.len())).collect();
+    for frame in per_frame {
+        for (m, row) in frame.into_iter().enumerate() {
+            rows[m].push(row);
+        }
+    }
+    Ok(rows)
 }
 
 /// Localizes every frame of evaluation datasets on disk.
@@ -442,8 +510,29 @@ pub fn localize_datasets(
     paths: &[PathBuf],
     progress: &(dyn Fn(Stage<'_>) + Sync),
 ) -> Result<Vec<PredictionRow>> {
-    let cal = localizer.map().calibration.clone();
-    let mut rows = Vec::new();
+    let mut rows = localize_datasets_many(std::slice::from_ref(localizer), paths, progress)?;
+    rows.pop().ok_or_else(|| ScenarioError::Selection("no localizer".into()))
+}
+
+/// [`localize_datasets`] against several maps at once: every frame is decoded and extracted
+/// once (SEG shared); one list of predictions per localizer, each equal to what that
+/// localizer gives alone. The maps must share one calibration.
+pub fn localize_datasets_many(
+    localizers: &[Localizer],
+    paths: &[PathBuf],
+    progress: &(dyn Fn(Stage<'_>) + Sync),
+) -> Result<Vec<Vec<PredictionRow>>> {
+    let first =
+        localizers.first().ok_or_else(|| ScenarioError::Selection("no map to localize against".into()))?;
+    let cal = first.map().calibration.clone();
+    if let Some(other) = localizers.iter().find(|l| l.map().calibration != cal) {
+        return Err(ScenarioError::Selection(format!(
+            "the `{}` and `{}` maps have different calibrations",
+            first.map().method,
+            other.map().method
+        )));
+    }
+    let mut rows: Vec<Vec<PredictionRow>> = vec![Vec::new(); localizers.len()];
     for path in paths {
         let reader = DatasetReader::open(path)?;
         if pixel_calibration(&reader.meta().calibration) != cal {
@@ -452,33 +541,28 @@ pub fn localize_datasets(
         let name = reader.meta().run_name.clone();
         let seed = reader.meta().seed;
         progress(Stage::Started { what: "localize", run: &name, total: reader.frame_count() as u64 });
-        let first = rows.len();
+        let mut done = 0u64;
         let mut pending = Vec::new();
+        let mut flush = |pending: &mut Vec<koala_synth::dataset::FrameRecord>| -> Result<()> {
+            let decoded: Vec<(u64, f64, Vec<u8>)> =
+                pending.par_iter().map(|f| Ok((f.index, f.t_s, decode(&f.image)?))).collect::<Result<_>>()?;
+            done += decoded.len() as u64;
+            pending.clear();
+            for (all, new) in rows.iter_mut().zip(localize_batch(localizers, &cal, &name, seed, &decoded)?) {
+                all.extend(new);
+            }
+            progress(Stage::Advanced { done });
+            Ok(())
+        };
         for frame in reader.frames() {
-            let frame = frame?;
-            pending.push(frame);
+            pending.push(frame?);
             if pending.len() == BATCH_FRAMES {
-                rows.extend(decode_and_localize(localizer, &cal, &name, seed, &mut pending)?);
-                progress(Stage::Advanced { done: (rows.len() - first) as u64 });
+                flush(&mut pending)?;
             }
         }
-        rows.extend(decode_and_localize(localizer, &cal, &name, seed, &mut pending)?);
-        progress(Stage::Advanced { done: (rows.len() - first) as u64 });
+        flush(&mut pending)?;
     }
     Ok(rows)
-}
-
-fn decode_and_localize(
-    localizer: &Localizer,
-    cal: &PixelCalibration,
-    run: &str,
-    seed: u64,
-    pending: &mut Vec<koala_synth::dataset::FrameRecord>,
-) -> Result<Vec<PredictionRow>> {
-    let decoded: Vec<(u64, f64, Vec<u8>)> =
-        pending.par_iter().map(|f| Ok((f.index, f.t_s, decode(&f.image)?))).collect::<Result<_>>()?;
-    pending.clear();
-    localize_batch(localizer, cal, run, seed, &decoded)
 }
 
 /// Ground truth of evaluation datasets: the exact pose where the dataset has one, else the
@@ -664,14 +748,60 @@ impl Report {
                 m.frames,
                 100.0 * m.tsr,
                 100.0 * m.psr,
-                opt(m.mean_position_error_m, &|v| format!("{:.3} m", v)),
+                opt(m.mean_position_error_m, &|v| format!("{:.1} mm", 1e3 * v)),
                 opt(m.mean_angle_error_deg, &|v| format!("{:.2}°", v)),
-                opt(m.position_error_percentiles_m.map(|p| p.p90), &|v| format!("{:.3} m", v)),
+                opt(m.position_error_percentiles_m.map(|p| p.p90), &|v| format!("{:.1} mm", 1e3 * v)),
                 r.extract_ms,
                 r.knn_ms,
                 r.ransac_ms
             );
         }
+        s
+    }
+
+    /// One markdown table comparing several methods' reports of one scenario: a row per
+    /// method with the pooled metrics and the map size, then each area group's TSR.
+    pub fn comparison_markdown(reports: &[Report]) -> String {
+        let scenario = reports.first().map(|r| r.scenario.as_str()).unwrap_or("");
+        let groups: Vec<&str> =
+            reports.first().map(|r| r.groups.iter().map(|g| g.name.as_str()).collect()).unwrap_or_default();
+        let mut s = format!("# {scenario}: {} methods\n\n", reports.len());
+        s.push_str("| method | frames | TSR | PSR | position error | angle error | map clusters | extract |");
+        for g in &groups {
+            let _ = write!(s, " TSR {g} |");
+        }
+        s.push_str("\n|---|---:|---:|---:|---:|---:|---:|---:|");
+        s.push_str(&"---:|".repeat(groups.len()));
+        s.push('\n');
+        for r in reports {
+            let m = &r.overall.metrics;
+            let opt = |v: Option<f64>, f: &dyn Fn(f64) -> String| v.map(f).unwrap_or_else(|| "—".into());
+            let _ = write!(
+                s,
+                "| {} | {} | {:.1} % | {:.1} % | {} | {} | {} | {:.1} ms |",
+                r.method,
+                m.frames,
+                100.0 * m.tsr,
+                100.0 * m.psr,
+                opt(m.mean_position_error_m, &|v| format!("{:.1} mm", 1e3 * v)),
+                opt(m.mean_angle_error_deg, &|v| format!("{:.2}°", v)),
+                r.map.as_ref().map(|m| m.clusters.to_string()).unwrap_or_else(|| "—".into()),
+                r.overall.extract_ms,
+            );
+            for g in &groups {
+                match r.groups.iter().find(|x| x.name == *g) {
+                    Some(x) => {
+                        let _ = write!(s, " {:.1} % |", 100.0 * x.metrics.tsr);
+                    }
+                    None => s.push_str(" — |"),
+                }
+            }
+            s.push('\n');
+        }
+        s.push_str(
+            "\nOne pass over the frames for all methods: SEG runs once per frame, and its time is \
+             charged to the first method that uses it.\n",
+        );
         s
     }
 }
@@ -698,12 +828,128 @@ pub fn run_scenario(
     estimate: &EstimateConfig,
     progress: &(dyn Fn(Stage<'_>) + Sync),
 ) -> Result<RunOutput> {
+    let mut out =
+        run_scenario_many(scenario, &[method], options, estimate, FrameSource::Synthesize, progress)?;
+    out.pop().ok_or_else(|| ScenarioError::Selection("no method was run".into()))
+}
+
+/// Where [`run_scenario_many`] gets its frames.
+#[derive(Clone, Copy, Debug)]
+pub enum FrameSource<'a> {
+    /// Render every frame in memory; nothing is written.
+    Synthesize,
+    /// Read the datasets `koala synth` wrote for this scenario into this folder (one per run,
+    /// as [`crate::synth::run_path`] names them, MCAP or folder). Each must be the scenario's own
+    /// run: its run name and seed are checked.
+    Datasets(&'a Path),
+}
+
+/// [`run_scenario`] for several methods in one pass over the frames, in their order: every
+/// frame is rendered (or decoded) once, and methods that run the same SEG model share its
+/// output, so each method's output equals its run alone, while SEG runs once per frame.
+/// Per-frame extraction times charge shared work to the first method that needs it.
+pub fn run_scenario_many(
+    scenario: &Scenario,
+    methods: &[Method],
+    options: &MapOptions,
+    estimate: &EstimateConfig,
+    source: FrameSource<'_>,
+    progress: &(dyn Fn(Stage<'_>) + Sync),
+) -> Result<Vec<RunOutput>> {
+    let (maps, rows, truth) = match source {
+        FrameSource::Synthesize => synthesize_and_localize(scenario, methods, options, estimate, progress)?,
+        FrameSource::Datasets(dir) => {
+            let (mapping, evaluation) = scenario_datasets(scenario, dir)?;
+            let maps = build_maps_from_datasets(&mapping, methods, options, progress)?;
+            let localizers = localizers(maps, methods, options, estimate)?;
+            let rows = localize_datasets_many(&localizers, &evaluation, progress)?;
+            (localizers, rows, truth_from_datasets(&evaluation)?)
+        }
+    };
+    maps.into_iter()
+        .zip(rows)
+        .map(|(localizer, predictions)| {
+            let map = localizer.map();
+            let summary = MapSummary {
+                method: map.method.name().to_owned(),
+                frames: map.stats.frames,
+                keypoints: map.stats.keypoints,
+                clusters: map.stats.clusters,
+                bytes: map.bytes(),
+            };
+            let report = evaluate(&scenario.name, map.method.name(), Some(summary), &predictions, &truth)?;
+            Ok(RunOutput { report, localizer, predictions, truth: truth.clone() })
+        })
+        .collect()
+}
+
+/// The mapping and the evaluation datasets of `scenario` in `dir`, in the scenario's order.
+fn scenario_datasets(scenario: &Scenario, dir: &Path) -> Result<(Vec<PathBuf>, Vec<PathBuf>)> {
+    let mut mapping = Vec::new();
+    let mut evaluation = Vec::new();
+    for plan in scenario.runs()? {
+        let path = [koala_synth::dataset::DatasetFormat::Mcap, koala_synth::dataset::DatasetFormat::Folder]
+            .into_iter()
+            .map(|f| crate::synth::run_path(dir, &plan.name, f))
+            .find(|p| p.exists())
+            .ok_or_else(|| {
+                ScenarioError::Selection(format!(
+                    "{}: no dataset of run `{}` (neither {}.mcap nor a folder {0}/{1}); write them with \
+                     `koala synth --scenario {} --out {0}`",
+                    dir.display(),
+                    plan.name,
+                    plan.name,
+                    scenario.name
+                ))
+            })?;
+        let reader = DatasetReader::open(&path)?;
+        let meta = reader.meta();
+        if meta.run_name != plan.name || meta.seed != plan.seed {
+            return Err(SynthError::dataset(
+                &path,
+                format!(
+                    "holds run `{}` with seed {}, but scenario `{}` has run `{}` with seed {}: it was \
+                     written for another scenario",
+                    meta.run_name, meta.seed, scenario.name, plan.name, plan.seed
+                ),
+            )
+            .into());
+        }
+        if plan.kind == RunKind::Mapping { mapping.push(path) } else { evaluation.push(path) }
+    }
+    Ok((mapping, evaluation))
+}
+
+/// A localizer per map, reusing the map's method's extractor settings.
+fn localizers(
+    maps: Vec<Map>,
+    methods: &[Method],
+    options: &MapOptions,
+    estimate: &EstimateConfig,
+) -> Result<Vec<Localizer>> {
+    maps.into_iter()
+        .zip(methods)
+        .map(|(map, m)| {
+            let extractor = options.extractor(*m, &map.calibration)?;
+            Localizer::with_extractor(map, estimate.clone(), extractor)
+                .map_err(|e| localize_err("localize", e))
+        })
+        .collect()
+}
+
+type Localized = (Vec<Localizer>, Vec<Vec<PredictionRow>>, Vec<TruthRow>);
+
+fn synthesize_and_localize(
+    scenario: &Scenario,
+    methods: &[Method],
+    options: &MapOptions,
+    estimate: &EstimateConfig,
+    progress: &(dyn Fn(Stage<'_>) + Sync),
+) -> Result<Localized> {
     let world = World::new(scenario)?;
     let cal = pixel_calibration(&world.camera.calibration());
     let plans = scenario.runs()?;
-    let extractor = options.extractor(method, &cal)?;
-    let mut builder = MapBuilder::with_extractor(extractor.clone(), cal.clone(), options.map.clone())
-        .map_err(|e| localize_err("map", e))?;
+    let (mut builders, extractors) = new_builders(methods, options, &cal)?;
     for (run_no, plan) in plans.iter().enumerate().filter(|(_, p)| p.kind == RunKind::Mapping) {
         let run = PreparedRun::new(scenario, &world.camera, plan.clone())?;
         let poses: Vec<Option<Pose2>> = run
@@ -734,23 +980,22 @@ pub fn run_scenario(
                     frame_id: frame_id(run_no, *k),
                 })
                 .collect();
-            add_batch(&mut builder, &cal, &pending)?;
+            add_batch(&mut builders, &extractors, &cal, &pending)?;
             done += batch.len() as u64;
             progress(Stage::Advanced { done });
         }
     }
     progress(Stage::Clustering);
-    let map = builder.finish().map_err(|e| localize_err("map", e))?;
-    let summary = MapSummary {
-        method: method.name().to_owned(),
-        frames: map.stats.frames,
-        keypoints: map.stats.keypoints,
-        clusters: map.stats.clusters,
-        bytes: map.bytes(),
-    };
-    let localizer = Localizer::with_extractor(map, estimate.clone(), extractor)
-        .map_err(|e| localize_err("localize", e))?;
-    let mut rows = Vec::new();
+    let localizers = builders
+        .into_iter()
+        .zip(extractors)
+        .map(|(b, extractor)| {
+            let map = b.finish().map_err(|e| localize_err("map", e))?;
+            Localizer::with_extractor(map, estimate.clone(), extractor)
+                .map_err(|e| localize_err("localize", e))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let mut rows: Vec<Vec<PredictionRow>> = vec![Vec::new(); localizers.len()];
     let mut truth = Vec::new();
     for plan in plans.iter().filter(|p| p.kind == RunKind::Evaluation) {
         let run = PreparedRun::new(scenario, &world.camera, plan.clone())?;
@@ -768,13 +1013,16 @@ pub fn run_scenario(
             }
             let frames: Vec<(u64, f64, Vec<u8>)> =
                 rendered.into_iter().map(|(k, _, rgb)| (k, world.camera.frame_time_s(k), rgb)).collect();
-            rows.extend(localize_batch(&localizer, &cal, &plan.name, plan.seed, &frames)?);
+            for (all, new) in
+                rows.iter_mut().zip(localize_batch(&localizers, &cal, &plan.name, plan.seed, &frames)?)
+            {
+                all.extend(new);
+            }
             done += frames.len() as u64;
             progress(Stage::Advanced { done });
         }
     }
-    let report = evaluate(&scenario.name, method.name(), Some(summary), &rows, &truth)?;
-    Ok(RunOutput { report, localizer, predictions: rows, truth })
+    Ok((localizers, rows, truth))
 }
 
 /// Renders frames of a run in parallel: (index, exact `world_from_camera`, rgb).

@@ -6,8 +6,8 @@ use anyhow::Context;
 use koala_localize::model::runtime_notice;
 use koala_localize::{EstimateConfig, ExtractorOptions, Localizer, Map, Method};
 use koala_scenarios::localization::{
-    MapOptions, MapSummary, Report, build_map_from_datasets, evaluate, localize_datasets, plot_run,
-    read_predictions, run_scenario, truth_from_datasets, write_atomic, write_predictions,
+    FrameSource, MapOptions, MapSummary, Report, build_map_from_datasets, evaluate, localize_datasets,
+    plot_run, read_predictions, run_scenario_many, truth_from_datasets, write_atomic, write_predictions,
 };
 
 use super::progress::StageBar;
@@ -136,38 +136,92 @@ pub fn eval(args: &EvalArgs, json: bool) -> anyhow::Result<()> {
     emit(&report, args.out.as_deref(), json)
 }
 
+/// `--method` of `koala run`: one name, several comma-separated, or `all`.
+fn methods_arg(arg: &str) -> anyhow::Result<Vec<Method>> {
+    if arg.trim() == "all" {
+        return Ok(Method::ALL.to_vec());
+    }
+    let mut out: Vec<Method> = Vec::new();
+    for name in arg.split(',').map(str::trim) {
+        let m = method(name)?;
+        if out.contains(&m) {
+            anyhow::bail!("--method: `{m}` is given twice");
+        }
+        out.push(m);
+    }
+    Ok(out)
+}
+
 pub fn run(args: &RunArgs, json: bool) -> anyhow::Result<()> {
-    let method = method(&args.method)?;
+    let methods = methods_arg(&args.method)?;
     let scenario = koala_scenarios::load(&args.scenario)?;
-    let out =
-        args.out.clone().unwrap_or_else(|| PathBuf::from(format!("out/run-{}-{}", scenario.name, method)));
+    let several = methods.len() > 1;
+    let names: Vec<&str> = methods.iter().map(|m| m.name()).collect();
+    let out = args.out.clone().unwrap_or_else(|| {
+        if several {
+            PathBuf::from(format!("out/run-{}", scenario.name))
+        } else {
+            PathBuf::from(format!("out/run-{}-{}", scenario.name, names[0]))
+        }
+    });
     let pool =
         rayon::ThreadPoolBuilder::new().num_threads(args.jobs.unwrap_or(0)).build().context("--jobs")?;
     let bar = StageBar::new(json);
+    let seg = methods.iter().copied().find(|m| m.uses_seg()).unwrap_or(methods[0]);
     let options = MapOptions {
         frame_step: args.frame_step.max(1),
-        extractor: Some(extractor_options(&args.models, method, json)?),
+        extractor: Some(extractor_options(&args.models, seg, json)?),
         ..MapOptions::default()
     };
-    let output = pool
+    let source = match &args.data {
+        Some(dir) => FrameSource::Datasets(dir),
+        None => FrameSource::Synthesize,
+    };
+    let outputs = pool
         .install(|| {
             let mut estimate = scenario.estimate.clone();
             if let Some(k) = args.k {
                 estimate.k = k;
             }
-            run_scenario(&scenario, method, &options, &estimate, &|s| bar.update(s))
+            run_scenario_many(&scenario, &methods, &options, &estimate, source, &|s| bar.update(s))
         })
-        .with_context(|| format!("running scenario `{}` with {method}", scenario.name))?;
+        .with_context(|| format!("running scenario `{}` with {}", scenario.name, names.join(", ")))?;
     bar.finish();
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    output.localizer.map().save(&out.join("map.koalamap"))?;
-    write_predictions(&out.join("predictions.csv"), &output.predictions)?;
-    for plot in plot_run(&out, &output)? {
-        if !json {
-            eprintln!("plot -> {}", plot.display());
+    for output in &outputs {
+        let dir = if several { out.join(output.localizer.map().method.name()) } else { out.clone() };
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        output.localizer.map().save(&dir.join("map.koalamap"))?;
+        write_predictions(&dir.join("predictions.csv"), &output.predictions)?;
+        for plot in plot_run(&dir, output)? {
+            if !json {
+                eprintln!("plot -> {}", plot.display());
+            }
+        }
+        if several {
+            let report = &output.report;
+            write_atomic(&dir.join("report.json"), serde_json::to_string_pretty(report)?.as_bytes())?;
+            write_atomic(&dir.join("report.md"), report.to_markdown().as_bytes())?;
+        } else {
+            emit(&output.report, Some(&dir.join("report.json")), json)?;
         }
     }
-    emit(&output.report, Some(&out.join("report.json")), json)
+    if several {
+        let reports: Vec<Report> = outputs.into_iter().map(|o| o.report).collect();
+        let table = Report::comparison_markdown(&reports);
+        write_atomic(&out.join("summary.json"), serde_json::to_string_pretty(&reports)?.as_bytes())?;
+        write_atomic(&out.join("summary.md"), table.as_bytes())?;
+        if json {
+            println!("{}", serde_json::to_string_pretty(&reports)?);
+        } else {
+            print!("{table}");
+            eprintln!(
+                "reports -> {}/METHOD/report.json, summary -> {}",
+                out.display(),
+                out.join("summary.md").display()
+            );
+        }
+    }
+    Ok(())
 }
 
 /// Prints the report and writes it as JSON and markdown.

@@ -137,9 +137,12 @@ fn seg(args: &TrainSegArgs, json: bool) -> anyhow::Result<()> {
     if !json {
         report_export(&summary, false)?;
     }
-    // The paper's route trains on its 20 frames with the trainer's augmentation (random crops,
-    // quarter turns, flips); the paper's shear, translation and free rotation are not there yet.
-    let extra = vec!["--name".to_owned(), "seg".to_owned()];
+    // The paper's route: its 20 frames with its augmentation (flips, crops, free rotation,
+    // shear, translation: the trainer's `--augment paper`).
+    let mut extra = vec!["--name".to_owned(), "seg".to_owned()];
+    if args.paper_set {
+        extra.extend(["--augment".to_owned(), "paper".to_owned()]);
+    }
     train(&args.trainer, "seg", &data, &args.out, &extra, json)
 }
 

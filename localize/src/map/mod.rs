@@ -26,7 +26,7 @@ use crate::calibration::{PixelCalibration, Pose2};
 use crate::error::{LocalizeError, Result};
 use crate::geometry::{ClusterConfig, WorldKeypoints, cluster_keypoints, merge_clusters, normalize};
 use crate::method::{Extractor, Method, ModelStamp};
-use crate::types::{DescriptorSet, RgbImageView};
+use crate::types::{DescriptorSet, Keypoint, RgbImageView};
 
 /// Map-building tunables.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -146,6 +146,52 @@ impl MapBuilder {
     /// whose size differs from the calibration's or whose data does not match its size
     /// ([`LocalizeError::ShapeMismatch`]), a pose that is not finite.
     pub fn add_frames(&mut self, frames: &[MapFrame<'_>]) -> Result<()> {
+        self.check_frames(frames)?;
+        let extractor = &self.extractor;
+        let features: Vec<(Vec<Keypoint>, DescriptorSet)> =
+            frames.par_iter().map(|f| extractor.extract(f.image)).collect::<Result<_>>()?;
+        self.place(frames, features)
+    }
+
+    /// [`MapBuilder::add_frames`] with each frame's keypoints and descriptors already
+    /// extracted, in the same order, by this builder's method and models (e.g. by
+    /// [`Extractor::extract_many`], which builds several maps from one pass over the frames).
+    /// The map records this builder's models, so features from other models make a map that
+    /// lies about them. Errors as [`MapBuilder::add_frames`], and: a count that differs from
+    /// the frames' (`features.len`), or descriptors of another kind or length
+    /// (`features.descriptors`).
+    pub fn add_extracted(
+        &mut self,
+        frames: &[MapFrame<'_>],
+        features: Vec<(Vec<Keypoint>, DescriptorSet)>,
+    ) -> Result<()> {
+        self.check_frames(frames)?;
+        if features.len() != frames.len() {
+            return Err(LocalizeError::shape("features.len", frames.len(), features.len()));
+        }
+        let kind = self.method.descriptor_kind();
+        for (f, (kps, desc)) in frames.iter().zip(&features) {
+            if desc.kind != kind || desc.data.len() != kps.len() * kind.dim() {
+                return Err(LocalizeError::invalid(
+                    "features.descriptors",
+                    format!(
+                        "frame {}: {} {:?} values for {} keypoints, method `{}` needs {}-d {:?}",
+                        f.frame_id,
+                        desc.data.len(),
+                        desc.kind,
+                        kps.len(),
+                        self.method,
+                        kind.dim(),
+                        kind
+                    ),
+                ));
+            }
+        }
+        self.place(frames, features)
+    }
+
+    /// Frame ids unique, sizes and poses valid, room for the frames.
+    fn check_frames(&self, frames: &[MapFrame<'_>]) -> Result<()> {
         let mut batch_ids = HashMap::with_capacity(frames.len());
         for (i, f) in frames.iter().enumerate() {
             if self.frame_index.contains_key(&f.frame_id) || batch_ids.insert(f.frame_id, i).is_some() {
@@ -159,13 +205,21 @@ impl MapBuilder {
         if u32::try_from(self.frame_index.len() + frames.len()).is_err() {
             return Err(LocalizeError::invalid("frames", "more than 2^32 frames in one map"));
         }
+        Ok(())
+    }
+
+    /// World positions and normalised descriptors of checked frames' features.
+    fn place(
+        &mut self,
+        frames: &[MapFrame<'_>],
+        features: Vec<(Vec<Keypoint>, DescriptorSet)>,
+    ) -> Result<()> {
         let dim = self.method.descriptor_kind().dim();
         let cal = &self.calibration;
-        let extractor = &self.extractor;
         let placed: Vec<(Vec<[f64; 2]>, Vec<f32>)> = frames
             .par_iter()
-            .map(|f| {
-                let (kps, desc) = extractor.extract(f.image)?;
+            .zip(features)
+            .map(|(f, (kps, desc))| {
                 let positions = kps
                     .iter()
                     .map(|k| {
@@ -176,9 +230,9 @@ impl MapBuilder {
                     .collect();
                 let mut data = desc.data;
                 data.chunks_exact_mut(dim).for_each(normalize);
-                Ok((positions, data))
+                (positions, data)
             })
-            .collect::<Result<_>>()?;
+            .collect();
         for (f, (positions, data)) in frames.iter().zip(placed) {
             let id = self.frame_index.len() as u32;
             self.frame_index.insert(f.frame_id, id);
@@ -451,6 +505,51 @@ mod tests {
             assert!(k.member_count >= 4, "{k:?}");
             let [x, y] = k.position_in_world_m;
             assert!((0.0..0.10).contains(&x) && (0.0..0.07).contains(&y), "{k:?}");
+        }
+    }
+
+    #[test]
+    fn maps_from_one_shared_extraction_pass_equal_maps_built_alone() {
+        let (images, poses) = floor_frames(8);
+        let cal = PixelCalibration::paper();
+        let frames: Vec<MapFrame<'_>> = images
+            .iter()
+            .zip(poses)
+            .enumerate()
+            .map(|(i, (img, p))| MapFrame {
+                image: RgbImageView::new(cal.width_px, cal.height_px, img).unwrap(),
+                world_from_camera: p,
+                frame_id: i as u64,
+            })
+            .collect();
+        let methods = [Method::SiftSift, Method::CensureSift];
+        let extractors: Vec<Extractor> = methods.iter().map(|m| m.extractor(&cal).unwrap()).collect();
+        let mut shared: Vec<MapBuilder> = extractors
+            .iter()
+            .map(|e| MapBuilder::with_extractor(e.clone(), cal.clone(), MapConfig::default()).unwrap())
+            .collect();
+        let mut per_method: Vec<Vec<(Vec<Keypoint>, DescriptorSet)>> = vec![Vec::new(); methods.len()];
+        for f in &frames {
+            for (m, out) in Extractor::extract_many(&extractors, f.image).unwrap().into_iter().enumerate() {
+                per_method[m].push((out.keypoints, out.descriptors));
+            }
+        }
+        for ((b, features), m) in shared.iter_mut().zip(per_method).zip(methods) {
+            // A count or a descriptor kind that does not fit is refused, and nothing is added.
+            assert!(b.add_extracted(&frames, features[1..].to_vec()).is_err(), "{m}");
+            let mut wrong = features.clone();
+            wrong[0].1.kind = DescriptorKind::Sim;
+            let err = b.add_extracted(&frames, wrong).unwrap_err();
+            assert!(err.to_string().contains("features.descriptors"), "{err}");
+            assert_eq!(b.frames(), 0);
+            b.add_extracted(&frames, features).unwrap();
+        }
+        for (b, m) in shared.into_iter().zip(methods) {
+            let mut alone = MapBuilder::new(m, cal.clone(), MapConfig::default()).unwrap();
+            alone.add_frames(&frames).unwrap();
+            let (a, s) = (alone.finish().unwrap(), b.finish().unwrap());
+            assert!(a.stats.clusters > 0, "{m}: {:?}", a.stats);
+            assert_eq!(a.to_bytes().unwrap(), s.to_bytes().unwrap(), "{m}");
         }
     }
 
