@@ -30,7 +30,7 @@ use crate::error::{LocalizeError, Result};
 use crate::learned::{SegDetector, SimDescriber};
 use crate::model::RuntimeOptions;
 use crate::seg::{ClassMap, SegConfig, SegDetections};
-use crate::sift::Sift;
+use crate::sift::{Sift, SiftConfig};
 use crate::types::{Describer, DescriptorKind, DescriptorSet, Detector, Keypoint, RgbImageView};
 
 /// The environment variable naming the default models folder.
@@ -289,8 +289,9 @@ impl Extractor {
     }
 
     /// Runs several extractors on one frame, sharing the work they have in common: a SEG
-    /// network is run once per model file (by SHA-256), and its blobs are found once per
-    /// blob-rule setting. Each result, in the order of `extractors`, equals that extractor's
+    /// network is run once per model file (by SHA-256), its blobs are found once per
+    /// blob-rule setting, and SIFT keypoints are detected once per SIFT setting (sift-sift's
+    /// detection serves sift-sim-3 when sift-sift comes first). Each result, in the order of `extractors`, equals that extractor's
     /// own [`Extractor::extract`] bit for bit; its `elapsed` is the time of its own steps, so
     /// shared work is charged to the first extractor that needs it.
     pub fn extract_many(extractors: &[Extractor], image: RgbImageView<'_>) -> Result<Vec<Features>> {
@@ -314,7 +315,11 @@ impl Extractor {
             return Ok(empty());
         }
         Ok(match self.inner.as_ref() {
-            Inner::SiftSift(sift) => sift.detect_and_describe(image),
+            Inner::SiftSift(sift) => {
+                let (all, described) = sift.detect_and_describe_all(image);
+                work.sift_detected(sift, || all);
+                described
+            }
             Inner::CensureSift { censure, sift } => {
                 let kps = censure.detect(image);
                 if kps.is_empty() {
@@ -331,7 +336,7 @@ impl Extractor {
                 sift.describe(image, &kps)
             }
             Inner::SiftSim { sift, seg, sim } => {
-                let kps = sift.detect(image);
+                let kps = work.sift_detected(sift, || sift.detect(image)).to_vec();
                 let map = work.class_map(seg, image)?;
                 let d = sim.describe(image, map, &kps)?;
                 (kps, d)
@@ -356,10 +361,12 @@ pub struct Features {
     pub elapsed: Duration,
 }
 
-/// SEG outputs of one frame, kept while several extractors run on it.
+/// SEG outputs and SIFT detections of one frame, kept while several extractors run on it.
 #[derive(Default)]
 struct SharedWork {
     seg: Vec<SegWork>,
+    /// SIFT keypoints detected per SIFT setting (sift-sift's, reused by sift-sim-3).
+    sift: Vec<(SiftConfig, Vec<Keypoint>)>,
 }
 
 struct SegWork {
@@ -379,6 +386,19 @@ impl SharedWork {
         let map = seg.segment(image)?;
         self.seg.push(SegWork { sha256: sha.clone(), map, found: Vec::new() });
         Ok(self.seg.len() - 1)
+    }
+
+    /// `sift`'s detections of the frame: those stored for its setting, else `detect()`'s,
+    /// stored.
+    fn sift_detected(&mut self, sift: &Sift, detect: impl FnOnce() -> Vec<Keypoint>) -> &[Keypoint] {
+        let i = match self.sift.iter().position(|(c, _)| c == sift.config()) {
+            Some(i) => i,
+            None => {
+                self.sift.push((sift.config().clone(), detect()));
+                self.sift.len() - 1
+            }
+        };
+        &self.sift[i].1
     }
 
     fn class_map(&mut self, seg: &SegDetector, image: RgbImageView<'_>) -> Result<&ClassMap> {

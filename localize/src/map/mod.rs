@@ -464,18 +464,24 @@ mod tests {
         (images, poses)
     }
 
-    fn build(images: &[Vec<u8>], poses: &[Pose2], batch: usize) -> Map {
+    /// Map frames of the paper's calibration, with ids from `first_id` on.
+    fn map_frames<'a>(images: &'a [Vec<u8>], poses: &[Pose2], first_id: u64) -> Vec<MapFrame<'a>> {
         let cal = PixelCalibration::paper();
-        let frames: Vec<MapFrame<'_>> = images
+        images
             .iter()
             .zip(poses)
             .enumerate()
             .map(|(i, (img, p))| MapFrame {
                 image: RgbImageView::new(cal.width_px, cal.height_px, img).unwrap(),
                 world_from_camera: *p,
-                frame_id: 100 + i as u64,
+                frame_id: first_id + i as u64,
             })
-            .collect();
+            .collect()
+    }
+
+    fn build(images: &[Vec<u8>], poses: &[Pose2], batch: usize) -> Map {
+        let cal = PixelCalibration::paper();
+        let frames = map_frames(images, poses, 100);
         let mut b = MapBuilder::new(Method::SiftSift, cal, MapConfig::default()).unwrap();
         for chunk in frames.chunks(batch) {
             b.add_frames(chunk).unwrap();
@@ -512,16 +518,7 @@ mod tests {
     fn maps_from_one_shared_extraction_pass_equal_maps_built_alone() {
         let (images, poses) = floor_frames(8);
         let cal = PixelCalibration::paper();
-        let frames: Vec<MapFrame<'_>> = images
-            .iter()
-            .zip(poses)
-            .enumerate()
-            .map(|(i, (img, p))| MapFrame {
-                image: RgbImageView::new(cal.width_px, cal.height_px, img).unwrap(),
-                world_from_camera: p,
-                frame_id: i as u64,
-            })
-            .collect();
+        let frames = map_frames(&images, &poses, 0);
         let methods = [Method::SiftSift, Method::CensureSift];
         let extractors: Vec<Extractor> = methods.iter().map(|m| m.extractor(&cal).unwrap()).collect();
         let mut shared: Vec<MapBuilder> = extractors

@@ -266,10 +266,20 @@ impl Sift {
     /// Detects keypoints and describes them from the same pyramid, as OpenCV's
     /// `detectAndCompute` does.
     pub fn detect_and_describe(&self, image: RgbImageView<'_>) -> (Vec<Keypoint>, DescriptorSet) {
+        self.detect_and_describe_all(image).1
+    }
+
+    /// [`Sift::detect_and_describe`], also returning every detected keypoint (what
+    /// [`Detector::detect`] gives, before the describer drops any), from the one pyramid.
+    pub fn detect_and_describe_all(
+        &self,
+        image: RgbImageView<'_>,
+    ) -> (Vec<Keypoint>, (Vec<Keypoint>, DescriptorSet)) {
         let gray = pyramid::gray_from_rgb(image);
         let pyr = self.build_pyramid(&gray, true, None);
         let kps = self.detect_in(&pyr);
-        self.describe_in(&pyr, &kps)
+        let described = self.describe_in(&pyr, &kps);
+        (kps, described)
     }
 }
 
