@@ -94,7 +94,38 @@ pub struct LocalizeArgs {
     #[arg(long, default_value_t = 20)]
     pub k: usize,
     #[command(flatten)]
+    pub estimate: EstimateArgs,
+    #[command(flatten)]
     pub models: ModelArgs,
+}
+
+/// The kNN index over a map's descriptors.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum IndexArg {
+    /// Exact search up to 10^5 map points, IVF-Flat above (the default).
+    Auto,
+    /// Always exact search.
+    Exact,
+    /// Always IVF-Flat, with `--nlist` and `--nprobe`.
+    Ivf,
+}
+
+/// Position-estimation options beyond the paper's (which are the defaults).
+#[derive(Clone, Debug, Args)]
+pub struct EstimateArgs {
+    /// The kNN index (default: the scenario's `[estimate] index`, else `auto`).
+    #[arg(long, value_enum)]
+    pub index: Option<IndexArg>,
+    /// IVF lists (k-means centroids), with `--index ivf`.
+    #[arg(long, requires = "nprobe")]
+    pub nlist: Option<usize>,
+    /// IVF lists scanned per query, with `--index ivf` (`= nlist` is exact search).
+    #[arg(long, requires = "nlist")]
+    pub nprobe: Option<usize>,
+    /// Refuse a pose whose RANSAC refit has fewer inliers (default: the scenario's, else 0,
+    /// the paper's: no such rule). Off-map frames then fail instead of getting a wrong pose.
+    #[arg(long)]
+    pub min_inliers: Option<usize>,
 }
 
 /// `koala eval`.
@@ -143,6 +174,8 @@ pub struct RunArgs {
     /// (the paper's 20).
     #[arg(long)]
     pub k: Option<usize>,
+    #[command(flatten)]
+    pub estimate: EstimateArgs,
 }
 
 /// Dataset container format.

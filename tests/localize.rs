@@ -170,6 +170,28 @@ fn run_several_methods_on_datasets_equals_each_method_alone_in_memory() {
 
     assert!(localized > 0, "no method localized a frame: the comparison is vacuous");
 
+    // The estimation flags: IVF probing every list is exact search; a minimum inlier count
+    // no frame reaches refuses every pose, naming the reason; a half-given IVF is refused.
+    let map = s(&many.join("sift-sift").join("map.koalamap"));
+    let eval = s(&data.join("eval.mcap"));
+    let localize = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let mut args = vec!["localize", "--map", &map, "--dataset", &eval, "--k", "1", "--out"];
+        let out_s = s(&out);
+        args.push(&out_s);
+        args.extend_from_slice(extra);
+        koala_ok(&args);
+        predictions_without_timing(&out)
+    };
+    let exact = localize("exact.csv", &[]);
+    assert!(exact.iter().any(|l| l.split(',').nth(3) == Some("1")), "{exact:?}");
+    assert_eq!(exact, localize("ivf.csv", &["--nlist", "4", "--nprobe", "4"]));
+    let strict = localize("strict.csv", &["--min-inliers", "100000"]);
+    assert!(strict.iter().all(|l| l.split(',').nth(3) == Some("0")), "{strict:?}");
+    assert!(strict.iter().any(|l| l.contains("too-few-inliers")), "{strict:?}");
+    let err = koala_err(&["localize", "--map", &map, "--dataset", &eval, "--out", "x.csv", "--index", "ivf"]);
+    assert!(err.contains("--nlist"), "{err}");
+
     // Datasets of another scenario, a missing run, a repeated or unknown method.
     let other = dir.path().join("other.toml");
     std::fs::write(&other, std::fs::read_to_string(&scenario).unwrap().replace("seed = 13", "seed = 14"))

@@ -3,6 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use koala_localize::geometry::{IndexConfig, IvfParams};
 use koala_localize::model::runtime_notice;
 use koala_localize::{EstimateConfig, ExtractorOptions, Localizer, Map, Method};
 use koala_scenarios::localization::{
@@ -11,7 +12,7 @@ use koala_scenarios::localization::{
 };
 
 use super::progress::StageBar;
-use crate::cli::{EvalArgs, LocalizeArgs, MapArgs, ModelArgs, RunArgs};
+use crate::cli::{EstimateArgs, EvalArgs, IndexArg, LocalizeArgs, MapArgs, ModelArgs, RunArgs};
 
 /// The extractor options of the CLI: `--models`, else `$KOALA_MODELS`, else `./models` when it
 /// exists, else the source tree's `models/`; the backend from `KOALA_ONNX_BACKEND`. Prints the
@@ -114,8 +115,9 @@ pub fn localize(args: &LocalizeArgs, json: bool) -> anyhow::Result<()> {
     };
     let options = extractor_options(&args.models, map.method, json)?;
     let extractor = map.method.extractor_with(&map.calibration, &options)?;
-    let localizer =
-        Localizer::with_extractor(map, EstimateConfig { k: args.k, ..EstimateConfig::default() }, extractor)?;
+    let mut estimate = EstimateConfig { k: args.k, ..EstimateConfig::default() };
+    apply_estimate_args(&args.estimate, &mut estimate)?;
+    let localizer = Localizer::with_extractor(map, estimate, extractor)?;
     let bar = StageBar::new(json);
     let rows = localize_datasets(&localizer, &args.dataset, &|s| bar.update(s))?;
     bar.finish();
@@ -134,6 +136,27 @@ pub fn eval(args: &EvalArgs, json: bool) -> anyhow::Result<()> {
     let truth = truth_from_datasets(&args.dataset)?;
     let report = evaluate("datasets", "", None, &rows, &truth)?;
     emit(&report, args.out.as_deref(), json)
+}
+
+/// `--index`, `--nlist`, `--nprobe` and `--min-inliers` over `estimate`.
+fn apply_estimate_args(args: &EstimateArgs, estimate: &mut EstimateConfig) -> anyhow::Result<()> {
+    let ivf = match (args.nlist, args.nprobe) {
+        (Some(nlist), Some(nprobe)) => Some(IvfParams::new(nlist, nprobe)),
+        _ => None,
+    };
+    match (args.index, ivf) {
+        (Some(IndexArg::Ivf), Some(p)) | (None, Some(p)) => estimate.index = IndexConfig::Ivf(p),
+        (Some(IndexArg::Ivf), None) => anyhow::bail!("--index ivf needs --nlist and --nprobe"),
+        (Some(_), Some(_)) => anyhow::bail!("--nlist and --nprobe go with --index ivf"),
+        (Some(IndexArg::Auto), None) => estimate.index = IndexConfig::Auto,
+        (Some(IndexArg::Exact), None) => estimate.index = IndexConfig::Exact,
+        (None, None) => {}
+    }
+    if let Some(n) = args.min_inliers {
+        estimate.min_inliers = n;
+    }
+    estimate.validate().context("--index/--nlist/--nprobe/--min-inliers")?;
+    Ok(())
 }
 
 /// `--method` of `koala run`: one name, several comma-separated, or `all`.
@@ -177,14 +200,13 @@ pub fn run(args: &RunArgs, json: bool) -> anyhow::Result<()> {
         Some(dir) => FrameSource::Datasets(dir),
         None => FrameSource::Synthesize,
     };
+    let mut estimate = scenario.estimate.clone();
+    if let Some(k) = args.k {
+        estimate.k = k;
+    }
+    apply_estimate_args(&args.estimate, &mut estimate)?;
     let outputs = pool
-        .install(|| {
-            let mut estimate = scenario.estimate.clone();
-            if let Some(k) = args.k {
-                estimate.k = k;
-            }
-            run_scenario_many(&scenario, &methods, &options, &estimate, source, &|s| bar.update(s))
-        })
+        .install(|| run_scenario_many(&scenario, &methods, &options, &estimate, source, &|s| bar.update(s)))
         .with_context(|| format!("running scenario `{}` with {}", scenario.name, names.join(", ")))?;
     bar.finish();
     for output in &outputs {
