@@ -369,6 +369,10 @@ pub struct TrainSimArgs {
     /// Patch rotation.
     #[arg(long, value_enum, default_value = "ellipse")]
     pub rotation: RotationArg,
+    /// Patch side in samples, a multiple of 4. The patch always covers the paper's 64 px
+    /// radius, so 128 samples it at about the frame's resolution, 64 at half.
+    #[arg(long, default_value_t = koala_localize::seg::DEFAULT_PATCH_SIZE)]
+    pub patch_size: usize,
     /// Model name (default from --from, --input, --rotation and --labels: sim-1, sim-2, sim-3,
     /// sim-3-rgb, sim-3-learned-rotation, with `-oracle` for oracle labels).
     #[arg(long)]
@@ -414,6 +418,9 @@ pub enum TrainExportCommand {
         /// Patch rotation.
         #[arg(long, value_enum, default_value = "ellipse")]
         rotation: RotationArg,
+        /// Patch side in samples, a multiple of 4.
+        #[arg(long, default_value_t = koala_localize::seg::DEFAULT_PATCH_SIZE)]
+        patch_size: usize,
         /// Folder of the models used to make the data.
         #[arg(long, default_value = "models")]
         models: PathBuf,

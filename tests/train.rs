@@ -94,6 +94,39 @@ fn exports_seg_and_sim_data_from_a_labelled_mapping_run() {
     let t = meta(&rgb)["train"].as_u64().unwrap() as usize;
     assert_eq!(npy_shape(&rgb.join("train/patches.npy")), vec![t, 3, 64, 64]);
 
+    // Full-resolution patches (128 samples over the 64 px radius): the same patches as 64.
+    let full = dir.path().join("sim-128");
+    let export_sized = |size: &str, out: &Path| {
+        [
+            "train",
+            "export",
+            "sim",
+            "--from",
+            "sift",
+            "--patch-size",
+            size,
+            "--dataset",
+            &s(&map),
+            "--models",
+            &s(&models()),
+            "--out",
+            &s(out),
+        ]
+        .map(str::to_owned)
+    };
+    let args = export_sized("128", &full);
+    koala_ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let m = meta(&full);
+    assert_eq!(m["patch_size"], 128, "{m}");
+    assert_eq!(m["train"], meta(&dir.path().join("sim-clusters"))["train"], "the same labels as at 64");
+    assert_eq!(npy_shape(&full.join("train/patches.npy"))[1..], [4, 128, 128]);
+    // A side the net's two 2x2 poolings cannot take.
+    let bad = dir.path().join("sim-bad");
+    let args = export_sized("66", &bad);
+    let err = koala_err(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(err.contains("patch_size") && err.contains("66"), "{err}");
+    assert!(!bad.exists(), "nothing is left under the output name");
+
     // Bad inputs: an unknown source, a missing model.
     let err =
         koala_err(&["train", "export", "sim", "--from", "sim-7", "--dataset", &s(&map), "--out", &s(&rgb)]);

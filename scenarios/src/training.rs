@@ -285,6 +285,20 @@ impl SimExportOptions {
         if self.frame_step == 0 {
             return bad("frame_step", "must be >= 1".into());
         }
+        // The SIM net pools twice by 2x2.
+        if self.patch_size == 0
+            || self.patch_size % 4 != 0
+            || self.patch_size > koala_localize::seg::MAX_PATCH_SIZE
+        {
+            return bad(
+                "patch_size",
+                format!(
+                    "must be a positive multiple of 4 up to {}, got {}",
+                    koala_localize::seg::MAX_PATCH_SIZE,
+                    self.patch_size
+                ),
+            );
+        }
         self.cluster
             .validate()
             .map_err(|e| ScenarioError::Localize { context: "sim export".into(), source: e })

@@ -36,11 +36,12 @@ pub fn run(cmd: &TrainCommand, json: bool) -> anyhow::Result<()> {
             labels,
             input,
             rotation,
+            patch_size,
             models,
             out,
         }) => {
             let datasets = datasets_of(source, json)?;
-            let (src, options) = sim_plan(from, *labels, *input, *rotation, models)?;
+            let (src, options) = sim_plan(from, *labels, *input, *rotation, *patch_size, models)?;
             let summary = with_jobs(source.jobs, || {
                 export_sim(&datasets, out, &models.join("seg.onnx"), &src, &options)
             })??;
@@ -177,6 +178,7 @@ fn sim_plan(
     labels: LabelsArg,
     input: PatchInputArg,
     rotation: RotationArg,
+    patch_size: usize,
     models: &Path,
 ) -> anyhow::Result<(SimSource, SimExportOptions)> {
     let source = match from {
@@ -197,6 +199,7 @@ fn sim_plan(
             RotationArg::Ellipse => koala_localize::model::PatchRotation::Ellipse,
             RotationArg::Learned => koala_localize::model::PatchRotation::Learned,
         },
+        patch_size,
         ..SimExportOptions::default()
     };
     Ok((source, options))
@@ -209,8 +212,15 @@ fn sim(args: &TrainSimArgs, json: bool) -> anyhow::Result<()> {
     };
     let out = args.out.clone().unwrap_or_else(|| args.models.join(format!("{name}.onnx")));
     let datasets = datasets_of(&args.source, json)?;
-    let (src, options) = sim_plan(&args.from, args.labels, args.input, args.rotation, &args.models)?;
-    let data = work_dir(&args.source)?.join(format!("sim-data-{name}"));
+    let (src, options) =
+        sim_plan(&args.from, args.labels, args.input, args.rotation, args.patch_size, &args.models)?;
+    // The export of another patch size goes in a folder of its own.
+    let data_name = if args.patch_size == koala_localize::seg::DEFAULT_PATCH_SIZE {
+        format!("sim-data-{name}")
+    } else {
+        format!("sim-data-{name}-p{}", args.patch_size)
+    };
+    let data = work_dir(&args.source)?.join(data_name);
     let summary = with_jobs(args.source.jobs, || {
         export_sim(&datasets, &data, &args.models.join("seg.onnx"), &src, &options)
     })??;
