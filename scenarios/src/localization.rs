@@ -159,8 +159,7 @@ pub(crate) fn recorded_poses(
     context: &str,
 ) -> Result<(Vec<Pose2>, Vec<bool>)> {
     let mut poses = Vec::new();
-    for frame in reader.frames() {
-        let frame = frame?;
+    for frame in reader.poses() {
         let recorded = frame.world_from_camera_recorded.ok_or_else(|| {
             SynthError::dataset(
                 path,
@@ -194,6 +193,17 @@ pub fn build_maps_from_datasets(
     options: &MapOptions,
     progress: &(dyn Fn(Stage<'_>) + Sync),
 ) -> Result<Vec<Map>> {
+    Ok(build_maps_and_extractors(paths, methods, options, progress)?.into_iter().map(|(m, _)| m).collect())
+}
+
+/// [`build_maps_from_datasets`], handing back each method's extractor (its models loaded) for
+/// the localizer.
+fn build_maps_and_extractors(
+    paths: &[PathBuf],
+    methods: &[Method],
+    options: &MapOptions,
+    progress: &(dyn Fn(Stage<'_>) + Sync),
+) -> Result<Vec<(Map, Extractor)>> {
     if methods.is_empty() {
         return Err(ScenarioError::Selection("no method to build a map for".into()));
     }
@@ -213,7 +223,7 @@ pub fn build_maps_from_datasets(
             let (builders, extractors) = new_builders(methods, options, &cal)?;
             state = Some((builders, extractors, cal.clone()));
         }
-        // First pass: the recorded poses only.
+        // The recorded poses (kept at open) first, then the images of the kept frames.
         let (poses, keep) = recorded_poses(&reader, path, &options.outliers, "a map", "map.outliers")?;
         let name = reader.meta().run_name.clone();
         let kept: u64 = keep.iter().filter(|&&k| k).count() as u64;
@@ -222,7 +232,7 @@ pub fn build_maps_from_datasets(
             run: &name,
             total: kept.div_ceil(options.frame_step.max(1) as u64),
         });
-        // Second pass: decode and add the kept frames in batches.
+        // Decode and add the kept frames in batches.
         let (builders, extractors, cal) =
             state.as_mut().ok_or_else(|| ScenarioError::Selection("no mapping dataset".into()))?;
         let mut pending = Vec::new();
@@ -246,10 +256,14 @@ pub fn build_maps_from_datasets(
         done += flush_encoded(builders, extractors, cal, run, &mut pending)?;
         progress(Stage::Advanced { done });
     }
-    let (builders, _, _) =
+    let (builders, extractors, _) =
         state.ok_or_else(|| ScenarioError::Selection("koala map needs at least one dataset".into()))?;
     progress(Stage::Clustering);
-    builders.into_iter().map(|b| b.finish().map_err(|e| localize_err("map", e))).collect()
+    builders
+        .into_iter()
+        .zip(extractors)
+        .map(|(b, e)| Ok((b.finish().map_err(|e| localize_err("map", e))?, e)))
+        .collect()
 }
 
 /// One builder and one extractor (models loaded once) per method.
@@ -522,6 +536,15 @@ pub fn localize_datasets_many(
     paths: &[PathBuf],
     progress: &(dyn Fn(Stage<'_>) + Sync),
 ) -> Result<Vec<Vec<PredictionRow>>> {
+    Ok(localize_datasets_with_truth(localizers, paths, progress)?.0)
+}
+
+/// [`localize_datasets_many`], with the datasets' [`truth_from_datasets`] from the same open.
+fn localize_datasets_with_truth(
+    localizers: &[Localizer],
+    paths: &[PathBuf],
+    progress: &(dyn Fn(Stage<'_>) + Sync),
+) -> Result<(Vec<Vec<PredictionRow>>, Vec<TruthRow>)> {
     let first =
         localizers.first().ok_or_else(|| ScenarioError::Selection("no map to localize against".into()))?;
     let cal = first.map().calibration.clone();
@@ -533,11 +556,13 @@ pub fn localize_datasets_many(
         )));
     }
     let mut rows: Vec<Vec<PredictionRow>> = vec![Vec::new(); localizers.len()];
+    let mut truth = Vec::new();
     for path in paths {
         let reader = DatasetReader::open(path)?;
         if pixel_calibration(&reader.meta().calibration) != cal {
             return Err(SynthError::dataset(path, "its calibration differs from the map's").into());
         }
+        truth.extend(truth_of(&reader, path)?);
         let name = reader.meta().run_name.clone();
         let seed = reader.meta().seed;
         progress(Stage::Started { what: "localize", run: &name, total: reader.frame_count() as u64 });
@@ -562,7 +587,7 @@ pub fn localize_datasets_many(
         }
         flush(&mut pending)?;
     }
-    Ok(rows)
+    Ok((rows, truth))
 }
 
 /// Ground truth of evaluation datasets: the exact pose where the dataset has one, else the
@@ -570,11 +595,19 @@ pub fn localize_datasets_many(
 pub fn truth_from_datasets(paths: &[PathBuf]) -> Result<Vec<TruthRow>> {
     let mut out = Vec::new();
     for path in paths {
-        let reader = DatasetReader::open(path)?;
-        let meta = reader.meta();
-        let group = group_of(&meta.scenario_toml, &meta.run_name);
-        for frame in reader.frames() {
-            let frame = frame?;
+        out.extend(truth_of(&DatasetReader::open(path)?, path)?);
+    }
+    Ok(out)
+}
+
+/// [`truth_from_datasets`] of one opened dataset (from the poses kept at open).
+fn truth_of(reader: &DatasetReader, path: &Path) -> Result<Vec<TruthRow>> {
+    let meta = reader.meta();
+    let group = group_of(&meta.scenario_toml, &meta.run_name);
+    reader
+        .poses()
+        .iter()
+        .map(|frame| {
             let exact = frame.world_from_camera_exact;
             let truth = if exact.iter().all(|v| v.is_finite()) {
                 exact
@@ -586,15 +619,14 @@ pub fn truth_from_datasets(paths: &[PathBuf]) -> Result<Vec<TruthRow>> {
                     )
                 })?
             };
-            out.push(TruthRow {
+            Ok(TruthRow {
                 run: meta.run_name.clone(),
                 group: group.clone(),
                 index: frame.index,
                 truth: pose3(truth),
-            });
-        }
-    }
-    Ok(out)
+            })
+        })
+        .collect()
 }
 
 /// The area group of a run, from the scenario a dataset carries (empty when unknown).
@@ -860,10 +892,15 @@ pub fn run_scenario_many(
         FrameSource::Synthesize => synthesize_and_localize(scenario, methods, options, estimate, progress)?,
         FrameSource::Datasets(dir) => {
             let (mapping, evaluation) = scenario_datasets(scenario, dir)?;
-            let maps = build_maps_from_datasets(&mapping, methods, options, progress)?;
-            let localizers = localizers(maps, methods, options, estimate)?;
-            let rows = localize_datasets_many(&localizers, &evaluation, progress)?;
-            (localizers, rows, truth_from_datasets(&evaluation)?)
+            let localizers = build_maps_and_extractors(&mapping, methods, options, progress)?
+                .into_iter()
+                .map(|(map, extractor)| {
+                    Localizer::with_extractor(map, estimate.clone(), extractor)
+                        .map_err(|e| localize_err("localize", e))
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let (rows, truth) = localize_datasets_with_truth(&localizers, &evaluation, progress)?;
+            (localizers, rows, truth)
         }
     };
     maps.into_iter()
@@ -902,8 +939,8 @@ fn scenario_datasets(scenario: &Scenario, dir: &Path) -> Result<(Vec<PathBuf>, V
                     scenario.name
                 ))
             })?;
-        let reader = DatasetReader::open(&path)?;
-        let meta = reader.meta();
+        // The metadata alone: the full check comes when the dataset is read.
+        let meta = koala_synth::dataset::read_meta(&path)?;
         if meta.run_name != plan.name || meta.seed != plan.seed {
             return Err(SynthError::dataset(
                 &path,
@@ -918,23 +955,6 @@ fn scenario_datasets(scenario: &Scenario, dir: &Path) -> Result<(Vec<PathBuf>, V
         if plan.kind == RunKind::Mapping { mapping.push(path) } else { evaluation.push(path) }
     }
     Ok((mapping, evaluation))
-}
-
-/// A localizer per map, reusing the map's method's extractor settings.
-fn localizers(
-    maps: Vec<Map>,
-    methods: &[Method],
-    options: &MapOptions,
-    estimate: &EstimateConfig,
-) -> Result<Vec<Localizer>> {
-    maps.into_iter()
-        .zip(methods)
-        .map(|(map, m)| {
-            let extractor = options.extractor(*m, &map.calibration)?;
-            Localizer::with_extractor(map, estimate.clone(), extractor)
-                .map_err(|e| localize_err("localize", e))
-        })
-        .collect()
 }
 
 type Localized = (Vec<Localizer>, Vec<Vec<PredictionRow>>, Vec<TruthRow>);

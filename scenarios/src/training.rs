@@ -287,7 +287,7 @@ impl SimExportOptions {
         }
         // The SIM net pools twice by 2x2.
         if self.patch_size == 0
-            || self.patch_size % 4 != 0
+            || !self.patch_size.is_multiple_of(4)
             || self.patch_size > koala_localize::seg::MAX_PATCH_SIZE
         {
             return bad(

@@ -219,12 +219,10 @@ pub fn run(args: &RunArgs, json: bool) -> anyhow::Result<()> {
                 eprintln!("plot -> {}", plot.display());
             }
         }
-        if several {
-            let report = &output.report;
-            write_atomic(&dir.join("report.json"), serde_json::to_string_pretty(report)?.as_bytes())?;
-            write_atomic(&dir.join("report.md"), report.to_markdown().as_bytes())?;
-        } else {
-            emit(&output.report, Some(&dir.join("report.json")), json)?;
+        let report_path = dir.join("report.json");
+        write_report(&output.report, &report_path)?;
+        if !several {
+            print_report(&output.report, Some(&report_path), json)?;
         }
     }
     if several {
@@ -248,16 +246,26 @@ pub fn run(args: &RunArgs, json: bool) -> anyhow::Result<()> {
 
 /// Prints the report and writes it as JSON and markdown.
 fn emit(report: &Report, out: Option<&Path>, json: bool) -> anyhow::Result<()> {
-    let markdown = report.to_markdown();
     if let Some(path) = out {
-        write_atomic(path, serde_json::to_string_pretty(report)?.as_bytes())?;
-        write_atomic(&path.with_extension("md"), markdown.as_bytes())?;
+        write_report(report, path)?;
     }
+    print_report(report, out, json)
+}
+
+/// Writes the report as JSON to `path` and as markdown beside it (`.md`).
+fn write_report(report: &Report, path: &Path) -> anyhow::Result<()> {
+    write_atomic(path, serde_json::to_string_pretty(report)?.as_bytes())?;
+    write_atomic(&path.with_extension("md"), report.to_markdown().as_bytes())?;
+    Ok(())
+}
+
+/// Prints the report (JSON or markdown), and where it was written.
+fn print_report(report: &Report, written: Option<&Path>, json: bool) -> anyhow::Result<()> {
     if json {
         println!("{}", serde_json::to_string_pretty(report)?);
     } else {
-        print!("{markdown}");
-        if let Some(path) = out {
+        print!("{}", report.to_markdown());
+        if let Some(path) = written {
             eprintln!("report -> {} (+ .md)", path.display());
         }
     }

@@ -6,7 +6,9 @@ use std::path::{Component, Path, PathBuf};
 
 use super::codec::{self, IdTable};
 use super::proto::{quaternion_yaw, yaw_quaternion};
-use super::{EncodedImage, EncodedLabels, FrameRecord, ImageFormat, MocapRecord, RunKind, RunMeta};
+use super::{
+    EncodedImage, EncodedLabels, FramePoses, FrameRecord, ImageFormat, MocapRecord, RunKind, RunMeta,
+};
 use crate::camera::Calibration;
 use crate::error::{Result, SynthError};
 
@@ -354,6 +356,7 @@ pub(crate) struct FolderRunReader {
     exact: Option<BTreeMap<u64, [f64; 3]>>,
     recorded: Option<BTreeMap<u64, [f64; 3]>>,
     mocap: Vec<MocapRecord>,
+    poses: Vec<FramePoses>,
 }
 
 impl FolderRunReader {
@@ -438,7 +441,27 @@ impl FolderRunReader {
                 }
             }
         };
-        Ok(Self { root: root.to_path_buf(), meta, rows, exact, recorded, mocap })
+        let poses = rows
+            .iter()
+            .map(|row| {
+                let recorded = recorded.as_ref().and_then(|m| m.get(&row.index).copied());
+                FramePoses {
+                    index: row.index,
+                    t_s: row.t_s,
+                    // exact.csv covers every frame (checked above).
+                    world_from_camera_exact: match &exact {
+                        Some(m) => m.get(&row.index).copied().unwrap_or([f64::NAN; 3]),
+                        None => recorded.unwrap_or([f64::NAN; 3]),
+                    },
+                    world_from_camera_recorded: recorded,
+                }
+            })
+            .collect();
+        Ok(Self { root: root.to_path_buf(), meta, rows, exact, recorded, mocap, poses })
+    }
+
+    pub fn poses(&self) -> &[FramePoses] {
+        &self.poses
     }
 
     pub fn meta(&self) -> &RunMeta {

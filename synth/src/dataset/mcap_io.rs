@@ -11,7 +11,9 @@ use prost::Message as _;
 
 use super::codec::{self, IdTable};
 use super::proto::{self, CameraCalibration, CompressedImage, PoseInFrame, RawImage, Timestamp};
-use super::{EncodedImage, EncodedLabels, FrameRecord, ImageFormat, MocapRecord, RunKind, RunMeta};
+use super::{
+    EncodedImage, EncodedLabels, FramePoses, FrameRecord, ImageFormat, MocapRecord, RunKind, RunMeta,
+};
 use crate::camera::Calibration;
 use crate::error::{Result, SynthError};
 
@@ -538,7 +540,9 @@ impl Scanner {
             }
             Topic::Frame(slot) => slot,
         };
-        let data = if self.keep_payloads { data } else { Vec::new() };
+        // The open pass keeps the (small) pose payloads: the reader holds every frame's poses.
+        let keep = self.keep_payloads || slot == SLOT_POSE_EXACT || slot == SLOT_POSE_RECORDED;
+        let data = if keep { data } else { Vec::new() };
         let mut finished = None;
         let path = &self.stream.path;
         match &mut self.pending {
@@ -606,12 +610,38 @@ fn decode_mocap(path: &Path, seq: u32, ns: u64, data: &[u8]) -> Result<MocapReco
     Ok(MocapRecord { t_s: super::ns_to_t(ns), x_m, y_m, yaw_rad })
 }
 
+/// The `koala` metadata record of an MCAP file, read from the file's start only (koala writes
+/// it before any channel); a channel or message before it is an error, as at open.
+pub(crate) fn read_mcap_meta(path: &Path) -> Result<RunMeta> {
+    let mut stream = RecordStream::open(path)?;
+    while let Some(record) = stream.next_record() {
+        match record? {
+            Record::Metadata(md) if md.name == super::MCAP_METADATA_NAME => {
+                return meta_from_map(path, &md.metadata);
+            }
+            Record::Channel(ch) => {
+                return Err(SynthError::dataset(
+                    path,
+                    format!(
+                        "channel {} appears before the `{}` metadata record",
+                        ch.topic,
+                        super::MCAP_METADATA_NAME
+                    ),
+                ));
+            }
+            Record::Message { .. } | Record::Chunk { .. } | Record::DataEnd(_) => break,
+            _ => {}
+        }
+    }
+    Err(SynthError::dataset(path, format!("metadata record `{}` missing", super::MCAP_METADATA_NAME)))
+}
+
 /// An opened, validated koala MCAP file.
 pub(crate) struct McapRunReader {
     path: PathBuf,
     meta: RunMeta,
     mocap: Vec<MocapRecord>,
-    frame_count: usize,
+    poses: Vec<FramePoses>,
 }
 
 impl McapRunReader {
@@ -619,10 +649,10 @@ impl McapRunReader {
     pub fn open(path: &Path) -> Result<Self> {
         let mut scanner = Scanner::new(path, false, None)?;
         let mut mocap = Vec::new();
-        let mut frame_count = 0;
+        let mut poses = Vec::new();
         while let Some(item) = scanner.next_item() {
             match item? {
-                Item::Frame(_) => frame_count += 1,
+                Item::Frame(mut p) => poses.push(decode_poses(path, &mut p)?),
                 Item::Mocap(seq, ns, data) => mocap.push(decode_mocap(path, seq, ns, &data)?),
             }
         }
@@ -635,7 +665,7 @@ impl McapRunReader {
                 return Err(SynthError::dataset(path, format!("channel {} missing", FRAME_TOPICS[slot])));
             }
         }
-        Ok(Self { path: path.to_path_buf(), meta, mocap, frame_count })
+        Ok(Self { path: path.to_path_buf(), meta, mocap, poses })
     }
 
     pub fn meta(&self) -> &RunMeta {
@@ -647,7 +677,11 @@ impl McapRunReader {
     }
 
     pub fn frame_count(&self) -> usize {
-        self.frame_count
+        self.poses.len()
+    }
+
+    pub fn poses(&self) -> &[FramePoses] {
+        &self.poses
     }
 
     pub fn frames(&self) -> McapFrames {
@@ -688,11 +722,34 @@ impl Iterator for McapFrames {
     }
 }
 
+/// Decodes (and takes) a frame's pose messages.
+fn decode_poses(path: &Path, p: &mut Pending) -> Result<FramePoses> {
+    let seq = p.seq;
+    let pose = |slot: usize, bytes: Vec<u8>| -> Result<[f64; 3]> {
+        let err =
+            |what: String| SynthError::dataset(path, format!("{} seq {seq}: {what}", FRAME_TOPICS[slot]));
+        PoseInFrame::decode(bytes.as_slice())
+            .map_err(|e| err(format!("bad PoseInFrame: {e}")))?
+            .to_planar()
+            .ok_or_else(|| err("pose missing".into()))
+    };
+    let exact = pose(SLOT_POSE_EXACT, p.parts[SLOT_POSE_EXACT].take().unwrap_or_default())?;
+    let recorded = p.parts[SLOT_POSE_RECORDED].take().map(|b| pose(SLOT_POSE_RECORDED, b)).transpose()?;
+    Ok(FramePoses {
+        index: u64::from(seq),
+        t_s: super::ns_to_t(p.ns),
+        world_from_camera_exact: exact,
+        world_from_camera_recorded: recorded,
+    })
+}
+
 fn decode_frame(path: &Path, meta: &RunMeta, mut p: Pending) -> Result<FrameRecord> {
     let seq = p.seq;
     let err = |slot: usize, what: String| {
         SynthError::dataset(path, format!("{} seq {seq}: {what}", FRAME_TOPICS[slot]))
     };
+    let FramePoses { world_from_camera_exact: exact, world_from_camera_recorded: recorded, .. } =
+        decode_poses(path, &mut p)?;
     let mut take = |slot: usize| p.parts[slot].take();
     let (w, h) = (meta.calibration.width_px, meta.calibration.height_px);
 
@@ -711,15 +768,6 @@ fn decode_frame(path: &Path, meta: &RunMeta, mut p: Pending) -> Result<FrameReco
             ),
         ));
     }
-
-    let pose = |slot: usize, bytes: Vec<u8>| -> Result<[f64; 3]> {
-        PoseInFrame::decode(bytes.as_slice())
-            .map_err(|e| err(slot, format!("bad PoseInFrame: {e}")))?
-            .to_planar()
-            .ok_or_else(|| err(slot, "pose missing".into()))
-    };
-    let exact = pose(SLOT_POSE_EXACT, take(SLOT_POSE_EXACT).unwrap_or_default())?;
-    let recorded = take(SLOT_POSE_RECORDED).map(|b| pose(SLOT_POSE_RECORDED, b)).transpose()?;
 
     let image_bytes = take(SLOT_IMAGE).unwrap_or_default();
     let image = if meta.image_format == ImageFormat::Raw {
@@ -882,9 +930,19 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("crafted.mcap");
         craft(&path, Defect::default());
-        let (_, mocap, frames) = read_everything(&path).unwrap();
+        let (m, mocap, frames) = read_everything(&path).unwrap();
         assert_eq!((mocap.len(), frames.len()), (3, 3));
         assert_eq!(frames[2].world_from_camera_exact[..2], [1.0, 2.0]);
+        assert_eq!(super::super::read_meta(&path).unwrap(), m, "the metadata alone");
+    }
+
+    #[test]
+    fn reading_the_metadata_alone_needs_it_first() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("crafted.mcap");
+        craft(&path, Defect { no_metadata: true, ..Default::default() });
+        let reason = dataset_reason(super::super::read_meta(&path).map(|_| ()));
+        assert!(reason.contains("before the `koala` metadata"), "{reason}");
     }
 
     #[test]

@@ -176,6 +176,19 @@ pub struct FrameRecord {
     pub id_mask: Option<Vec<u64>>,
 }
 
+/// A frame's poses without its image ([`DatasetReader::poses`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FramePoses {
+    /// Frame index in its run.
+    pub index: u64,
+    /// Timestamp, seconds from the start of the run.
+    pub t_s: f64,
+    /// As [`FrameRecord::world_from_camera_exact`].
+    pub world_from_camera_exact: [f64; 3],
+    /// As [`FrameRecord::world_from_camera_recorded`].
+    pub world_from_camera_recorded: Option<[f64; 3]>,
+}
+
 impl FrameRecord {
     /// A frame with its exact pose and nothing optional.
     pub fn new(index: u64, t_s: f64, image: EncodedImage, world_from_camera_exact: [f64; 3]) -> Self {
@@ -424,6 +437,19 @@ impl DatasetWriter {
     }
 }
 
+/// A dataset's [`RunMeta`] without opening it whole: an MCAP file's metadata record is read
+/// from the file's start; a folder is opened (its tables, no image). [`DatasetReader::open`]
+/// still validates everything.
+pub fn read_meta(path: impl AsRef<Path>) -> Result<RunMeta> {
+    let path = path.as_ref();
+    let md = std::fs::metadata(path).map_err(|e| SynthError::io(path, e))?;
+    if md.is_dir() {
+        Ok(folder::FolderRunReader::open(path)?.meta().clone())
+    } else {
+        mcap_io::read_mcap_meta(path)
+    }
+}
+
 enum ReaderInner {
     Mcap(mcap_io::McapRunReader),
     Folder(folder::FolderRunReader),
@@ -438,8 +464,9 @@ impl DatasetReader {
     /// Opens a dataset: a folder is read as the folder layout, a file as MCAP.
     ///
     /// MCAP files are validated in one streaming pass at open (structure, CRCs, channels,
-    /// metadata, times and the per-frame join), without decoding images; [`Self::frames`] then
-    /// streams a second pass. Memory stays at about one chunk (1 MiB) plus one frame.
+    /// metadata, times, the per-frame join and the poses), without decoding images; it keeps
+    /// the mocap and every frame's poses, and [`Self::frames`] then streams a second pass.
+    /// Memory stays at about one chunk (1 MiB) plus one frame, and the poses.
     pub fn open(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
         let md = std::fs::metadata(path).map_err(|e| SynthError::io(path, e))?;
@@ -480,6 +507,15 @@ impl DatasetReader {
         match &self.inner {
             ReaderInner::Mcap(r) => Ok(r.mocap().to_vec()),
             ReaderInner::Folder(r) => Ok(r.mocap().to_vec()),
+        }
+    }
+
+    /// Every frame's poses, in frame order, without reading an image: kept at open (MCAP) or
+    /// read from the pose tables (folder). They equal the poses [`Self::frames`] yields.
+    pub fn poses(&self) -> &[FramePoses] {
+        match &self.inner {
+            ReaderInner::Mcap(r) => r.poses(),
+            ReaderInner::Folder(r) => r.poses(),
         }
     }
 
@@ -607,10 +643,41 @@ mod tests {
         assert_eq!(w.finish().unwrap(), path);
     }
 
+    /// Opens and reads every frame (see [`assert_poses_match`]).
     fn read_all(path: &Path) -> (DatasetReader, Vec<FrameRecord>) {
         let r = DatasetReader::open(path).unwrap();
         let frames = r.frames().collect::<Result<Vec<_>>>().unwrap();
+        assert_poses_match(&r, &frames, path);
         (r, frames)
+    }
+
+    /// The poses kept at open equal the frames' (bit for bit, NaN included).
+    pub(super) fn assert_poses_match(r: &DatasetReader, frames: &[FrameRecord], path: &Path) {
+        let bits = |p: [f64; 3]| p.map(f64::to_bits);
+        let from_frames: Vec<_> = frames
+            .iter()
+            .map(|f| {
+                (
+                    f.index,
+                    f.t_s.to_bits(),
+                    bits(f.world_from_camera_exact),
+                    f.world_from_camera_recorded.map(bits),
+                )
+            })
+            .collect();
+        let kept: Vec<_> = r
+            .poses()
+            .iter()
+            .map(|p| {
+                (
+                    p.index,
+                    p.t_s.to_bits(),
+                    bits(p.world_from_camera_exact),
+                    p.world_from_camera_recorded.map(bits),
+                )
+            })
+            .collect();
+        assert_eq!(kept, from_frames, "{}: poses() and frames() disagree", path.display());
     }
 
     fn dir_bytes(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
@@ -647,6 +714,7 @@ mod tests {
             let (r, back) = read_all(&path);
             assert_eq!(r.format(), DatasetFormat::Mcap);
             assert_eq!(r.meta(), &m);
+            assert_eq!(read_meta(&path).unwrap(), m);
             assert_eq!(r.frame_count(), fr.len());
             let mocap_back = r.mocap().unwrap();
             assert_eq!(mocap_back.len(), mc.len());
@@ -680,6 +748,7 @@ mod tests {
             let (r, back) = read_all(&path);
             assert_eq!(r.format(), DatasetFormat::Folder);
             assert_eq!(r.meta(), &m);
+            assert_eq!(read_meta(&path).unwrap(), m);
             assert_eq!(r.mocap().unwrap(), mc);
             assert_eq!(back, fr);
         }
@@ -838,6 +907,7 @@ mod tests {
     pub(super) fn read_everything(path: &Path) -> Result<(RunMeta, Vec<MocapRecord>, Vec<FrameRecord>)> {
         let r = DatasetReader::open(path)?;
         let frames = r.frames().collect::<Result<Vec<_>>>()?;
+        assert_poses_match(&r, &frames, path);
         Ok((r.meta().clone(), r.mocap()?, frames))
     }
 
