@@ -10,7 +10,7 @@ import json
 import pathlib
 import sys
 
-ORDER = ["seg", "sim-1", "sim-2", "sim-3", "sim-3-learned-rotation", "sim-3-rgb"]
+ORDER = ["seg", "sim-1", "sim-2", "sim-3", "sim-3-learned-rotation", "sim-3-rgb", "sim-3-rgb-learned-rotation"]
 
 
 def main() -> int:

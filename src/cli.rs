@@ -374,7 +374,8 @@ pub struct TrainSimArgs {
     #[arg(long, default_value_t = koala_localize::seg::DEFAULT_PATCH_SIZE)]
     pub patch_size: usize,
     /// Model name (default from --from, --input, --rotation and --labels: sim-1, sim-2, sim-3,
-    /// sim-3-rgb, sim-3-learned-rotation, with `-oracle` for oracle labels).
+    /// sim-3-rgb, sim-3-learned-rotation, sim-3-rgb-learned-rotation, with `-oracle` for oracle
+    /// labels).
     #[arg(long)]
     pub name: Option<String>,
     /// Folder of the models used to make the data (seg.onnx and the --from model).

@@ -289,3 +289,35 @@ fn map_localize_eval_on_datasets_and_bad_inputs() {
     let err = koala_err(&["map", "--dataset", &s(&m0), "--method", "sift-surf", "--out", &s(&map)]);
     assert!(err.contains("sift-surf") && err.contains("censure-sift"), "{err}");
 }
+
+#[test]
+fn methods_lists_every_method_and_its_missing_models() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = |p: &std::path::Path| p.to_str().unwrap().to_owned();
+    let list = |models: &str| -> Vec<serde_json::Value> {
+        serde_json::from_str(&koala_ok(&["--json", "methods", "--models", models])).unwrap()
+    };
+    // An empty folder: every learned method misses exactly its files, seg.onnx first.
+    let empty = list(&s(dir.path()));
+    let names: Vec<&str> = empty.iter().map(|r| r["method"].as_str().unwrap()).collect();
+    assert!(names.starts_with(&["sift-sift", "censure-sift"]), "{names:?}");
+    assert!(names.contains(&"seg-sim-3") && names.contains(&"seg-sim-3-rgb-learned-rotation"), "{names:?}");
+    for r in &empty {
+        assert_eq!(r["missing"], r["models"], "{r}");
+        let learned = !matches!(r["method"].as_str(), Some("sift-sift" | "censure-sift"));
+        assert_eq!(
+            r["models"].as_array().unwrap().first().map(|f| f == "seg.onnx").unwrap_or(false),
+            learned,
+            "{r}"
+        );
+    }
+    // The shipped folder: the default method is ready.
+    let shipped = list(&s(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models")));
+    let sim3 = shipped.iter().find(|r| r["method"] == "seg-sim-3").unwrap();
+    assert_eq!(sim3["missing"], serde_json::json!([]), "{sim3}");
+    // The table's columns stay aligned with the longest name.
+    let text = koala_ok(&["methods", "--models", &s(dir.path())]);
+    let starts: Vec<usize> =
+        text.lines().skip(1).map(|l| l.find(" -").or_else(|| l.find(" seg.onnx")).unwrap()).collect();
+    assert!(starts.windows(2).all(|w| w[0] == w[1]), "{text}");
+}

@@ -8,8 +8,10 @@
 //!   rotation invariant: frames must be seen at about the mapping yaw.
 //! - `seg-sim-1`, `seg-sim-2`, `seg-sim-3`: the paper's SEG keypoints (blob centres of the
 //!   segmentation network's mask) with the SIM descriptor of the iteration named.
-//! - `seg-sim-3-learned-rotation`, `seg-sim-3-rgb`: the paper's two ablations: SIM-3 trained on
+//! - `seg-sim-3-learned-rotation`, `seg-sim-3-rgb`: the two ablations: SIM-3 trained on
 //!   unrotated patches with random rotations, and on RGB instead of mask patches.
+//! - `seg-sim-3-rgb-learned-rotation`: both at once, the paper's "RGB" ablation row (its RGB
+//!   model also learns rotation).
 //! - `sift-sim-3`: SIFT keypoints (and their orientation) with SIM-3 descriptors of the SEG mask.
 //! - `seg-sift`: SEG keypoints (oriented by their blob ellipse) with SIFT descriptors.
 //!
@@ -54,6 +56,8 @@ pub enum Method {
     SegSim3LearnedRotation,
     /// Ablation: SEG keypoints, SIM-3 on RGB patches instead of mask patches.
     SegSim3Rgb,
+    /// Ablation: SEG keypoints, SIM-3 on unrotated RGB patches (the paper's RGB row).
+    SegSim3RgbLearnedRotation,
     /// SIFT keypoints with SIM-3 descriptors.
     SiftSim3,
     /// SEG keypoints with SIFT descriptors.
@@ -72,6 +76,7 @@ impl Method {
         Method::SegSim3,
         Method::SegSim3LearnedRotation,
         Method::SegSim3Rgb,
+        Method::SegSim3RgbLearnedRotation,
     ];
 
     /// The CLI name, e.g. `sift-sift`.
@@ -84,6 +89,7 @@ impl Method {
             Method::SegSim3 => "seg-sim-3",
             Method::SegSim3LearnedRotation => "seg-sim-3-learned-rotation",
             Method::SegSim3Rgb => "seg-sim-3-rgb",
+            Method::SegSim3RgbLearnedRotation => "seg-sim-3-rgb-learned-rotation",
             Method::SiftSim3 => "sift-sim-3",
             Method::SegSift => "seg-sift",
         }
@@ -110,6 +116,7 @@ impl Method {
             Method::SegSim3 | Method::SiftSim3 => Some("sim-3"),
             Method::SegSim3LearnedRotation => Some("sim-3-learned-rotation"),
             Method::SegSim3Rgb => Some("sim-3-rgb"),
+            Method::SegSim3RgbLearnedRotation => Some("sim-3-rgb-learned-rotation"),
             Method::SiftSift | Method::CensureSift | Method::SegSift => None,
         }
     }

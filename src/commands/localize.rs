@@ -50,15 +50,16 @@ pub fn methods(args: &ModelArgs, json: bool) -> anyhow::Result<()> {
         return Ok(());
     }
     println!("models folder: {}", options.models_dir.display());
-    for (m, r) in Method::ALL.iter().zip(&rows) {
-        let files = m.model_files();
+    let files: Vec<String> = Method::ALL
+        .iter()
+        .map(|m| if m.model_files().is_empty() { "-".to_owned() } else { m.model_files().join(" + ") })
+        .collect();
+    let name_w = Method::ALL.iter().map(|m| m.name().len()).max().unwrap_or(0);
+    let files_w = files.iter().map(String::len).max().unwrap_or(0);
+    for ((m, r), files) in Method::ALL.iter().zip(&rows).zip(&files) {
         let state =
             if r["missing"].as_array().is_some_and(|a| a.is_empty()) { "ready" } else { "missing models" };
-        println!(
-            "{:<28} {:<40} {state}",
-            m.name(),
-            if files.is_empty() { "-".to_owned() } else { files.join(" + ") }
-        );
+        println!("{:<name_w$} {files:<files_w$} {state}", m.name());
     }
     Ok(())
 }
