@@ -795,8 +795,13 @@ impl Report {
     /// method with the pooled metrics and the map size, then each area group's TSR.
     pub fn comparison_markdown(reports: &[Report]) -> String {
         let scenario = reports.first().map(|r| r.scenario.as_str()).unwrap_or("");
-        let groups: Vec<&str> =
-            reports.first().map(|r| r.groups.iter().map(|g| g.name.as_str()).collect()).unwrap_or_default();
+        // Every report's area groups, in the order they first appear.
+        let mut groups: Vec<&str> = Vec::new();
+        for g in reports.iter().flat_map(|r| &r.groups) {
+            if !groups.contains(&g.name.as_str()) {
+                groups.push(&g.name);
+            }
+        }
         let mut s = format!("# {scenario}: {} methods\n\n", reports.len());
         s.push_str("| method | frames | TSR | PSR | position error | angle error | map clusters | extract |");
         for g in &groups {
@@ -1124,4 +1129,49 @@ pub fn plot_run(out_dir: &Path, output: &RunOutput) -> Result<Vec<PathBuf>> {
         written.push(path);
     }
     Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(run: &str, predicted: Option<[f64; 3]>) -> PredictionRow {
+        PredictionRow {
+            run: run.into(),
+            index: 0,
+            t_s: 0.0,
+            predicted,
+            keypoints: 5,
+            matches: 4,
+            inliers: 3,
+            failure: if predicted.is_some() { String::new() } else { "too-few-matches".into() },
+            extract_ms: 1.0,
+            knn_ms: 0.1,
+            ransac_ms: 0.1,
+            matched_map_points: Vec::new(),
+        }
+    }
+
+    fn truth(run: &str, group: &str) -> TruthRow {
+        TruthRow { run: run.into(), group: group.into(), index: 0, truth: pose3([0.0; 3]) }
+    }
+
+    #[test]
+    fn the_comparison_table_has_every_reports_area_groups() {
+        // One method evaluated on area `a` only, the other on `a` and `b`.
+        let only_a = evaluate("s", "one", None, &[row("r1", Some([0.0; 3]))], &[truth("r1", "a")]).unwrap();
+        let both = evaluate(
+            "s",
+            "two",
+            None,
+            &[row("r1", None), row("r2", Some([0.0; 3]))],
+            &[truth("r1", "a"), truth("r2", "b")],
+        )
+        .unwrap();
+        let table = Report::comparison_markdown(&[only_a, both]);
+        let lines: Vec<&str> = table.lines().filter(|l| l.starts_with('|')).collect();
+        assert!(lines[0].ends_with("| TSR a | TSR b |"), "{table}");
+        assert!(lines[2].starts_with("| one |") && lines[2].ends_with("| 100.0 % | — |"), "{table}");
+        assert!(lines[3].starts_with("| two |") && lines[3].ends_with("| 0.0 % | 100.0 % |"), "{table}");
+    }
 }
