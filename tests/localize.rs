@@ -311,10 +311,12 @@ fn methods_lists_every_method_and_its_missing_models() {
             "{r}"
         );
     }
-    // The shipped folder: the default method is ready.
+    // The shipped folder: every method is ready.
     let shipped = list(&s(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models")));
-    let sim3 = shipped.iter().find(|r| r["method"] == "seg-sim-3").unwrap();
-    assert_eq!(sim3["missing"], serde_json::json!([]), "{sim3}");
+    assert_eq!(shipped.len(), empty.len());
+    for r in &shipped {
+        assert_eq!(r["missing"], serde_json::json!([]), "{r}");
+    }
     // The table's columns stay aligned with the longest name.
     let text = koala_ok(&["methods", "--models", &s(dir.path())]);
     let starts: Vec<usize> =

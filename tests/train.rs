@@ -1,5 +1,5 @@
-//! `koala train export seg|sim`: training data from synthetic datasets, and its bad inputs.
-//! (The trainer itself is tested in `train/tests`.)
+//! `koala train export seg|sim`: training data from synthetic datasets, and its bad inputs;
+//! `koala train sim` end to end, a few steps (the trainer itself is tested in `train/tests`).
 
 use std::path::{Path, PathBuf};
 
@@ -162,4 +162,86 @@ fn seg_export_refuses_a_dataset_without_class_masks() {
         koala_err(&["train", "export", "seg", "--dataset", &s(&data.join("eval.mcap")), "--out", &s(&out)]);
     assert!(err.contains("eval.mcap") && err.contains("class mask"), "{err}");
     assert!(!out.exists(), "nothing is left under the output name");
+}
+
+/// The workspace's trainer Python (the one `koala train` picks by default), if it has the
+/// trainer's requirements. CI installs them (`.ci/run`, which also sets `KOALA_REQUIRE_ORT=1`:
+/// there the test must run).
+fn trainer_python() -> Option<PathBuf> {
+    let py = Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python");
+    let ok = std::process::Command::new(&py)
+        .args(["-c", "import jax, optax, onnx, onnxruntime"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if ok {
+        return Some(py);
+    }
+    assert!(
+        std::env::var("KOALA_REQUIRE_ORT").as_deref() != Ok("1"),
+        "KOALA_REQUIRE_ORT=1 but {} cannot import the trainer's requirements",
+        py.display()
+    );
+    eprintln!("skipped: {} lacks the trainer's requirements (train/requirements.txt)", py.display());
+    None
+}
+
+#[test]
+fn train_sim_exports_trains_and_writes_a_model_koala_map_loads() {
+    let Some(py) = trainer_python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let s = |p: &Path| p.to_str().unwrap().to_owned();
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/train-tiny.toml");
+    let data = dir.path().join("data");
+    koala_ok(&["synth", "--scenario", &s(&fixture), "--out", &s(&data)]);
+    let map = data.join("map.mcap");
+
+    // --out in a folder that does not exist yet: koala creates it.
+    let models_out = dir.path().join("new/models");
+    let model = models_out.join("sim-1.onnx");
+    koala_ok(&[
+        "train",
+        "sim",
+        "--from",
+        "sift",
+        "--dataset",
+        &s(&map),
+        "--work",
+        &s(&dir.path().join("work")),
+        "--models",
+        &s(&models()),
+        "--python",
+        &s(&py),
+        "--steps",
+        "4",
+        "--out",
+        &s(&model),
+        "--",
+        "--clusters-per-batch",
+        "4",
+        "--eval-every",
+        "2",
+        "--quiet",
+    ]);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(models_out.join("sim-1.report.json")).unwrap())
+            .unwrap();
+    assert_eq!((report["kind"].as_str(), report["name"].as_str()), (Some("sim"), Some("sim-1")));
+    assert_eq!(report["steps_run"], 4, "{report}");
+    assert!(report["best_val_loss"].as_f64().is_some_and(f64::is_finite), "{report}");
+
+    // The new model plugs in: a SEG-SIM-1 map is built with it.
+    std::fs::copy(models().join("seg.onnx"), models_out.join("seg.onnx")).unwrap();
+    let out = dir.path().join("m.koalamap");
+    koala_ok(&[
+        "map",
+        "--dataset",
+        &s(&map),
+        "--method",
+        "seg-sim-1",
+        "--models",
+        &s(&models_out),
+        "--out",
+        &s(&out),
+    ]);
+    assert!(out.is_file());
 }

@@ -132,6 +132,7 @@ fn report_export(summary: &ExportSummary, json: bool) -> anyhow::Result<()> {
 }
 
 fn seg(args: &TrainSegArgs, json: bool) -> anyhow::Result<()> {
+    create_out_folder(&args.out)?;
     let datasets = datasets_of(&args.source, json)?;
     let data = work_dir(&args.source)?.join(if args.paper_set { "seg-data-paper" } else { "seg-data" });
     let summary = export_seg(&datasets, &data, &seg_options(&datasets, args.paper_set, args.every)?)?;
@@ -211,6 +212,7 @@ fn sim(args: &TrainSimArgs, json: bool) -> anyhow::Result<()> {
         None => default_sim_name(&args.from, args.labels, args.input, args.rotation)?,
     };
     let out = args.out.clone().unwrap_or_else(|| args.models.join(format!("{name}.onnx")));
+    create_out_folder(&out)?;
     let datasets = datasets_of(&args.source, json)?;
     let (src, options) =
         sim_plan(&args.from, args.labels, args.input, args.rotation, args.patch_size, &args.models)?;
@@ -228,6 +230,16 @@ fn sim(args: &TrainSimArgs, json: bool) -> anyhow::Result<()> {
         report_export(&summary, false)?;
     }
     train(&args.trainer, "sim", &data, &out, &["--name".to_owned(), name], json)
+}
+
+/// Creates the folder the model will be written to, before the export (which takes minutes)
+/// rather than after it.
+fn create_out_folder(out: &Path) -> anyhow::Result<()> {
+    match out.parent() {
+        Some(dir) if !dir.as_os_str().is_empty() => std::fs::create_dir_all(dir)
+            .with_context(|| format!("--out {}: cannot create the folder {}", out.display(), dir.display())),
+        _ => Ok(()),
+    }
 }
 
 /// The Python that runs the trainer.
