@@ -23,14 +23,19 @@ fn models() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("models")
 }
 
+/// Synthesises the `train-tiny` fixture into `dir/data` and returns its labelled mapping run.
+fn synth_train_tiny(dir: &Path) -> PathBuf {
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/train-tiny.toml");
+    let data = dir.join("data");
+    koala_ok(&["synth", "--scenario", fixture.to_str().unwrap(), "--out", data.to_str().unwrap()]);
+    data.join("map.mcap")
+}
+
 #[test]
 fn exports_seg_and_sim_data_from_a_labelled_mapping_run() {
     let dir = tempfile::tempdir().unwrap();
     let s = |p: &Path| p.to_str().unwrap().to_owned();
-    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/train-tiny.toml");
-    let data = dir.path().join("data");
-    koala_ok(&["synth", "--scenario", &s(&fixture), "--out", &s(&data)]);
-    let map = data.join("map.mcap");
+    let map = synth_train_tiny(dir.path());
 
     // SEG: every 4th frame, every 5th of those for validation, frames and masks aligned.
     let seg = dir.path().join("seg");
@@ -190,10 +195,7 @@ fn train_sim_exports_trains_and_writes_a_model_koala_map_loads() {
     let Some(py) = trainer_python() else { return };
     let dir = tempfile::tempdir().unwrap();
     let s = |p: &Path| p.to_str().unwrap().to_owned();
-    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/train-tiny.toml");
-    let data = dir.path().join("data");
-    koala_ok(&["synth", "--scenario", &s(&fixture), "--out", &s(&data)]);
-    let map = data.join("map.mcap");
+    let map = synth_train_tiny(dir.path());
 
     // --out in a folder that does not exist yet: koala creates it.
     let models_out = dir.path().join("new/models");
