@@ -11,7 +11,6 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{Context, bail};
-use indicatif::{ProgressBar, ProgressStyle};
 use koala_localize::RgbImageView;
 use koala_localize::geometry::{
     AUTO_EXACT_MAX_ROWS, BruteForceIndex, IvfIndex, IvfParams, KnnIndex, Neighbor, auto_ivf_params, normalize,
@@ -24,6 +23,7 @@ use koala_synth::rng::{derive_seed, hash_unit, mix64};
 use rayon::prelude::*;
 use serde::Serialize;
 
+use super::progress::Bar;
 use crate::cli::{BenchCommand, BenchKnnArgs};
 
 /// Descriptors per evaluation frame assumed when choosing how many frames to render for the
@@ -215,7 +215,7 @@ fn bench_set(
         recall: 1.0,
         top1: 1.0,
     };
-    let progress = Bar::new(quiet, &label, nq as u64 * (1 + args.nprobe.len() as u64));
+    let progress = Bar::new(quiet, &label, 28, nq as u64 * (1 + args.nprobe.len() as u64), "queries");
     let t = Instant::now();
     let exact = BruteForceIndex::new(&set.rows, dim)?;
     let build_s = t.elapsed().as_secs_f64();
@@ -393,7 +393,8 @@ fn scenario_sift(name: &str, queries: usize, seed: u64, quiet: bool) -> anyhow::
     let wanted = queries.div_ceil(QUERY_DESCRIPTORS_PER_FRAME).clamp(1, eval_frames.len());
     let eval_pick: Vec<_> =
         (0..wanted).map(|j| eval_frames[j * eval_frames.len() / wanted].clone()).collect();
-    let bar = Bar::new(quiet, &format!("{} frames", scenario.name), (map_frames.len() + wanted) as u64);
+    let bar =
+        Bar::new(quiet, &format!("{} frames", scenario.name), 28, (map_frames.len() + wanted) as u64, "");
     let rows = describe_frames(&world, &sift, &map_frames, &bar);
     let pool_q = describe_frames(&world, &sift, &eval_pick, &bar);
     bar.finish();
@@ -575,35 +576,6 @@ fn to_markdown(report: &Report) -> String {
         s += &format!("- {n}\n");
     }
     s
-}
-
-/// A progress bar on stderr (nothing with `--json`).
-struct Bar(Option<ProgressBar>);
-
-impl Bar {
-    fn new(quiet: bool, prefix: &str, total: u64) -> Self {
-        if quiet {
-            return Self(None);
-        }
-        let b = ProgressBar::new(total);
-        if let Ok(style) = ProgressStyle::with_template("{prefix:>28} [{bar:30}] {pos}/{len} eta {eta}") {
-            b.set_style(style.progress_chars("=> "));
-        }
-        b.set_prefix(prefix.to_owned());
-        Self(Some(b))
-    }
-
-    fn inc(&self) {
-        if let Some(b) = &self.0 {
-            b.inc(1);
-        }
-    }
-
-    fn finish(&self) {
-        if let Some(b) = &self.0 {
-            b.finish_and_clear();
-        }
-    }
 }
 
 #[cfg(test)]

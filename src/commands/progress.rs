@@ -1,14 +1,127 @@
-//! A progress bar for the localization stages.
+//! Progress on stderr: a bar on a terminal, a plain line every tenth of the work otherwise
+//! (a CI log, `nohup`, a pipe), so that long runs never go silent.
 
+use std::io::IsTerminal;
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 use koala_scenarios::localization::Stage;
 
-/// Draws one bar per stage on stderr (nothing with `--json`).
+/// One unit of progress: a bar when stderr is a terminal, log lines when it is not.
+pub struct Bar {
+    kind: Kind,
+}
+
+enum Kind {
+    Hidden,
+    Terminal(ProgressBar),
+    Log(LogBar),
+}
+
+/// The plain-line form: prints when the position crosses each tenth of the total.
+struct LogBar {
+    prefix: String,
+    unit: &'static str,
+    total: u64,
+    pos: AtomicU64,
+    /// The next tenth (1..=10) to report.
+    next_tenth: AtomicU64,
+    started: Instant,
+}
+
+impl LogBar {
+    fn set_position(&self, pos: u64) {
+        self.pos.store(pos, Ordering::Relaxed);
+        let reached = tenths(pos, self.total);
+        let mut next = self.next_tenth.load(Ordering::Relaxed);
+        while next <= reached {
+            match self.next_tenth.compare_exchange(next, reached + 1, Ordering::Relaxed, Ordering::Relaxed) {
+                Ok(_) => {
+                    eprintln!("{}", self.line(pos));
+                    return;
+                }
+                Err(current) => next = current,
+            }
+        }
+    }
+
+    fn line(&self, pos: u64) -> String {
+        let secs = self.started.elapsed().as_secs_f64();
+        let rate = if secs > 0.0 { pos as f64 / secs } else { 0.0 };
+        let unit = if self.unit.is_empty() { String::new() } else { format!(" {}", self.unit) };
+        format!(
+            "{} {pos}/{}{unit} ({}%), {rate:.1}/s, {secs:.0} s",
+            self.prefix,
+            self.total,
+            (pos * 100).checked_div(self.total).unwrap_or(100)
+        )
+    }
+}
+
+/// How many whole tenths of `total` `pos` has reached (10 when `total` is 0).
+fn tenths(pos: u64, total: u64) -> u64 {
+    (pos.min(total) * 10).checked_div(total).unwrap_or(10)
+}
+
+impl Bar {
+    /// A bar with `prefix` right-aligned to `width`, counting `total` `unit`s (`unit` may be
+    /// empty); hidden when `quiet`.
+    pub fn new(quiet: bool, prefix: &str, width: usize, total: u64, unit: &'static str) -> Self {
+        let kind = if quiet {
+            Kind::Hidden
+        } else if std::io::stderr().is_terminal() {
+            let b = ProgressBar::new(total);
+            let unit = if unit.is_empty() { String::new() } else { format!(" {unit}") };
+            let template =
+                format!("{{prefix:>{width}}} [{{bar:30}}] {{pos}}/{{len}}{unit} {{per_sec}} eta {{eta}}");
+            if let Ok(style) = ProgressStyle::with_template(&template) {
+                b.set_style(style.progress_chars("=> "));
+            }
+            b.set_prefix(prefix.to_owned());
+            Kind::Terminal(b)
+        } else {
+            Kind::Log(LogBar {
+                prefix: format!("{prefix:>width$}"),
+                unit,
+                total,
+                pos: AtomicU64::new(0),
+                next_tenth: AtomicU64::new(1),
+                started: Instant::now(),
+            })
+        };
+        Self { kind }
+    }
+
+    pub fn set_position(&self, pos: u64) {
+        match &self.kind {
+            Kind::Hidden => {}
+            Kind::Terminal(b) => b.set_position(pos),
+            Kind::Log(l) => l.set_position(pos),
+        }
+    }
+
+    pub fn inc(&self) {
+        match &self.kind {
+            Kind::Hidden => {}
+            Kind::Terminal(b) => b.inc(1),
+            Kind::Log(l) => l.set_position(l.pos.fetch_add(1, Ordering::Relaxed) + 1),
+        }
+    }
+
+    /// Clears the bar (a terminal) or does nothing more (the last tenth was logged).
+    pub fn finish(&self) {
+        if let Kind::Terminal(b) = &self.kind {
+            b.finish_and_clear();
+        }
+    }
+}
+
+/// Draws one bar per localization stage on stderr (nothing with `--json`).
 pub struct StageBar {
     quiet: bool,
-    bar: Mutex<Option<ProgressBar>>,
+    bar: Mutex<Option<Bar>>,
 }
 
 impl StageBar {
@@ -24,16 +137,9 @@ impl StageBar {
         match stage {
             Stage::Started { what, run, total } => {
                 if let Some(b) = bar.take() {
-                    b.finish_and_clear();
+                    b.finish();
                 }
-                let b = ProgressBar::new(total);
-                if let Ok(style) = ProgressStyle::with_template(
-                    "{prefix:>20} [{bar:30}] {pos}/{len} frames {per_sec} eta {eta}",
-                ) {
-                    b.set_style(style.progress_chars("=> "));
-                }
-                b.set_prefix(format!("{what} {run}"));
-                *bar = Some(b);
+                *bar = Some(Bar::new(false, &format!("{what} {run}"), 20, total, "frames"));
             }
             Stage::Advanced { done } => {
                 if let Some(b) = bar.as_ref() {
@@ -42,7 +148,7 @@ impl StageBar {
             }
             Stage::Clustering => {
                 if let Some(b) = bar.take() {
-                    b.finish_and_clear();
+                    b.finish();
                 }
                 eprintln!("{:>20} clustering and indexing", "map");
             }
@@ -53,7 +159,45 @@ impl StageBar {
         if let Ok(mut bar) = self.bar.lock()
             && let Some(b) = bar.take()
         {
-            b.finish_and_clear();
+            b.finish();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tenths_counts_whole_tenths_and_caps_at_ten() {
+        assert_eq!(tenths(0, 100), 0);
+        assert_eq!(tenths(9, 100), 0);
+        assert_eq!(tenths(10, 100), 1);
+        assert_eq!(tenths(99, 100), 9);
+        assert_eq!(tenths(100, 100), 10);
+        assert_eq!(tenths(250, 100), 10);
+        assert_eq!(tenths(0, 0), 10);
+        assert_eq!(tenths(2, 3), 6);
+    }
+
+    #[test]
+    fn log_bar_reports_each_tenth_once() {
+        let l = LogBar {
+            prefix: "map".into(),
+            unit: "frames",
+            total: 20,
+            pos: AtomicU64::new(0),
+            next_tenth: AtomicU64::new(1),
+            started: Instant::now(),
+        };
+        l.set_position(1);
+        assert_eq!(l.next_tenth.load(Ordering::Relaxed), 1, "no tenth reached yet");
+        l.set_position(2);
+        assert_eq!(l.next_tenth.load(Ordering::Relaxed), 2);
+        l.set_position(2);
+        assert_eq!(l.next_tenth.load(Ordering::Relaxed), 2, "the same tenth is not logged twice");
+        l.set_position(11);
+        assert_eq!(l.next_tenth.load(Ordering::Relaxed), 6, "skipped tenths make one line");
+        assert!(l.line(11).starts_with("map 11/20 frames (55%)"), "{}", l.line(11));
     }
 }

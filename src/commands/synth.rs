@@ -4,10 +4,10 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
 use koala_scenarios::synth::{Progress, Shard, SynthOptions, synthesize};
 use koala_synth::dataset::DatasetFormat;
 
+use super::progress::Bar;
 use crate::cli::{FormatArg, SynthArgs};
 
 pub fn run(args: &SynthArgs, json: bool) -> anyhow::Result<()> {
@@ -25,7 +25,7 @@ pub fn run(args: &SynthArgs, json: bool) -> anyhow::Result<()> {
         overwrite: args.overwrite,
     };
     let started = Instant::now();
-    let bar: Mutex<Option<ProgressBar>> = Mutex::new(None);
+    let bar: Mutex<Option<Bar>> = Mutex::new(None);
     let on_progress = |event: Progress<'_>| {
         if json {
             return;
@@ -33,14 +33,7 @@ pub fn run(args: &SynthArgs, json: bool) -> anyhow::Result<()> {
         let Ok(mut bar) = bar.lock() else { return };
         match event {
             Progress::RunStarted { run, frames } => {
-                let b = ProgressBar::new(frames);
-                if let Ok(style) = ProgressStyle::with_template(
-                    "{prefix:>12} [{bar:30}] {pos}/{len} frames {per_sec} eta {eta}",
-                ) {
-                    b.set_style(style.progress_chars("=> "));
-                }
-                b.set_prefix(run.to_owned());
-                *bar = Some(b);
+                *bar = Some(Bar::new(false, run, 12, frames, "frames"));
             }
             Progress::Frames { done, .. } => {
                 if let Some(b) = bar.as_ref() {
@@ -49,7 +42,7 @@ pub fn run(args: &SynthArgs, json: bool) -> anyhow::Result<()> {
             }
             Progress::RunFinished { summary } => {
                 if let Some(b) = bar.take() {
-                    b.finish_and_clear();
+                    b.finish();
                 }
                 let what = if summary.skipped { "complete, skipped" } else { "written" };
                 eprintln!(
