@@ -34,6 +34,16 @@ struct LogBar {
 impl LogBar {
     fn set_position(&self, pos: u64) {
         self.pos.store(pos, Ordering::Relaxed);
+        self.report(pos);
+    }
+
+    /// Counts one more unit; safe from many threads (no count is lost).
+    fn inc(&self) {
+        self.report(self.pos.fetch_add(1, Ordering::Relaxed) + 1);
+    }
+
+    /// Prints a line if `pos` reached a tenth not printed yet.
+    fn report(&self, pos: u64) {
         let reached = tenths(pos, self.total);
         let mut next = self.next_tenth.load(Ordering::Relaxed);
         while next <= reached {
@@ -106,7 +116,7 @@ impl Bar {
         match &self.kind {
             Kind::Hidden => {}
             Kind::Terminal(b) => b.inc(1),
-            Kind::Log(l) => l.set_position(l.pos.fetch_add(1, Ordering::Relaxed) + 1),
+            Kind::Log(l) => l.inc(),
         }
     }
 
@@ -199,5 +209,24 @@ mod tests {
         l.set_position(11);
         assert_eq!(l.next_tenth.load(Ordering::Relaxed), 6, "skipped tenths make one line");
         assert!(l.line(11).starts_with("map 11/20 frames (55%)"), "{}", l.line(11));
+    }
+
+    #[test]
+    fn log_bar_counts_every_inc_from_many_threads() {
+        let l = LogBar {
+            prefix: "bench".into(),
+            unit: "",
+            total: 4000,
+            pos: AtomicU64::new(0),
+            next_tenth: AtomicU64::new(1),
+            started: Instant::now(),
+        };
+        std::thread::scope(|s| {
+            for _ in 0..4 {
+                s.spawn(|| (0..1000).for_each(|_| l.inc()));
+            }
+        });
+        assert_eq!(l.pos.load(Ordering::Relaxed), 4000);
+        assert_eq!(l.next_tenth.load(Ordering::Relaxed), 11, "every tenth reported");
     }
 }
