@@ -1,7 +1,6 @@
 //! Image and label codecs: PNG (fast, deterministic), JPEG and raw rgb8 frames; mono8 class
 //! masks; granule-id masks as a 16-bit PNG of per-frame local indices plus an id table.
 
-use std::collections::BTreeMap;
 use std::io::Cursor;
 
 use image::codecs::jpeg::JpegEncoder;
@@ -202,25 +201,39 @@ pub(crate) struct IdTable {
 /// Encodes a granule-id mask as a 16-bit PNG of local indices plus its id table.
 pub(crate) fn encode_id_mask(ids: &[u64], width: u32, height: u32, index: u64) -> Result<(Vec<u8>, IdTable)> {
     check_len(ids.len(), width, height, 1, "id mask")?;
-    let mut local: BTreeMap<u64, u16> = ids.iter().map(|&id| (id, 0)).collect();
-    if local.len() > MAX_IDS_PER_FRAME {
+    // The distinct ids, ascending. Granules cover runs of pixels, so only the first pixel of
+    // each run is collected (a few hundred values instead of a sort of every pixel).
+    let mut distinct: Vec<u64> = Vec::new();
+    let mut previous = None;
+    for &id in ids {
+        if previous != Some(id) {
+            distinct.push(id);
+            previous = Some(id);
+        }
+    }
+    distinct.sort_unstable();
+    distinct.dedup();
+    if distinct.len() > MAX_IDS_PER_FRAME {
         return Err(SynthError::Image(format!(
             "id mask of frame {index} holds {} distinct ids, more than {MAX_IDS_PER_FRAME}",
-            local.len()
+            distinct.len()
         )));
     }
-    for (i, v) in local.values_mut().enumerate() {
-        *v = i as u16;
-    }
     let mut bytes = Vec::with_capacity(ids.len() * 2);
-    for id in ids {
-        bytes.extend_from_slice(&local[id].to_ne_bytes());
+    let mut last = (u64::MAX, 0_u16);
+    for &id in ids {
+        if id != last.0 || bytes.is_empty() {
+            // Present by construction; `MAX_IDS_PER_FRAME` keeps the index within u16.
+            let i = distinct.binary_search(&id).unwrap_or(0);
+            last = (id, i as u16);
+        }
+        bytes.extend_from_slice(&last.1.to_ne_bytes());
     }
     let mut out = Vec::new();
     png_encoder(&mut out)
         .write_image(&bytes, width, height, ExtendedColorType::L16)
         .map_err(|e| image_err("id mask PNG encode", e))?;
-    let table = IdTable { index, ids: local.keys().map(|id| id.to_string()).collect() };
+    let table = IdTable { index, ids: distinct.iter().map(|id| id.to_string()).collect() };
     Ok((out, table))
 }
 

@@ -38,7 +38,8 @@ fn label_stem(index: u64) -> String {
     format!("{index:06}")
 }
 
-/// Writes one run into `.RUN.partial/`, renamed to RUN on [`FolderRunWriter::finish`].
+/// Writes one run into its own `.RUN.<pid>.<random>.partial/`, renamed to RUN on
+/// [`FolderRunWriter::finish`].
 pub(crate) struct FolderRunWriter {
     partial: PathBuf,
     final_path: PathBuf,
@@ -55,11 +56,7 @@ pub(crate) struct FolderRunWriter {
 
 impl FolderRunWriter {
     pub fn create(path: &Path, meta: &RunMeta, mocap: &[MocapRecord]) -> Result<Self> {
-        let partial = super::partial_path(path)?;
-        if partial.exists() {
-            // Left over from an interrupted run: the partial name is ours alone.
-            std::fs::remove_dir_all(&partial).map_err(io(&partial))?;
-        }
+        let partial = super::create_partial_dir(path)?;
         std::fs::create_dir_all(partial.join("frames")).map_err(io(&partial))?;
         Ok(Self {
             partial,

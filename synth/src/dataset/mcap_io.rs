@@ -157,7 +157,8 @@ struct ChannelIds {
     mocap: u16,
 }
 
-/// Writes one run to `.NAME.partial`, renamed to NAME on [`McapRunWriter::finish`].
+/// Writes one run to its own `.NAME.<pid>.<random>.partial`, renamed to NAME on
+/// [`McapRunWriter::finish`].
 pub(crate) struct McapRunWriter {
     writer: Option<mcap::Writer<BufWriter<File>>>,
     partial: PathBuf,
@@ -170,8 +171,7 @@ pub(crate) struct McapRunWriter {
 
 impl McapRunWriter {
     pub fn create(path: &Path, meta: &RunMeta, mocap: &[MocapRecord]) -> Result<Self> {
-        let partial = super::partial_path(path)?;
-        let file = File::create(&partial).map_err(|e| SynthError::io(&partial, e))?;
+        let (partial, file) = super::create_partial_file(path)?;
         let mut this = Self {
             writer: None,
             partial: partial.clone(),
