@@ -22,6 +22,16 @@ fn ms(d: Duration, frames: u64) -> f64 {
 }
 
 fn run(name: &str, config: CameraConfig, labels: bool, floor: &Arc<Floor>) {
+    let turning = ConstantVelocity {
+        start: RobotPose::planar(2.0, 3.0, 0.3),
+        velocity_m_s: [0.3 * 0.3_f64.cos(), 0.3 * 0.3_f64.sin()],
+        yaw_rate_rad_s: 0.2,
+        duration_s: 60.0,
+    };
+    run_on(name, config, labels, floor, &turning);
+}
+
+fn run_on(name: &str, config: CameraConfig, labels: bool, floor: &Arc<Floor>, motion: &ConstantVelocity) {
     let camera = match Camera::new(config) {
         Ok(c) => c,
         Err(e) => {
@@ -29,23 +39,17 @@ fn run(name: &str, config: CameraConfig, labels: bool, floor: &Arc<Floor>) {
             return;
         }
     };
-    let motion = ConstantVelocity {
-        start: RobotPose::planar(2.0, 3.0, 0.3),
-        velocity_m_s: [0.3 * 0.3_f64.cos(), 0.3 * 0.3_f64.sin()],
-        yaw_rate_rad_s: 0.2,
-        duration_s: 60.0,
-    };
     let mut cache = camera.tile_cache(floor.clone());
     let request = |index: u64| FrameRequest { index, noise_seed: index.wrapping_mul(0x9e37_79b9), labels };
     for k in 0..WARMUP_FRAMES {
-        let _ = camera.render(&mut cache, &motion, &request(k));
+        let _ = camera.render(&mut cache, motion, &request(k));
     }
     let mut stages = StageTimes::default();
     let mut checksum = 0_u64;
     let drawn_before = cache.tiles_drawn();
     let clock = Instant::now();
     for k in WARMUP_FRAMES..WARMUP_FRAMES + TIMED_FRAMES {
-        let (frame, t) = camera.render_timed(&mut cache, &motion, &request(k));
+        let (frame, t) = camera.render_timed(&mut cache, motion, &request(k));
         stages += t;
         checksum = checksum.wrapping_add(frame.rgb.iter().map(|&v| u64::from(v)).sum::<u64>());
     }
@@ -77,6 +81,14 @@ fn main() {
     let threads = std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "default".into());
     println!("camera bench: {TIMED_FRAMES} frames at 0.3 m/s, 632x480, rayon threads: {threads}");
     run("full model", CameraConfig::default(), false, &floor);
+    // A mapping lane: straight at 0.2 m/s along the robot's x (the 1-D motion-blur path).
+    let lane = ConstantVelocity {
+        start: RobotPose::planar(2.0, 3.0, 0.3),
+        velocity_m_s: [0.2 * 0.3_f64.cos(), 0.2 * 0.3_f64.sin()],
+        yaw_rate_rad_s: 0.0,
+        duration_s: 60.0,
+    };
+    run_on("full model, straight lane", CameraConfig::default(), false, &floor, &lane);
     run("full model + labels", CameraConfig::default(), true, &floor);
     run("clean (ideal floor)", CameraConfig::default().clean(), false, &floor);
 }

@@ -7,7 +7,7 @@ use rand_distr::StandardNormal;
 
 use super::optics;
 use super::{CameraConfig, Frame, FrameRequest, RawFrame, StageTimes};
-use crate::floor::{TileCache, TileView};
+use crate::floor::{BayerPlanes, TexelAffine, TileCache, TileView};
 use crate::pose::{Motion, RobotPose};
 use crate::rng::{ChaCha8Rng, stream_rng};
 
@@ -25,6 +25,9 @@ const DEFOCUS_MIN_RADIUS_PX: f64 = 0.05;
 const MAX_DEFOCUS_SAMPLES: usize = 64;
 /// Extra margin around the sampled footprint when prefetching, texels (bilinear taps).
 const PREFETCH_MARGIN_TEXELS: f64 = 3.0;
+/// Photosites of a raw row integrated together (even, so that a stretch keeps the Bayer
+/// parity; small enough that its texels stay in L1 over all time samples).
+const STRETCH_PX: usize = 32;
 /// The golden angle, radians: spreads defocus samples evenly over the blur disk.
 const GOLDEN_ANGLE_RAD: f64 = 2.399_963_229_728_653;
 
@@ -56,6 +59,8 @@ pub(crate) struct Tables {
     pub(crate) raw_scale: f64,
     /// Ideal normalised coordinates of each raw photosite's ray, row-major.
     rays: Vec<[f64; 2]>,
+    /// The same rays in single precision (the affine inner loop's input).
+    rays_f32: Vec<[f32; 2]>,
     /// Per raw row: [x_min, x_max, y_min, y_max] of its rays.
     row_bounds: Vec<[f64; 4]>,
     /// Lens relative illumination per photosite (1 with vignetting off).
@@ -204,6 +209,7 @@ impl Tables {
             margin_x,
             margin_y,
             raw_scale,
+            rays_f32: rays.iter().map(|q| q.map(|v| v as f32)).collect(),
             rays,
             row_bounds,
             inv_lens: lens.iter().map(|&l| 1.0 / l).collect(),
@@ -300,12 +306,6 @@ fn apply(hm: &Homography, q: [f64; 2]) -> [f64; 2] {
         (hm[0][0] * q[0] + hm[0][1] * q[1] + hm[0][2]) * inv,
         (hm[1][0] * q[0] + hm[1][1] * q[1] + hm[1][2]) * inv,
     ]
-}
-
-/// [`apply`] for a homography whose last row is (0, 0, 1) (no pitch or roll).
-#[inline(always)]
-fn apply_affine(hm: &Homography, q: [f64; 2]) -> [f64; 2] {
-    [hm[0][0] * q[0] + hm[0][1] * q[1] + hm[0][2], hm[1][0] * q[0] + hm[1][1] * q[1] + hm[1][2]]
 }
 
 /// The planar camera pose `world_from_camera` [x_m, y_m, yaw_rad] of a robot pose.
@@ -446,9 +446,10 @@ pub(crate) fn expose(
     let glare_e = floor_gloss(config, cache) * config.optics.glare_gain;
     // The view holds every tile of the footprint whenever they fit in the cache (a property of
     // the frame alone); both paths give the same bits.
+    let texels = Texels { m_per_px: cache.m_per_px(), frame: cache.view_frame(lo, hi) };
     let signal = match cache.view(lo, hi) {
-        Some(mut view) => integrate(config, tables, &mut view, &plan, glare_e),
-        None => integrate(config, tables, cache, &plan, glare_e),
+        Some(view) => integrate(config, tables, &mut ViewSampler::new(view), &plan, &texels, glare_e),
+        None => integrate(config, tables, cache, &plan, &texels, glare_e),
     };
     times.exposure += clock.elapsed();
 
@@ -469,6 +470,19 @@ pub(crate) fn expose(
 trait Sampler {
     fn channel(&mut self, p: [f64; 2], c: usize) -> f32;
     fn rgb(&mut self, p: [f64; 2]) -> [f32; 3];
+
+    /// Adds one sample to each photosite of (a stretch of) a raw row through an affine ray →
+    /// texel map: the row's Bayer channels (R/G on even rows, G/B on odd ones, `odd_row`) at
+    /// the even and odd photosites. `frame` is the texel origin and span of the frame's
+    /// footprint ([`TileCache::view_frame`]).
+    fn add_bayer_row_affine(
+        &mut self,
+        rays: &[[f32; 2]],
+        acc: &mut [f32],
+        map: &TexelAffine,
+        frame: ([i64; 2], [f32; 2]),
+        odd_row: bool,
+    );
 }
 
 impl Sampler for TileCache {
@@ -481,18 +495,71 @@ impl Sampler for TileCache {
     fn rgb(&mut self, p: [f64; 2]) -> [f32; 3] {
         self.sample_rgb(p)
     }
+
+    fn add_bayer_row_affine(
+        &mut self,
+        rays: &[[f32; 2]],
+        acc: &mut [f32],
+        map: &TexelAffine,
+        frame: ([i64; 2], [f32; 2]),
+        odd_row: bool,
+    ) {
+        let (c_even, c_odd) = bayer_row_channels(odd_row);
+        TileCache::add_bayer_row_affine(self, rays, acc, map, frame, c_even, c_odd);
+    }
 }
 
-impl Sampler for TileView<'_> {
+/// A [`TileView`] with its Bayer planes for both row parities.
+struct ViewSampler<'a> {
+    view: TileView<'a>,
+    planes: [BayerPlanes<'a>; 2],
+}
+
+impl<'a> ViewSampler<'a> {
+    fn new(view: TileView<'a>) -> Self {
+        let planes = [false, true].map(|odd| {
+            let (c_even, c_odd) = bayer_row_channels(odd);
+            view.bayer_planes(c_even, c_odd)
+        });
+        Self { view, planes }
+    }
+}
+
+/// The channels of the even and the odd photosites of a Bayer row (RGGB).
+fn bayer_row_channels(odd_row: bool) -> (usize, usize) {
+    if odd_row { (1, 2) } else { (0, 1) }
+}
+
+impl Sampler for ViewSampler<'_> {
     #[inline(always)]
     fn channel(&mut self, p: [f64; 2], c: usize) -> f32 {
-        self.sample_channel(p, c)
+        self.view.sample_channel(p, c)
     }
 
     #[inline(always)]
     fn rgb(&mut self, p: [f64; 2]) -> [f32; 3] {
-        self.sample_rgb(p)
+        self.view.sample_rgb(p)
     }
+
+    #[inline(always)]
+    fn add_bayer_row_affine(
+        &mut self,
+        rays: &[[f32; 2]],
+        acc: &mut [f32],
+        map: &TexelAffine,
+        frame: ([i64; 2], [f32; 2]),
+        odd_row: bool,
+    ) {
+        debug_assert_eq!(frame, (self.view.origin(), self.view.span()));
+        self.view.add_bayer_row_affine(rays, acc, map, &self.planes[usize::from(odd_row)]);
+    }
+}
+
+/// The texel grid the affine inner loop addresses: texel size and the footprint's texel origin
+/// and span ([`TileCache::view_frame`]).
+struct Texels {
+    m_per_px: f64,
+    frame: ([i64; 2], [f32; 2]),
 }
 
 /// Photo-electrons per photosite (and channel, with Bayer off), before noise.
@@ -501,6 +568,7 @@ fn integrate<S: Sampler>(
     tables: &Tables,
     cache: &mut S,
     plan: &Plan,
+    texels: &Texels,
     glare_e: f64,
 ) -> Vec<f32> {
     let (w, h) = (tables.raw_w, tables.raw_h);
@@ -517,7 +585,8 @@ fn integrate<S: Sampler>(
     for r in 0..h {
         acc.fill(0.0);
         let rays = &tables.rays[r * w..(r + 1) * w];
-        let (c_even, c_odd) = if r % 2 == 0 { (0, 1) } else { (1, 2) };
+        let rays_f32 = &tables.rays_f32[r * w..(r + 1) * w];
+        let (c_even, c_odd) = bayer_row_channels(r % 2 == 1);
         // Fold the defocus offset into the homography: p = (H₀·q + o·H₂·q) / H₂·q.
         hms.clear();
         hms.extend(
@@ -533,48 +602,57 @@ fn integrate<S: Sampler>(
             ),
         );
         let affine = hms.iter().all(|hm| hm[2] == [0.0, 0.0, 1.0]);
-        // All samples of one photosite in a row: they lie within the blur length of each other,
-        // so their texels are still in L1 (summed in sample order, as a per-sample pass would).
-        if bayer {
-            for (q, a) in rays.chunks_exact(2).zip(acc.chunks_exact_mut(2)) {
-                let (mut s0, mut s1) = (0.0_f32, 0.0_f32);
-                if affine {
-                    for hm in &hms {
-                        s0 += cache.channel(apply_affine(hm, q[0]), c_even);
-                        s1 += cache.channel(apply_affine(hm, q[1]), c_odd);
-                    }
-                } else {
-                    for hm in &hms {
-                        s0 += cache.channel(apply(hm, q[0]), c_even);
-                        s1 += cache.channel(apply(hm, q[1]), c_odd);
-                    }
+        // Planar poses (the common case) run in single precision on texel coordinates, a stretch
+        // of the row at a time with one pass per sample: a stretch's texels stay in L1 across
+        // its samples, and each photosite still sums its samples in sample order. Tilted poses
+        // go through the exact homography.
+        if bayer && affine {
+            let maps: Vec<TexelAffine> = hms
+                .iter()
+                .map(|hm| TexelAffine::new([hm[0], hm[1]], texels.m_per_px, texels.frame.0))
+                .collect();
+            for (q, a) in rays_f32.chunks(STRETCH_PX).zip(acc.chunks_mut(STRETCH_PX)) {
+                for map in &maps {
+                    cache.add_bayer_row_affine(q, a, map, texels.frame, r % 2 == 1);
                 }
-                a[0] = s0;
-                a[1] = s1;
+            }
+        } else if bayer {
+            for hm in &hms {
+                for (q, a) in rays.chunks_exact(2).zip(acc.chunks_exact_mut(2)) {
+                    a[0] += cache.channel(apply(hm, q[0]), c_even);
+                    a[1] += cache.channel(apply(hm, q[1]), c_odd);
+                }
             }
         } else {
-            for (&q, a) in rays.iter().zip(acc.chunks_exact_mut(3)) {
-                let mut sum = [0.0_f32; 3];
-                for hm in &hms {
+            for hm in &hms {
+                for (&q, a) in rays.iter().zip(acc.chunks_exact_mut(3)) {
                     let rgb = cache.rgb(apply(hm, q));
-                    sum[0] += rgb[0];
-                    sum[1] += rgb[1];
-                    sum[2] += rgb[2];
+                    a[0] += rgb[0];
+                    a[1] += rgb[1];
+                    a[2] += rgb[2];
                 }
-                a.copy_from_slice(&sum);
             }
         }
-        let row = r * w;
-        for i in 0..w {
-            let k = row + i;
-            let (lens, led, glare) =
-                (tables.lens[k], tables.led[k] * led_gain, tables.glare[k] * glare_e as f32);
-            if bayer {
-                let c = if i % 2 == 0 { c_even } else { c_odd };
-                out[k] = resp[c] * lens * (acc[i] * inv_n * led + glare);
-            } else {
+        let row = r * w..(r + 1) * w;
+        let gains =
+            tables.lens[row.clone()].iter().zip(&tables.led[row.clone()]).zip(&tables.glare[row.clone()]);
+        let glare_e = glare_e as f32;
+        if bayer {
+            let (r_even, r_odd) = (resp[c_even], resp[c_odd]);
+            for (i, ((o, &a), ((&lens, &led), &glare))) in
+                out[row].iter_mut().zip(&acc).zip(gains).enumerate()
+            {
+                let resp_c = if i % 2 == 0 { r_even } else { r_odd };
+                *o = resp_c * lens * (a * inv_n * (led * led_gain) + glare * glare_e);
+            }
+        } else {
+            let out_row = &mut out[r * w * 3..(r + 1) * w * 3];
+            for ((o, a), ((&lens, &led), &glare)) in
+                out_row.chunks_exact_mut(3).zip(acc.chunks_exact(3)).zip(gains)
+            {
+                let (led, glare) = (led * led_gain, glare * glare_e);
                 for c in 0..3 {
-                    out[k * 3 + c] = resp[c] * lens * (acc[i * 3 + c] * inv_n * led + glare);
+                    o[c] = resp[c] * lens * (a[c] * inv_n * led + glare);
                 }
             }
         }
@@ -604,6 +682,21 @@ fn poisson(rng: &mut ChaCha8Rng, mean: f64) -> f64 {
     k
 }
 
+/// `x.round()` (half away from zero), bit for bit, without the libm call the baseline x86-64
+/// target makes for it: below 2⁵² the truncation is exact and so is `x - t`.
+#[inline(always)]
+fn round_half_away(x: f64) -> f64 {
+    const EXACT: f64 = 4_503_599_627_370_496.0; // 2⁵²: from here on every f64 is an integer
+    if x.is_nan() || x.abs() >= EXACT {
+        return x;
+    }
+    let t = x as i64 as f64;
+    let d = x - t;
+    // Branch-free: the fractions are close to uniform, so a branch would mispredict half the time.
+    // The sign of a zero result follows x, as with `round`.
+    (t + f64::from(u8::from(d >= 0.5)) - f64::from(u8::from(d <= -0.5))).copysign(x)
+}
+
 /// Electrons to digital numbers: shot noise, full well, read noise, analog gain, ADC.
 fn digitise(config: &CameraConfig, signal: &[f32], noise_seed: u64) -> Vec<f32> {
     let s = &config.sensor;
@@ -625,7 +718,7 @@ fn digitise(config: &CameraConfig, signal: &[f32], noise_seed: u64) -> Vec<f32> 
             }
             let mut dn = electrons * a + s.black_level_dn;
             if e.quantisation {
-                dn = dn.round();
+                dn = round_half_away(dn);
             }
             if e.saturation {
                 dn = dn.clamp(0.0, s.white_level_dn);
@@ -860,6 +953,21 @@ mod tests {
         let tilted = homography(&config, &RobotPose { pitch_rad: 0.05, ..RobotPose::planar(0.0, 0.0, 0.0) });
         let pc = apply(&tilted, [0.0, 0.0]);
         assert!((pc[0].hypot(pc[1]) - h * 0.05_f64.tan()).abs() < 1e-9, "{pc:?}");
+    }
+
+    #[test]
+    fn round_half_away_is_f64_round() {
+        let mut rng = stream_rng(9, "test", &[]);
+        let special =
+            [0.5, -0.5, 1.5, -1.5, 2.5, 0.49999999999999994, -0.49999999999999994, 0.0, -0.0, 1e300];
+        let random = (0..100_000).map(|_| (rng.random::<f64>() - 0.3) * 2500.0);
+        for x in special.into_iter().chain(random).chain([f64::NAN, f64::INFINITY, 4503599627370497.0]) {
+            let (got, want) = (round_half_away(x), x.round());
+            assert!(
+                got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()),
+                "{x}: {got} vs {want}"
+            );
+        }
     }
 
     #[test]

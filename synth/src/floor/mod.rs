@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Result, SynthError};
 use model::Model;
 use shape::MAX_VERTICES;
-pub use tiles::{TileCache, TileView};
+pub use tiles::{BayerPlanes, TexelAffine, TileCache, TileView};
 
 /// Ground-truth class of a floor point, as in the paper's segmentation masks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]

@@ -200,6 +200,44 @@ impl TileCache {
         })
     }
 
+    /// The origin and span a [`TileView`] of `[min_m, max_m]` has (see [`TileView::origin`] and
+    /// [`TileView::span`]), whether or not the view can be formed.
+    pub fn view_frame(&self, min_m: [f64; 2], max_m: [f64; 2]) -> ([i64; 2], [f32; 2]) {
+        let t = self.tile_px as i64;
+        let lo = [self.texel_floor(min_m[0] - self.m_per_px), self.texel_floor(min_m[1] - self.m_per_px)];
+        let hi = [self.texel_floor(max_m[0] + self.m_per_px), self.texel_floor(max_m[1] + self.m_per_px)];
+        let k_min = [lo[0].div_euclid(t).saturating_mul(t), lo[1].div_euclid(t).saturating_mul(t)];
+        let k_max = [
+            (hi[0].div_euclid(t).saturating_add(1)).saturating_mul(t).saturating_sub(1),
+            (hi[1].div_euclid(t).saturating_add(1)).saturating_mul(t).saturating_sub(1),
+        ];
+        (k_min, [k_max[0].saturating_sub(k_min[0]) as f32, k_max[1].saturating_sub(k_min[1]) as f32])
+    }
+
+    /// [`TileView::add_bayer_row_affine`] through the cache (drawing tiles as needed), for a
+    /// footprint whose tiles do not fit the cache at once; same bits for the same origin and span.
+    pub fn add_bayer_row_affine(
+        &mut self,
+        rays: &[[f32; 2]],
+        acc: &mut [f32],
+        map: &TexelAffine,
+        frame: ([i64; 2], [f32; 2]),
+        c_even: usize,
+        c_odd: usize,
+    ) {
+        let (origin, span) = frame;
+        let s = self.stride;
+        for (q, a) in rays.chunks_exact(2).zip(acc.chunks_exact_mut(2)) {
+            for (k, c) in [(0, c_even), (1, c_odd)] {
+                let (ku, kv, fx, fy) = map.texel(q[k], span);
+                let (slot, index) = self
+                    .texel(origin[0].saturating_add(i64::from(ku)), origin[1].saturating_add(i64::from(kv)));
+                let plane = &self.slots[slot].planes[c.min(2)];
+                a[k] += lerp2(plane[index], plane[index + 1], plane[index + s], plane[index + s + 1], fx, fy);
+            }
+        }
+    }
+
     /// Bilinearly interpolated linear reflectance of one channel (0 = R, 1 = G, 2 = B; larger
     /// values read B).
     #[inline]
@@ -401,6 +439,16 @@ impl std::fmt::Debug for TileView<'_> {
     }
 }
 
+impl<'a> TileView<'a> {
+    /// The planes of channels `c_even` and `c_odd` of every tile of the view, for
+    /// [`Self::add_bayer_row_affine`] (one pair per Bayer row parity, built once per frame).
+    pub fn bayer_planes(&self, c_even: usize, c_odd: usize) -> BayerPlanes<'a> {
+        let (even, odd) =
+            self.grid.iter().map(|planes| (planes[c_even.min(2)], planes[c_odd.min(2)])).unzip();
+        BayerPlanes { even, odd }
+    }
+}
+
 impl TileView<'_> {
     /// Bilinearly interpolated linear reflectance of one channel (0 = R, 1 = G, 2 = B; larger
     /// values read B), bit for bit as [`TileCache::sample_channel`].
@@ -418,11 +466,103 @@ impl TileView<'_> {
         bilinear(self.grid[cell][channel.min(2)], index, self.stride, fx, fy)
     }
 
+    /// Adds one sample to each photosite pair of (a stretch of) a Bayer row through an affine
+    /// ray → texel map (see [`TexelAffine`]): the even rays read `planes.even`, the odd ones
+    /// `planes.odd`. Gives the same bits as [`TileCache::add_bayer_row_affine`] with this view's
+    /// origin and span.
+    #[inline]
+    pub fn add_bayer_row_affine(
+        &self,
+        rays: &[[f32; 2]],
+        acc: &mut [f32],
+        map: &TexelAffine,
+        planes: &BayerPlanes,
+    ) {
+        for (q, a) in rays.chunks_exact(2).zip(acc.chunks_exact_mut(2)) {
+            a[0] += self.sample_in(&planes.even, map, q[0]);
+            a[1] += self.sample_in(&planes.odd, map, q[1]);
+        }
+    }
+
+    /// One bilinear sample in one plane per tile (`planes`) through `map`.
+    #[inline(always)]
+    fn sample_in(&self, planes: &[&[f32]], map: &TexelAffine, q: [f32; 2]) -> f32 {
+        let (shift, mask, stride) = (self.shift, self.mask as u32, self.stride);
+        let (ku, kv, fx, fy) = map.texel(q, self.span());
+        let cell = (kv >> shift) as usize * self.gw + (ku >> shift) as usize;
+        let index = (kv & mask) as usize * stride + (ku & mask) as usize;
+        let Some(plane) = planes.get(cell) else { return 0.0 };
+        let (Some(top), Some(bottom)) =
+            (plane.get(index..index + 2), plane.get(index + stride..index + stride + 2))
+        else {
+            return 0.0;
+        };
+        lerp2(top[0], top[1], bottom[0], bottom[1], fx, fy)
+    }
+
+    /// First global texel of the view (the origin of its relative texel coordinates).
+    pub fn origin(&self) -> [i64; 2] {
+        self.k_min
+    }
+
+    /// Largest relative texel index along x and y (the clamp of [`TexelAffine::texel`]).
+    pub fn span(&self) -> [f32; 2] {
+        [(self.k_max[0] - self.k_min[0]) as f32, (self.k_max[1] - self.k_min[1]) as f32]
+    }
+
     /// Bilinearly interpolated linear RGB reflectance, bit for bit as [`TileCache::sample_rgb`].
     #[inline(always)]
     pub fn sample_rgb(&self, point_m: [f64; 2]) -> [f32; 3] {
         [self.sample_channel(point_m, 0), self.sample_channel(point_m, 1), self.sample_channel(point_m, 2)]
     }
+}
+
+/// One plane per tile of a [`TileView`] for the even and for the odd photosites of a Bayer row.
+#[derive(Debug)]
+pub struct BayerPlanes<'a> {
+    even: Vec<&'a [f32]>,
+    odd: Vec<&'a [f32]>,
+}
+
+/// An affine map from a camera ray (x, y) to texel coordinates relative to an origin texel, in
+/// f32: `u = a[0]·x + a[1]·y + a[2]`, `v = a[3]·x + a[4]·y + a[5]`, where texel `origin + k` has
+/// its centre at `k`. The camera builds one per (raw row, time sample); f32 keeps the position
+/// error near 10⁻⁴ texel over a frame's footprint and lets the inner loop run in single precision.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TexelAffine {
+    /// The six coefficients, row-major.
+    pub a: [f32; 6],
+}
+
+impl TexelAffine {
+    /// The map of the floor-metre affine `p = m · (x, y, 1)` for texels of `m_per_px` relative to
+    /// global texel `origin`.
+    pub fn new(m: [[f64; 3]; 2], m_per_px: f64, origin: [i64; 2]) -> Self {
+        let inv = 1.0 / m_per_px;
+        let row = |r: [f64; 3], o: i64| [r[0] * inv, r[1] * inv, r[2] * inv - 0.5 - o as f64];
+        let (x, y) = (row(m[0], origin[0]), row(m[1], origin[1]));
+        Self { a: [x[0], x[1], x[2], y[0], y[1], y[2]].map(|v| v as f32) }
+    }
+
+    /// Relative texel of the lower-left bilinear neighbour of ray `q` and the fractions, with the
+    /// coordinates clamped to `[0, span]`.
+    #[inline(always)]
+    pub fn texel(&self, q: [f32; 2], span: [f32; 2]) -> (u32, u32, f32, f32) {
+        let a = &self.a;
+        let u = (a[0] * q[0] + a[1] * q[1] + a[2]).clamp(0.0, span[0]);
+        let v = (a[3] * q[0] + a[4] * q[1] + a[5]).clamp(0.0, span[1]);
+        // Non-negative, so truncation is the floor.
+        let (ku, kv) = (u as u32, v as u32);
+        (ku, kv, u - ku as f32, v - kv as f32)
+    }
+}
+
+/// Bilinear interpolation of four texels (the same operations as [`bilinear`]).
+#[inline(always)]
+fn lerp2(v00: f32, v10: f32, v01: f32, v11: f32, fx: f32, fy: f32) -> f32 {
+    let a = v00 + (v10 - v00) * fx;
+    let b = v01 + (v11 - v01) * fx;
+    a + (b - a) * fy
 }
 
 /// Bilinear interpolation of a planar texel array.
