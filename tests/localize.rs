@@ -234,6 +234,25 @@ fn map_localize_eval_on_datasets_and_bad_inputs() {
     .unwrap();
     assert_eq!(json["overall"]["metrics"]["frames"], 6);
 
+    // An output onto an input is refused before anything is written (it used to turn the
+    // 2.3 MB MCAP into a 629-byte CSV), for every command that writes one.
+    let before = std::fs::read(&eval).unwrap();
+    let map_before = std::fs::read(&map).unwrap();
+    let (map_s, eval_s, m0_s, preds_s) = (s(&map), s(&eval), s(&m0), s(&preds));
+    let refused: [&[&str]; 4] = [
+        &["localize", "--map", &map_s, "--dataset", &eval_s, "--out", &eval_s],
+        &["localize", "--map", &map_s, "--dataset", &eval_s, "--out", &map_s],
+        &["map", "--dataset", &m0_s, "--method", "censure-sift", "--out", &m0_s],
+        &["eval", "--predictions", &preds_s, "--dataset", &eval_s, "--out", &preds_s],
+    ];
+    for args in refused {
+        let err = koala_err(args);
+        assert!(err.contains("--out is the input"), "{args:?}: {err}");
+    }
+    assert_eq!(std::fs::read(&eval).unwrap(), before);
+    assert_eq!(std::fs::read(&map).unwrap(), map_before);
+    assert_eq!(std::fs::read_to_string(&preds).unwrap(), text);
+
     // A corrupt map.
     let mut bytes = std::fs::read(&map).unwrap();
     let mid = bytes.len() / 2;

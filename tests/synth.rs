@@ -4,7 +4,7 @@ use std::path::Path;
 
 use koala_synth::dataset::{DatasetFormat, DatasetReader, RunKind};
 
-use crate::util::{koala_ok, tiny_scenario, tree_digest};
+use crate::util::{koala_err, koala_ok, tiny_scenario, tree_digest};
 
 fn synth(out: &Path, extra: &[&str]) -> serde_json::Value {
     let scenario = tiny_scenario();
@@ -46,6 +46,34 @@ fn identical_bytes_for_any_jobs_and_shards_and_after_resume() {
         again["runs"].as_array().unwrap().iter().map(|r| r["skipped"].as_bool().unwrap()).collect();
     assert_eq!(skipped, [true, false, false]);
     assert_eq!(tree_digest(&resumed), baseline, "the resumed output differs");
+
+    // Resume verifies what it skips: a 0-byte run at the final name, or a run written from
+    // another scenario (another seed), is refused with --overwrite as the way out (both used
+    // to be "complete, skipped"); --overwrite then redoes them.
+    let scenario = tiny_scenario();
+    let (scenario, out) = (scenario.to_str().unwrap(), resumed.to_str().unwrap());
+    std::fs::write(resumed.join("map-1.mcap"), b"").unwrap();
+    let err = koala_err(&["synth", "--scenario", scenario, "--out", out]);
+    assert!(err.contains("map-1.mcap") && err.contains("--overwrite"), "{err}");
+    let reseeded = dir.path().join("seed8.toml");
+    let toml = std::fs::read_to_string(scenario).unwrap().replace("seed = 7", "seed = 8");
+    std::fs::write(&reseeded, toml).unwrap();
+    let seed8 = dir.path().join("seed8");
+    koala_ok(&[
+        "synth",
+        "--scenario",
+        reseeded.to_str().unwrap(),
+        "--out",
+        seed8.to_str().unwrap(),
+        "--runs",
+        "eval",
+    ]);
+    std::fs::copy(seed8.join("eval.mcap"), resumed.join("eval.mcap")).unwrap();
+    synth(&resumed, &["--overwrite", "--runs", "map-1"]);
+    let err = koala_err(&["synth", "--scenario", scenario, "--out", out]);
+    assert!(err.contains("eval.mcap") && err.contains("seed"), "{err}");
+    synth(&resumed, &["--overwrite"]);
+    assert_eq!(tree_digest(&resumed), baseline, "the output after --overwrite differs");
 }
 
 #[test]

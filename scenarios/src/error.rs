@@ -40,6 +40,15 @@ pub enum ScenarioError {
         /// Why it is refused.
         reason: String,
     },
+    /// An output koala refuses to write: it would replace something that is not koala's own
+    /// output of the same kind.
+    #[error("{}: {reason}", path.display())]
+    Output {
+        /// The output path asked for.
+        path: PathBuf,
+        /// Why it is refused, and the way out.
+        reason: String,
+    },
     /// `--runs` or `--shard` asks for something the scenario does not have.
     #[error("{0}")]
     Selection(String),

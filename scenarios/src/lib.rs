@@ -19,6 +19,7 @@
 mod error;
 pub mod localization;
 mod npy;
+pub mod outputs;
 pub mod plot;
 mod registry;
 mod scenario;

@@ -13,7 +13,8 @@ use std::sync::{Arc, Mutex};
 
 use koala_synth::camera::{Camera, Frame, FrameRequest};
 use koala_synth::dataset::{
-    DatasetFormat, DatasetWriter, FrameRecord, MocapRecord, RunKind, RunMeta, encode_rgb, is_complete,
+    DatasetFormat, DatasetReader, DatasetWriter, FrameRecord, MocapRecord, RunKind, RunMeta, encode_rgb,
+    is_complete,
 };
 use koala_synth::mocap::{MocapSample, interpolate_pose, simulate_mocap};
 use koala_synth::rng::derive_seed;
@@ -277,7 +278,19 @@ pub fn synthesize(
     for plan in runs {
         let path = run_path(&options.out_dir, &plan.name, format);
         if is_complete(&path) && !options.overwrite {
+            // Resume by verification, never by the name alone: the file must read back whole
+            // (CRCs, summary, end magic) as this run of this scenario, with every frame.
             let frames = trajectory_of(&plan)?.frame_count(world.camera.fps(), plan.frame_stride);
+            if let Some(why) = existing_run_problem(&path, &plan, &scenario_toml, frames) {
+                return Err(ScenarioError::Output {
+                    path,
+                    reason: format!(
+                        "exists but is not this scenario's complete run `{}`: {why}; rerun with --overwrite to \
+                         replace it",
+                        plan.name
+                    ),
+                });
+            }
             let summary = RunSummary { name: plan.name, kind: plan.kind, path, frames, skipped: true };
             progress(Progress::RunFinished { summary: &summary });
             summaries.push(summary);
@@ -293,6 +306,32 @@ pub fn synthesize(
         summaries.push(summary);
     }
     Ok(summaries)
+}
+
+/// Why the dataset at `path` is not the complete `plan` run of the scenario `scenario_toml`
+/// with `frames` frames, or `None` when it is.
+fn existing_run_problem(path: &Path, plan: &RunPlan, scenario_toml: &str, frames: u64) -> Option<String> {
+    let reader = match DatasetReader::open(path) {
+        Ok(r) => r,
+        Err(e) => return Some(format!("it does not read back as a dataset ({e})")),
+    };
+    let meta = reader.meta();
+    if meta.run_name != plan.name {
+        return Some(format!("it holds the run `{}`", meta.run_name));
+    }
+    if meta.seed != plan.seed {
+        return Some(format!(
+            "it was written with the run seed {}, the scenario gives {}",
+            meta.seed, plan.seed
+        ));
+    }
+    if meta.scenario_toml != scenario_toml {
+        return Some("it was written from another scenario (its recorded scenario differs)".into());
+    }
+    if reader.frame_count() as u64 != frames {
+        return Some(format!("it holds {} frames, the run has {frames}", reader.frame_count()));
+    }
+    None
 }
 
 /// The exact path of a run.

@@ -100,6 +100,7 @@ fn source_of(paths: &[PathBuf]) -> Result<Vec<serde_json::Value>> {
 /// true`). The folder is written under a temporary name and renamed into place.
 pub fn export_seg(datasets: &[PathBuf], out_dir: &Path, options: &SegExportOptions) -> Result<ExportSummary> {
     options.validate()?;
+    check_export_target(out_dir)?;
     if datasets.is_empty() {
         return Err(ScenarioError::Selection("seg export: no dataset given".into()));
     }
@@ -190,8 +191,43 @@ fn staging_dir(out_dir: &Path) -> Result<PathBuf> {
     Ok(tmp)
 }
 
-/// Replaces `out_dir` by the finished staging folder.
+/// The kinds an export writes into its `meta.json`.
+const EXPORT_KINDS: [&str; 2] = ["seg", "sim"];
+
+/// An export may replace `out_dir` only if it does not exist, is an empty folder, or is an
+/// earlier export (a folder whose `meta.json` has `"kind": "seg"` or `"sim"`): never a folder
+/// or file koala did not write.
+fn check_export_target(out_dir: &Path) -> Result<()> {
+    let refuse = |reason: String| Err(ScenarioError::Output { path: out_dir.to_path_buf(), reason });
+    let meta = match std::fs::symlink_metadata(out_dir) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(SynthError::io(out_dir, e).into()),
+        Ok(m) => m,
+    };
+    if !meta.is_dir() {
+        return refuse("exists and is not a folder; an export writes a folder: choose another --out".into());
+    }
+    let mut entries = std::fs::read_dir(out_dir).map_err(|e| SynthError::io(out_dir, e))?;
+    if entries.next().is_none() {
+        return Ok(());
+    }
+    let kind = std::fs::read(out_dir.join("meta.json"))
+        .ok()
+        .and_then(|bytes| serde_json::from_slice::<serde_json::Value>(&bytes).ok())
+        .and_then(|v| v.get("kind").and_then(|k| k.as_str()).map(str::to_owned));
+    match kind {
+        Some(k) if EXPORT_KINDS.contains(&k.as_str()) => Ok(()),
+        _ => refuse(
+            "exists, is not empty and is not a koala training export (no meta.json with \"kind\": \"seg\" or \"sim\"), \
+             so the export will not replace it: choose another --out, or empty or remove it yourself"
+                .into(),
+        ),
+    }
+}
+
+/// Replaces `out_dir` (checked again by [`check_export_target`]) by the finished staging folder.
 fn commit_dir(tmp: &Path, out_dir: &Path) -> Result<()> {
+    check_export_target(out_dir)?;
     if out_dir.exists() {
         std::fs::remove_dir_all(out_dir).map_err(|e| SynthError::io(out_dir, e))?;
     }
@@ -355,6 +391,7 @@ pub fn export_sim(
     options: &SimExportOptions,
 ) -> Result<ExportSummary> {
     options.validate()?;
+    check_export_target(out_dir)?;
     if datasets.is_empty() {
         return Err(ScenarioError::Selection("sim export: no dataset given".into()));
     }
@@ -578,4 +615,38 @@ fn process(
             Ok(FrameOut { observed, descriptors: desc, patches: patches.data })
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exports_replace_only_empty_folders_and_earlier_exports() {
+        // `koala train export … --out ~/data` used to remove whatever `~/data` held.
+        let dir = tempfile::tempdir().unwrap();
+        let missing = dir.path().join("new");
+        check_export_target(&missing).unwrap();
+        let empty = dir.path().join("empty");
+        std::fs::create_dir(&empty).unwrap();
+        check_export_target(&empty).unwrap();
+        let earlier = dir.path().join("earlier");
+        std::fs::create_dir(&earlier).unwrap();
+        std::fs::write(earlier.join("meta.json"), br#"{"kind": "sim", "train": 3}"#).unwrap();
+        check_export_target(&earlier).unwrap();
+        let precious = dir.path().join("precious");
+        std::fs::create_dir(&precious).unwrap();
+        std::fs::write(precious.join("thesis.tex"), b"years of work").unwrap();
+        let err = check_export_target(&precious).unwrap_err().to_string();
+        assert!(err.contains("precious") && err.contains("not a koala training export"), "{err}");
+        std::fs::write(precious.join("meta.json"), br#"{"kind": "photos"}"#).unwrap();
+        assert!(check_export_target(&precious).is_err());
+        let file = dir.path().join("file.npy");
+        std::fs::write(&file, b"x").unwrap();
+        assert!(check_export_target(&file).unwrap_err().to_string().contains("not a folder"));
+        // The staging and commit path refuses it too, and the folder is untouched.
+        let tmp = staging_dir(&precious).unwrap();
+        assert!(commit_dir(&tmp, &precious).is_err());
+        assert_eq!(std::fs::read(precious.join("thesis.tex")).unwrap(), b"years of work");
+    }
 }

@@ -10,6 +10,7 @@ use koala_scenarios::localization::{
     FrameSource, MapOptions, MapSummary, Report, build_map_from_datasets, evaluate, localize_datasets,
     plot_run, read_predictions, run_scenario_many, truth_from_datasets, write_atomic, write_predictions,
 };
+use koala_scenarios::outputs::check_output;
 
 use super::progress::StageBar;
 use crate::cli::{EstimateArgs, EvalArgs, IndexArg, LocalizeArgs, MapArgs, ModelArgs, RunArgs};
@@ -80,6 +81,7 @@ fn summary(map: &Map) -> MapSummary {
 
 pub fn map(args: &MapArgs, json: bool) -> anyhow::Result<()> {
     let method = method(&args.method)?;
+    check_output(&args.out, "--out", &args.dataset.iter().map(PathBuf::as_path).collect::<Vec<_>>())?;
     let bar = StageBar::new(json);
     let options = MapOptions {
         frame_step: args.frame_step.max(1),
@@ -110,6 +112,9 @@ pub fn map(args: &MapArgs, json: bool) -> anyhow::Result<()> {
 }
 
 pub fn localize(args: &LocalizeArgs, json: bool) -> anyhow::Result<()> {
+    let inputs: Vec<&Path> =
+        std::iter::once(args.map.as_path()).chain(args.dataset.iter().map(PathBuf::as_path)).collect();
+    check_output(&args.out, "--out", &inputs)?;
     let map = match &args.method {
         Some(name) => Map::load_for(&args.map, method(name)?)?,
         None => Map::load(&args.map)?,
@@ -133,6 +138,14 @@ pub fn localize(args: &LocalizeArgs, json: bool) -> anyhow::Result<()> {
 }
 
 pub fn eval(args: &EvalArgs, json: bool) -> anyhow::Result<()> {
+    if let Some(out) = &args.out {
+        let inputs: Vec<&Path> = std::iter::once(args.predictions.as_path())
+            .chain(args.dataset.iter().map(PathBuf::as_path))
+            .collect();
+        // The report is written as OUT and OUT with the extension md.
+        check_output(out, "--out", &inputs)?;
+        check_output(&out.with_extension("md"), "--out", &inputs)?;
+    }
     let rows = read_predictions(&args.predictions)?;
     let truth = truth_from_datasets(&args.dataset)?;
     let report = evaluate("datasets", "", None, &rows, &truth)?;

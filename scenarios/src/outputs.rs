@@ -1,0 +1,78 @@
+//! Outputs that must not destroy inputs: `koala map --out`, `localize --out` and `eval --out`
+//! are refused when they would overwrite one of the command's inputs or write inside it.
+
+use std::path::{Path, PathBuf};
+
+use crate::error::{Result, ScenarioError};
+
+/// The absolute, symlink-free form of `path` as far as it exists: an existing path is
+/// canonicalised; for a new one its nearest existing ancestor is, and the rest appended.
+fn resolved(path: &Path) -> PathBuf {
+    if let Ok(p) = path.canonicalize() {
+        return p;
+    }
+    let mut rest = Vec::new();
+    let mut cur = path;
+    loop {
+        match (cur.file_name(), cur.parent()) {
+            (Some(name), Some(parent)) => {
+                rest.push(name.to_owned());
+                let parent = if parent.as_os_str().is_empty() { Path::new(".") } else { parent };
+                if let Ok(base) = parent.canonicalize() {
+                    return rest.iter().rev().fold(base, |acc, n| acc.join(n));
+                }
+                cur = parent;
+            }
+            _ => return path.to_path_buf(),
+        }
+    }
+}
+
+/// Refuses `output` when it is one of `inputs`, or lies inside one (a folder dataset), naming
+/// the input and the flag. Paths are compared after resolving `.`, `..` and symlinks.
+pub fn check_output(output: &Path, flag: &str, inputs: &[&Path]) -> Result<()> {
+    let out = resolved(output);
+    for input in inputs {
+        let inp = resolved(input);
+        let reason = if out == inp {
+            format!(
+                "{flag} is the input `{}`: writing it would destroy it; choose another {flag}",
+                input.display()
+            )
+        } else if out.starts_with(&inp) {
+            format!("{flag} lies inside the input `{}`; choose a path outside it", input.display())
+        } else {
+            continue;
+        };
+        return Err(ScenarioError::Output { path: output.to_path_buf(), reason });
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn outputs_equal_to_or_inside_an_input_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let mcap = dir.path().join("e.mcap");
+        std::fs::write(&mcap, b"dataset").unwrap();
+        let folder = dir.path().join("run");
+        std::fs::create_dir(&folder).unwrap();
+        let err = check_output(&mcap, "--out", &[&mcap]).unwrap_err().to_string();
+        assert!(err.contains("--out is the input") && err.contains("e.mcap"), "{err}");
+        // Spelled another way: through `..` and `.`.
+        let other = dir.path().join("run/../e.mcap");
+        assert!(check_output(&other, "--out", &[&mcap]).is_err());
+        let dotted = dir.path().join(".").join("e.mcap");
+        assert!(check_output(&dotted, "--out", &[&mcap]).is_err());
+        // Inside a folder dataset, even where nothing exists yet.
+        let inside = folder.join("new/predictions.csv");
+        assert!(check_output(&inside, "--out", &[&folder]).unwrap_err().to_string().contains("inside"));
+        // Beside the inputs is fine, and so is a new file.
+        check_output(&dir.path().join("p.csv"), "--out", &[&mcap, &folder]).unwrap();
+        check_output(&dir.path().join("e.mcap.csv"), "--out", &[&mcap]).unwrap();
+        assert_eq!(std::fs::read(&mcap).unwrap(), b"dataset");
+    }
+}
