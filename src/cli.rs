@@ -5,6 +5,27 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
+/// The most worker threads `--jobs` accepts.
+pub const MAX_JOBS: usize = 1024;
+
+/// A count of at least 1 (`--frame-step`): 0 is refused, not read as 1.
+fn at_least_one(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(0) => Err("must be at least 1".into()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// `--jobs`: 1 to [`MAX_JOBS`] worker threads.
+fn job_count(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(n) if (1..=MAX_JOBS).contains(&n) => Ok(n),
+        Ok(n) => Err(format!("{n} threads: give 1 to {MAX_JOBS}")),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
 /// koala: a floor-camera simulator and the KOALA kidnapped-robot localization framework.
 #[derive(Debug, Parser)]
 #[command(name = "koala", version, about, long_about = None)]
@@ -70,8 +91,8 @@ pub struct MapArgs {
     pub out: PathBuf,
     #[command(flatten)]
     pub models: ModelArgs,
-    /// Use every n-th mapping frame.
-    #[arg(long, default_value_t = 1)]
+    /// Use every n-th mapping frame (≥ 1).
+    #[arg(long, default_value_t = 1, value_parser = at_least_one)]
     pub frame_step: usize,
 }
 
@@ -164,11 +185,11 @@ pub struct RunArgs {
     /// instead of rendering them in memory (each run's name and seed are checked).
     #[arg(long, value_name = "DIR")]
     pub data: Option<PathBuf>,
-    /// Use every n-th mapping frame (after the scenario's own stride).
-    #[arg(long, default_value_t = 1)]
+    /// Use every n-th mapping frame (after the scenario's own stride; ≥ 1).
+    #[arg(long, default_value_t = 1, value_parser = at_least_one)]
     pub frame_step: usize,
     /// Worker threads (default: all cores). Results do not depend on it.
-    #[arg(long)]
+    #[arg(long, value_parser = job_count)]
     pub jobs: Option<usize>,
     /// Nearest map descriptors per frame keypoint, overriding the scenario's `estimate.k`
     /// (the paper's 20).
@@ -207,7 +228,7 @@ pub struct SynthArgs {
     #[arg(long)]
     pub shard: Option<String>,
     /// Worker threads (default: all cores). Output bytes do not depend on it.
-    #[arg(long)]
+    #[arg(long, value_parser = job_count)]
     pub jobs: Option<usize>,
     /// Regenerate runs whose output already exists (by default finished runs are skipped, so
     /// an interrupted `koala synth` resumes where it stopped).
@@ -280,7 +301,7 @@ pub struct TrainSource {
     #[arg(long)]
     pub work: Option<PathBuf>,
     /// Worker threads for synthesis and export (default: all cores).
-    #[arg(long)]
+    #[arg(long, value_parser = job_count)]
     pub jobs: Option<usize>,
 }
 
@@ -481,6 +502,6 @@ pub struct BenchKnnArgs {
     pub seed: u64,
     /// Worker threads for building, rendering and describing (default: all cores); latency is
     /// always measured on one thread.
-    #[arg(long)]
+    #[arg(long, value_parser = job_count)]
     pub jobs: Option<usize>,
 }

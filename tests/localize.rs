@@ -253,6 +253,30 @@ fn map_localize_eval_on_datasets_and_bad_inputs() {
     assert_eq!(std::fs::read(&map).unwrap(), map_before);
     assert_eq!(std::fs::read_to_string(&preds).unwrap(), text);
 
+    // Sizes are bounded before anything is allocated (k = 10⁸ used to abort asking for 44.8 GB,
+    // --jobs 100000 to hang), and a frame step of 0 is refused instead of read as 1.
+    let k_csv = s(&dir.path().join("k.csv"));
+    let err =
+        koala_err(&["localize", "--map", &map_s, "--dataset", &eval_s, "--out", &k_csv, "--k", "100000000"]);
+    assert!(err.contains("`k`") && err.contains("1000"), "{err}");
+    let f_map = s(&dir.path().join("f.koalamap"));
+    let err = koala_err(&[
+        "map",
+        "--dataset",
+        &m0_s,
+        "--method",
+        "censure-sift",
+        "--frame-step",
+        "0",
+        "--out",
+        &f_map,
+    ]);
+    assert!(err.contains("--frame-step") && err.contains("at least 1"), "{err}");
+    let j_out = s(&dir.path().join("j"));
+    let err =
+        koala_err(&["synth", "--scenario", scenario.to_str().unwrap(), "--out", &j_out, "--jobs", "100000"]);
+    assert!(err.contains("--jobs") && err.contains("1024"), "{err}");
+
     // A corrupt map.
     let mut bytes = std::fs::read(&map).unwrap();
     let mid = bytes.len() / 2;

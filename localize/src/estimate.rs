@@ -29,11 +29,15 @@ use crate::map::{Map, check_calibration};
 use crate::method::Extractor;
 use crate::types::{DescriptorSet, Keypoint, RgbImageView};
 
+/// The largest `k` [`EstimateConfig::validate`] accepts: 50 times the paper's 20, and small
+/// enough that the per-frame match buffers (keypoints × k) stay in megabytes.
+pub const MAX_K: usize = 1000;
+
 /// Position-estimation tunables (paper defaults).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EstimateConfig {
-    /// Nearest map descriptors per frame keypoint, ≥ 1. Default 20.
+    /// Nearest map descriptors per frame keypoint, in [1, [`MAX_K`]]. Default 20.
     pub k: usize,
     /// Mode filter. Default [`ModeConfig::default`] (radius: the footprint diagonal).
     pub mode: ModeConfig,
@@ -69,6 +73,9 @@ impl EstimateConfig {
     pub fn validate(&self) -> Result<()> {
         if self.k == 0 {
             return Err(LocalizeError::invalid("k", "must be at least 1"));
+        }
+        if self.k > MAX_K {
+            return Err(LocalizeError::invalid("k", format!("{} is above the largest k, {MAX_K}", self.k)));
         }
         self.mode.validate()?;
         self.ransac.validate()?;
@@ -458,6 +465,14 @@ mod tests {
             }
         }
         (ok, predicted)
+    }
+
+    #[test]
+    fn k_is_bounded() {
+        for (k, ok) in [(0, false), (1, true), (MAX_K, true), (MAX_K + 1, false), (100_000_000, false)] {
+            let config = EstimateConfig { k, ..EstimateConfig::default() };
+            assert_eq!(config.validate().is_ok(), ok, "k = {k}");
+        }
     }
 
     #[test]

@@ -29,7 +29,7 @@ pub mod sift;
 
 pub use calibration::{PixelCalibration, Pose2};
 pub use error::LocalizeError;
-pub use estimate::{EstimateConfig, FailureReason, Localizer, Prediction, StageTiming};
+pub use estimate::{EstimateConfig, FailureReason, Localizer, MAX_K, Prediction, StageTiming};
 pub use learned::{SIM_DIM, SegDetector, SimDescriber};
 pub use map::{Map, MapBuilder, MapConfig, MapFrame, MapKeypoint, MapStats};
 pub use method::{Extraction, Extractor, ExtractorOptions, Features, MODELS_DIR_ENV, Method, ModelStamp};

@@ -84,7 +84,7 @@ pub fn map(args: &MapArgs, json: bool) -> anyhow::Result<()> {
     check_output(&args.out, "--out", &args.dataset.iter().map(PathBuf::as_path).collect::<Vec<_>>())?;
     let bar = StageBar::new(json);
     let options = MapOptions {
-        frame_step: args.frame_step.max(1),
+        frame_step: args.frame_step,
         extractor: Some(extractor_options(&args.models, method, json)?),
         ..MapOptions::default()
     };
@@ -206,7 +206,7 @@ pub fn run(args: &RunArgs, json: bool) -> anyhow::Result<()> {
     let bar = StageBar::new(json);
     let seg = methods.iter().copied().find(|m| m.uses_seg()).unwrap_or(methods[0]);
     let options = MapOptions {
-        frame_step: args.frame_step.max(1),
+        frame_step: args.frame_step,
         extractor: Some(extractor_options(&args.models, seg, json)?),
         ..MapOptions::default()
     };
