@@ -253,6 +253,10 @@ fn map_localize_eval_on_datasets_and_bad_inputs() {
     assert_eq!(std::fs::read(&map).unwrap(), map_before);
     assert_eq!(std::fs::read_to_string(&preds).unwrap(), text);
 
+    // A dataset given twice would count its frames twice (eval used to report 12 of 6).
+    let err = koala_err(&["eval", "--predictions", &preds_s, "--dataset", &eval_s, &eval_s]);
+    assert!(err.contains("twice") && err.contains("eval.mcap"), "{err}");
+
     // Sizes are bounded before anything is allocated (k = 10⁸ used to abort asking for 44.8 GB,
     // --jobs 100000 to hang), and a frame step of 0 is refused instead of read as 1.
     let k_csv = s(&dir.path().join("k.csv"));

@@ -1,5 +1,6 @@
 //! Outputs that must not destroy inputs: `koala map --out`, `localize --out` and `eval --out`
-//! are refused when they would overwrite one of the command's inputs or write inside it.
+//! are refused when they would overwrite one of the command's inputs or write inside it; and
+//! inputs given twice, which would count their frames twice.
 
 use std::path::{Path, PathBuf};
 
@@ -49,6 +50,23 @@ pub fn check_output(output: &Path, flag: &str, inputs: &[&Path]) -> Result<()> {
     Ok(())
 }
 
+/// Refuses a list of inputs (`--dataset`) that names one file or folder twice, however spelled.
+pub fn check_distinct(flag: &str, inputs: &[&Path]) -> Result<()> {
+    let resolved: Vec<PathBuf> = inputs.iter().map(|p| resolved(p)).collect();
+    for (i, a) in resolved.iter().enumerate() {
+        if let Some(j) = resolved[..i].iter().position(|b| b == a) {
+            return Err(ScenarioError::Output {
+                path: inputs[i].to_path_buf(),
+                reason: format!(
+                    "{flag} names it twice (also as `{}`): its frames would count twice",
+                    inputs[j].display()
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -74,5 +92,17 @@ mod tests {
         check_output(&dir.path().join("p.csv"), "--out", &[&mcap, &folder]).unwrap();
         check_output(&dir.path().join("e.mcap.csv"), "--out", &[&mcap]).unwrap();
         assert_eq!(std::fs::read(&mcap).unwrap(), b"dataset");
+    }
+
+    #[test]
+    fn an_input_named_twice_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b) = (dir.path().join("a.mcap"), dir.path().join("b.mcap"));
+        std::fs::write(&a, b"a").unwrap();
+        std::fs::write(&b, b"b").unwrap();
+        check_distinct("--dataset", &[&a, &b]).unwrap();
+        let again = dir.path().join(".").join("a.mcap");
+        let err = check_distinct("--dataset", &[&a, &b, &again]).unwrap_err().to_string();
+        assert!(err.contains("twice") && err.contains("a.mcap"), "{err}");
     }
 }

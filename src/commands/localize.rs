@@ -10,7 +10,7 @@ use koala_scenarios::localization::{
     FrameSource, MapOptions, MapSummary, Report, build_map_from_datasets, evaluate, localize_datasets,
     plot_run, read_predictions, run_scenario_many, truth_from_datasets, write_atomic, write_predictions,
 };
-use koala_scenarios::outputs::check_output;
+use koala_scenarios::outputs::{check_distinct, check_output};
 
 use super::progress::StageBar;
 use crate::cli::{EstimateArgs, EvalArgs, IndexArg, LocalizeArgs, MapArgs, ModelArgs, RunArgs};
@@ -81,7 +81,9 @@ fn summary(map: &Map) -> MapSummary {
 
 pub fn map(args: &MapArgs, json: bool) -> anyhow::Result<()> {
     let method = method(&args.method)?;
-    check_output(&args.out, "--out", &args.dataset.iter().map(PathBuf::as_path).collect::<Vec<_>>())?;
+    let datasets: Vec<&Path> = args.dataset.iter().map(PathBuf::as_path).collect();
+    check_distinct("--dataset", &datasets)?;
+    check_output(&args.out, "--out", &datasets)?;
     let bar = StageBar::new(json);
     let options = MapOptions {
         frame_step: args.frame_step,
@@ -112,8 +114,9 @@ pub fn map(args: &MapArgs, json: bool) -> anyhow::Result<()> {
 }
 
 pub fn localize(args: &LocalizeArgs, json: bool) -> anyhow::Result<()> {
-    let inputs: Vec<&Path> =
-        std::iter::once(args.map.as_path()).chain(args.dataset.iter().map(PathBuf::as_path)).collect();
+    let datasets: Vec<&Path> = args.dataset.iter().map(PathBuf::as_path).collect();
+    check_distinct("--dataset", &datasets)?;
+    let inputs: Vec<&Path> = std::iter::once(args.map.as_path()).chain(datasets).collect();
     check_output(&args.out, "--out", &inputs)?;
     let map = match &args.method {
         Some(name) => Map::load_for(&args.map, method(name)?)?,
@@ -138,6 +141,7 @@ pub fn localize(args: &LocalizeArgs, json: bool) -> anyhow::Result<()> {
 }
 
 pub fn eval(args: &EvalArgs, json: bool) -> anyhow::Result<()> {
+    check_distinct("--dataset", &args.dataset.iter().map(PathBuf::as_path).collect::<Vec<_>>())?;
     if let Some(out) = &args.out {
         let inputs: Vec<&Path> = std::iter::once(args.predictions.as_path())
             .chain(args.dataset.iter().map(PathBuf::as_path))
