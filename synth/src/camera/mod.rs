@@ -32,6 +32,7 @@
 mod config;
 mod optics;
 mod pipeline;
+mod sampler;
 
 use std::sync::Arc;
 use std::time::Duration;

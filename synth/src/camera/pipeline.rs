@@ -6,8 +6,9 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 
 use super::optics;
+use super::sampler::{Sampler, Texels, ViewSampler, bayer_row_channels};
 use super::{CameraConfig, Frame, FrameRequest, RawFrame, StageTimes};
-use crate::floor::{BayerPlanes, TexelAffine, TileCache, TileView};
+use crate::floor::{TexelAffine, TileCache};
 use crate::pose::{Motion, RobotPose};
 use crate::rng::{ChaCha8Rng, stream_rng};
 
@@ -466,102 +467,6 @@ pub(crate) fn expose(
     }
 }
 
-/// Bilinear floor sampling, through the cache or through a view of it (same bits).
-trait Sampler {
-    fn channel(&mut self, p: [f64; 2], c: usize) -> f32;
-    fn rgb(&mut self, p: [f64; 2]) -> [f32; 3];
-
-    /// Adds one sample to each photosite of (a stretch of) a raw row through an affine ray →
-    /// texel map: the row's Bayer channels (R/G on even rows, G/B on odd ones, `odd_row`) at
-    /// the even and odd photosites. `frame` is the texel origin and span of the frame's
-    /// footprint ([`TileCache::view_frame`]).
-    fn add_bayer_row_affine(
-        &mut self,
-        rays: &[[f32; 2]],
-        acc: &mut [f32],
-        map: &TexelAffine,
-        frame: ([i64; 2], [f32; 2]),
-        odd_row: bool,
-    );
-}
-
-impl Sampler for TileCache {
-    #[inline(always)]
-    fn channel(&mut self, p: [f64; 2], c: usize) -> f32 {
-        self.sample_channel(p, c)
-    }
-
-    #[inline(always)]
-    fn rgb(&mut self, p: [f64; 2]) -> [f32; 3] {
-        self.sample_rgb(p)
-    }
-
-    fn add_bayer_row_affine(
-        &mut self,
-        rays: &[[f32; 2]],
-        acc: &mut [f32],
-        map: &TexelAffine,
-        frame: ([i64; 2], [f32; 2]),
-        odd_row: bool,
-    ) {
-        let (c_even, c_odd) = bayer_row_channels(odd_row);
-        TileCache::add_bayer_row_affine(self, rays, acc, map, frame, c_even, c_odd);
-    }
-}
-
-/// A [`TileView`] with its Bayer planes for both row parities.
-struct ViewSampler<'a> {
-    view: TileView<'a>,
-    planes: [BayerPlanes<'a>; 2],
-}
-
-impl<'a> ViewSampler<'a> {
-    fn new(view: TileView<'a>) -> Self {
-        let planes = [false, true].map(|odd| {
-            let (c_even, c_odd) = bayer_row_channels(odd);
-            view.bayer_planes(c_even, c_odd)
-        });
-        Self { view, planes }
-    }
-}
-
-/// The channels of the even and the odd photosites of a Bayer row (RGGB).
-fn bayer_row_channels(odd_row: bool) -> (usize, usize) {
-    if odd_row { (1, 2) } else { (0, 1) }
-}
-
-impl Sampler for ViewSampler<'_> {
-    #[inline(always)]
-    fn channel(&mut self, p: [f64; 2], c: usize) -> f32 {
-        self.view.sample_channel(p, c)
-    }
-
-    #[inline(always)]
-    fn rgb(&mut self, p: [f64; 2]) -> [f32; 3] {
-        self.view.sample_rgb(p)
-    }
-
-    #[inline(always)]
-    fn add_bayer_row_affine(
-        &mut self,
-        rays: &[[f32; 2]],
-        acc: &mut [f32],
-        map: &TexelAffine,
-        frame: ([i64; 2], [f32; 2]),
-        odd_row: bool,
-    ) {
-        debug_assert_eq!(frame, (self.view.origin(), self.view.span()));
-        self.view.add_bayer_row_affine(rays, acc, map, &self.planes[usize::from(odd_row)]);
-    }
-}
-
-/// The texel grid the affine inner loop addresses: texel size and the footprint's texel origin
-/// and span ([`TileCache::view_frame`]).
-struct Texels {
-    m_per_px: f64,
-    frame: ([i64; 2], [f32; 2]),
-}
-
 /// Photo-electrons per photosite (and channel, with Bayer off), before noise.
 fn integrate<S: Sampler>(
     config: &CameraConfig,
@@ -582,6 +487,7 @@ fn integrate<S: Sampler>(
     let mut out = vec![0.0_f32; w * h * channels];
     let mut acc = vec![0.0_f32; w * channels];
     let mut hms: Vec<Homography> = Vec::with_capacity(plan.samples);
+    let mut maps: Vec<TexelAffine> = Vec::with_capacity(plan.samples);
     for r in 0..h {
         acc.fill(0.0);
         let rays = &tables.rays[r * w..(r + 1) * w];
@@ -607,10 +513,10 @@ fn integrate<S: Sampler>(
         // its samples, and each photosite still sums its samples in sample order. Tilted poses
         // go through the exact homography.
         if bayer && affine {
-            let maps: Vec<TexelAffine> = hms
-                .iter()
-                .map(|hm| TexelAffine::new([hm[0], hm[1]], texels.m_per_px, texels.frame.0))
-                .collect();
+            maps.clear();
+            maps.extend(
+                hms.iter().map(|hm| TexelAffine::new([hm[0], hm[1]], texels.m_per_px, texels.frame.0)),
+            );
             for (q, a) in rays_f32.chunks(STRETCH_PX).zip(acc.chunks_mut(STRETCH_PX)) {
                 for map in &maps {
                     cache.add_bayer_row_affine(q, a, map, texels.frame, r % 2 == 1);

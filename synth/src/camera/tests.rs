@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use super::*;
-use crate::floor::{Floor, FloorRecipe};
+use crate::floor::{Floor, FloorRecipe, TileCache};
 use crate::pose::{ConstantVelocity, RobotPose};
 
 const SPEED_M_S: f64 = 0.3;
@@ -515,4 +515,19 @@ fn validate_refuses_bad_ranges_naming_the_field() {
     assert_eq!(parsed.timing.exposure_s, 0.002);
     assert_eq!(parsed.geometry, GeometryConfig::default());
     assert!(serde_json::from_str::<CameraConfig>(r#"{"timing": {"exposure": 0.002}}"#).is_err());
+}
+
+#[test]
+fn a_cache_too_small_for_a_view_gives_the_same_frame() {
+    // With room for one tile the footprint never fits a TileView, so the exposure runs through
+    // the cache's own sampling: the bits must not depend on which path ran.
+    let camera = Camera::new(CameraConfig::default()).expect("valid");
+    let fl = floor(FloorRecipe::default());
+    let motion = moving(SPEED_M_S, 0.4);
+    let req = FrameRequest { index: 3, noise_seed: 11, labels: true };
+    let viewed = camera.render(&mut camera.tile_cache(fl.clone()), &motion, &req);
+    let mut tiny = TileCache::new(fl, camera.texel_m(), super::TILE_PX, 1);
+    let cached = camera.render(&mut tiny, &motion, &req);
+    assert!(tiny.tiles_drawn() > 1, "the small cache redrew tiles");
+    assert_eq!(viewed, cached);
 }

@@ -169,10 +169,7 @@ impl TileCache {
         }
         let shift = self.tile_px.trailing_zeros();
         let t = self.tile_px as i64;
-        let lo = [self.texel_floor(min_m[0] - self.m_per_px), self.texel_floor(min_m[1] - self.m_per_px)];
-        let hi = [self.texel_floor(max_m[0] + self.m_per_px), self.texel_floor(max_m[1] + self.m_per_px)];
-        let (tx0, tx1) = (lo[0].div_euclid(t), hi[0].div_euclid(t));
-        let (ty0, ty1) = (lo[1].div_euclid(t), hi[1].div_euclid(t));
+        let [tx0, tx1, ty0, ty1] = self.tile_block(min_m, max_m);
         let gw = usize::try_from(tx1.checked_sub(tx0)?.checked_add(1)?).ok()?;
         let gh = usize::try_from(ty1.checked_sub(ty0)?.checked_add(1)?).ok()?;
         if gw.checked_mul(gh)? > self.capacity {
@@ -204,14 +201,22 @@ impl TileCache {
     /// [`TileView::span`]), whether or not the view can be formed.
     pub fn view_frame(&self, min_m: [f64; 2], max_m: [f64; 2]) -> ([i64; 2], [f32; 2]) {
         let t = self.tile_px as i64;
-        let lo = [self.texel_floor(min_m[0] - self.m_per_px), self.texel_floor(min_m[1] - self.m_per_px)];
-        let hi = [self.texel_floor(max_m[0] + self.m_per_px), self.texel_floor(max_m[1] + self.m_per_px)];
-        let k_min = [lo[0].div_euclid(t).saturating_mul(t), lo[1].div_euclid(t).saturating_mul(t)];
+        let [tx0, tx1, ty0, ty1] = self.tile_block(min_m, max_m);
+        let k_min = [tx0.saturating_mul(t), ty0.saturating_mul(t)];
         let k_max = [
-            (hi[0].div_euclid(t).saturating_add(1)).saturating_mul(t).saturating_sub(1),
-            (hi[1].div_euclid(t).saturating_add(1)).saturating_mul(t).saturating_sub(1),
+            tx1.saturating_add(1).saturating_mul(t).saturating_sub(1),
+            ty1.saturating_add(1).saturating_mul(t).saturating_sub(1),
         ];
         (k_min, [k_max[0].saturating_sub(k_min[0]) as f32, k_max[1].saturating_sub(k_min[1]) as f32])
+    }
+
+    /// The tiles `[tx0, tx1, ty0, ty1]` (inclusive) covering `[min_m, max_m]` with a one-texel
+    /// margin: the block of [`Self::view`] and [`Self::view_frame`].
+    fn tile_block(&self, min_m: [f64; 2], max_m: [f64; 2]) -> [i64; 4] {
+        let t = self.tile_px as i64;
+        let lo = [self.texel_floor(min_m[0] - self.m_per_px), self.texel_floor(min_m[1] - self.m_per_px)];
+        let hi = [self.texel_floor(max_m[0] + self.m_per_px), self.texel_floor(max_m[1] + self.m_per_px)];
+        [lo[0].div_euclid(t), hi[0].div_euclid(t), lo[1].div_euclid(t), hi[1].div_euclid(t)]
     }
 
     /// [`TileView::add_bayer_row_affine`] through the cache (drawing tiles as needed), for a
@@ -226,14 +231,12 @@ impl TileCache {
         c_odd: usize,
     ) {
         let (origin, span) = frame;
-        let s = self.stride;
         for (q, a) in rays.chunks_exact(2).zip(acc.chunks_exact_mut(2)) {
             for (k, c) in [(0, c_even), (1, c_odd)] {
                 let (ku, kv, fx, fy) = map.texel(q[k], span);
                 let (slot, index) = self
                     .texel(origin[0].saturating_add(i64::from(ku)), origin[1].saturating_add(i64::from(kv)));
-                let plane = &self.slots[slot].planes[c.min(2)];
-                a[k] += lerp2(plane[index], plane[index + 1], plane[index + s], plane[index + s + 1], fx, fy);
+                a[k] += bilinear(&self.slots[slot].planes[c.min(2)], index, self.stride, fx, fy);
             }
         }
     }
@@ -478,17 +481,18 @@ impl TileView<'_> {
         map: &TexelAffine,
         planes: &BayerPlanes,
     ) {
+        let span = self.span();
         for (q, a) in rays.chunks_exact(2).zip(acc.chunks_exact_mut(2)) {
-            a[0] += self.sample_in(&planes.even, map, q[0]);
-            a[1] += self.sample_in(&planes.odd, map, q[1]);
+            a[0] += self.sample_in(&planes.even, map, span, q[0]);
+            a[1] += self.sample_in(&planes.odd, map, span, q[1]);
         }
     }
 
-    /// One bilinear sample in one plane per tile (`planes`) through `map`.
+    /// One bilinear sample in one plane per tile (`planes`) through `map`, clamped to `span`.
     #[inline(always)]
-    fn sample_in(&self, planes: &[&[f32]], map: &TexelAffine, q: [f32; 2]) -> f32 {
+    fn sample_in(&self, planes: &[&[f32]], map: &TexelAffine, span: [f32; 2], q: [f32; 2]) -> f32 {
         let (shift, mask, stride) = (self.shift, self.mask as u32, self.stride);
-        let (ku, kv, fx, fy) = map.texel(q, self.span());
+        let (ku, kv, fx, fy) = map.texel(q, span);
         let cell = (kv >> shift) as usize * self.gw + (ku >> shift) as usize;
         let index = (kv & mask) as usize * stride + (ku & mask) as usize;
         let Some(plane) = planes.get(cell) else { return 0.0 };
@@ -557,7 +561,7 @@ impl TexelAffine {
     }
 }
 
-/// Bilinear interpolation of four texels (the same operations as [`bilinear`]).
+/// Bilinear interpolation of four texels: `v00`, `v10` on one row, `v01`, `v11` on the next.
 #[inline(always)]
 fn lerp2(v00: f32, v10: f32, v01: f32, v11: f32, fx: f32, fy: f32) -> f32 {
     let a = v00 + (v10 - v00) * fx;
@@ -568,13 +572,7 @@ fn lerp2(v00: f32, v10: f32, v01: f32, v11: f32, fx: f32, fy: f32) -> f32 {
 /// Bilinear interpolation of a planar texel array.
 #[inline]
 fn bilinear(plane: &[f32], index: usize, stride: usize, fx: f32, fy: f32) -> f32 {
-    let v00 = plane[index];
-    let v10 = plane[index + 1];
-    let v01 = plane[index + stride];
-    let v11 = plane[index + stride + 1];
-    let a = v00 + (v10 - v00) * fx;
-    let b = v01 + (v11 - v01) * fx;
-    a + (b - a) * fy
+    lerp2(plane[index], plane[index + 1], plane[index + stride], plane[index + stride + 1], fx, fy)
 }
 
 /// The class of a `FloorClass as u8` (unknown values read as black).
