@@ -47,7 +47,10 @@ fn ms(d: Duration) -> f64 {
 }
 
 fn backends() -> Vec<RuntimeOptions> {
-    let mut out = vec![RuntimeOptions { backend: BackendChoice::Tract, ..RuntimeOptions::default() }];
+    let mut out = vec![
+        RuntimeOptions { backend: BackendChoice::Tract, ..RuntimeOptions::default() },
+        RuntimeOptions { backend: BackendChoice::Native, ..RuntimeOptions::default() },
+    ];
     let ort = RuntimeOptions { backend: BackendChoice::OnnxRuntime, ..RuntimeOptions::default() };
     let probe = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/models/sim-tiny.onnx");
     match OnnxModel::load(&probe, &ModelRequest::new(ModelKind::Sim, None), &ort) {
@@ -92,6 +95,7 @@ fn bench_sim(path: &Path, options: &RuntimeOptions) {
 }
 
 fn main() {
+    println!("native backend loops: {}", koala_localize::model::native_isa());
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let data = root.join("tests/data/models");
     let shipped = root.join("../models");

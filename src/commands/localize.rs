@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use koala_localize::geometry::{IndexConfig, IvfParams};
-use koala_localize::model::runtime_notice;
+use koala_localize::model::{native_refusal, runtime_notice};
 use koala_localize::{EstimateConfig, ExtractorOptions, Localizer, Map, Method};
 use koala_scenarios::localization::{
     FrameSource, MapOptions, MapSummary, Report, build_map_from_datasets, evaluate, localize_datasets,
@@ -17,7 +17,7 @@ use crate::cli::{EstimateArgs, EvalArgs, IndexArg, LocalizeArgs, MapArgs, ModelA
 
 /// The extractor options of the CLI: `--models`, else `$KOALA_MODELS`, else `./models` when it
 /// exists, else the source tree's `models/`; the backend from `KOALA_ONNX_BACKEND`. Prints the
-/// one-line notice when a learned method falls back to tract.
+/// one-line notice when a model of a learned method falls back to tract.
 fn extractor_options(args: &ModelArgs, method: Method, json: bool) -> anyhow::Result<ExtractorOptions> {
     let mut options = ExtractorOptions::from_env()?;
     options.models_dir = match &args.models {
@@ -26,7 +26,12 @@ fn extractor_options(args: &ModelArgs, method: Method, json: bool) -> anyhow::Re
         None if Path::new("models").is_dir() => PathBuf::from("models"),
         None => Path::new(env!("CARGO_MANIFEST_DIR")).join("models"),
     };
-    if method.uses_seg()
+    // The native backend runs the shipped models; warn only when one falls back to tract.
+    let falls_back = method
+        .model_files()
+        .iter()
+        .any(|f| native_refusal(&options.models_dir.join(f)).is_ok_and(|why| why.is_some()));
+    if falls_back
         && !json
         && let Some(notice) = runtime_notice(&options.runtime)
     {

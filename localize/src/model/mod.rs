@@ -18,6 +18,7 @@
 //! once per process and must be ONNX Runtime 1.31 or newer.
 
 mod info;
+mod native;
 #[cfg(feature = "onnxruntime")]
 mod ort_backend;
 mod runtime;
@@ -37,6 +38,8 @@ pub use runtime::{
     BACKEND_ENV, Backend, BackendChoice, ORT_DYLIB_ENV, ORT_MIN_VERSION, RuntimeOptions, onnxruntime_library,
     runtime_notice,
 };
+
+pub use native::native_isa;
 
 use crate::error::{LocalizeError, Result};
 use info::Layout;
@@ -77,6 +80,21 @@ pub fn read_info(path: &Path) -> Result<ModelInfo> {
     Ok(info)
 }
 
+/// Whether the native backend runs the model at `path` ([`BackendChoice::Auto`] then does):
+/// `Ok(None)` when it does, `Ok(Some(why))` when it does not (`auto` then uses ONNX Runtime or
+/// tract). The errors are those of [`read_info`].
+pub fn native_refusal(path: &Path) -> Result<Option<String>> {
+    let (_, proto, info) = read_model(path)?;
+    let graph = proto.graph.as_ref().ok_or_else(|| LocalizeError::model_file(path, "no graph"))?;
+    let input = match info::check_layout(path, graph, &info)? {
+        Layout::Seg { height, width } => {
+            [3, height.unwrap_or(SEG_FRAME_HEIGHT_PX), width.unwrap_or(SEG_FRAME_WIDTH_PX)]
+        }
+        Layout::Sim { channels, patch, .. } => [channels, patch, patch],
+    };
+    Ok(native::NativeEngine::new(&proto, input).err().map(|native::Unsupported(why)| why))
+}
+
 /// The file's bytes, its decoded protobuf and its checked metadata.
 fn read_model(path: &Path) -> Result<(Vec<u8>, tract_onnx::pb::ModelProto, ModelInfo)> {
     let bytes = std::fs::read(path)
@@ -100,6 +118,8 @@ fn read_model(path: &Path) -> Result<(Vec<u8>, tract_onnx::pb::ModelProto, Model
 const TRACT_SIM_BATCH: usize = 16;
 
 enum Engine {
+    /// koala's own loops (SIM graphs).
+    Native(native::NativeEngine),
     /// tract with one plan: SEG, or SIM whose file fixes the batch.
     Tract(tract_backend::TractEngine),
     /// tract for a SIM with a symbolic batch: a plan for [`TRACT_SIM_BATCH`] patches and one
@@ -162,10 +182,47 @@ impl OnnxModel {
             }
             Layout::Sim { .. } => (0, 0),
         };
-        let engine = match runtime::select(options)? {
+        let native = || {
+            let input = match layout {
+                Layout::Seg { .. } => [3, seg_size.0, seg_size.1],
+                Layout::Sim { channels, patch, .. } => [channels, patch, patch],
+            };
+            native::NativeEngine::new(&proto, input)
+        };
+        let runtime = || Self::runtime_engine(path, &proto, layout, seg_size, options, &bytes);
+        let engine = match options.backend {
+            BackendChoice::Native => Engine::Native(native().map_err(|native::Unsupported(why)| {
+                LocalizeError::model_file(path, format!("the native backend cannot run it: {why}"))
+            })?),
+            BackendChoice::Tract | BackendChoice::OnnxRuntime => runtime()?,
+            // ONNX Runtime when there is one (the fastest), else the native backend where it runs
+            // the graph, else tract.
+            BackendChoice::Auto => match runtime::select(options)? {
+                Selected::Tract { .. } => match native() {
+                    Ok(engine) => Engine::Native(engine),
+                    Err(_) => runtime()?,
+                },
+                #[cfg(feature = "onnxruntime")]
+                Selected::OnnxRuntime(_) => runtime()?,
+            },
+        };
+        Ok(Self { info, layout, seg_size, engine })
+    }
+
+    /// The engine on tract or ONNX Runtime, as `options` select.
+    #[cfg_attr(not(feature = "onnxruntime"), allow(unused_variables))]
+    fn runtime_engine(
+        path: &Path,
+        proto: &tract_onnx::pb::ModelProto,
+        layout: Layout,
+        seg_size: (usize, usize),
+        options: &RuntimeOptions,
+        bytes: &[u8],
+    ) -> Result<Engine> {
+        Ok(match runtime::select(options)? {
             Selected::Tract { .. } => {
                 let tract = |input: [usize; 4], output: &[usize], expected: &str| {
-                    tract_backend::TractEngine::new(path, &proto, input, output, expected)
+                    tract_backend::TractEngine::new(path, proto, input, output, expected)
                 };
                 match layout {
                     Layout::Seg { .. } => {
@@ -191,8 +248,7 @@ impl OnnxModel {
                 std::sync::Arc::from(bytes),
                 options.intra_threads,
             )?),
-        };
-        Ok(Self { info, layout, seg_size, engine })
+        })
     }
 
     /// What the file says about itself.
@@ -203,6 +259,7 @@ impl OnnxModel {
     /// The backend the model runs on.
     pub fn backend(&self) -> Backend {
         match self.engine {
+            Engine::Native(_) => Backend::Native,
             Engine::Tract(_) | Engine::TractSim { .. } => Backend::Tract,
             #[cfg(feature = "onnxruntime")]
             Engine::OnnxRuntime(_) => Backend::OnnxRuntime,
@@ -220,6 +277,7 @@ impl OnnxModel {
     fn run(&self, single: bool, shape: &[usize], data: &[f32], out_shape: &[usize]) -> Result<Vec<f32>> {
         let path = &self.info.path;
         let (shape, values) = match &self.engine {
+            Engine::Native(e) => e.run(path, shape, data)?,
             Engine::Tract(e) => e.run(path, shape, data)?,
             Engine::TractSim { single: e, .. } if single => e.run(path, shape, data)?,
             Engine::TractSim { full: e, .. } => e.run(path, shape, data)?,

@@ -7,7 +7,8 @@ use std::str::FromStr;
 
 use crate::error::{LocalizeError, Result};
 
-/// The environment variable that picks the backend: `auto` (default), `tract` or `onnxruntime`.
+/// The environment variable that picks the backend: `auto` (default), `native`, `tract` or
+/// `onnxruntime`.
 pub const BACKEND_ENV: &str = "KOALA_ONNX_BACKEND";
 
 /// The environment variable that names the ONNX Runtime library file (`libonnxruntime.so.*`).
@@ -23,6 +24,8 @@ const ORT_PIP: &str = "pip install onnxruntime==1.31.1";
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Backend {
+    /// koala's own loops (pure Rust, always built in) for the graphs they cover: SIM's.
+    Native,
     /// tract, pure Rust, always built in.
     Tract,
     /// ONNX Runtime through `ort`, loaded at run time (crate feature `onnxruntime`).
@@ -32,6 +35,7 @@ pub enum Backend {
 impl fmt::Display for Backend {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.pad(match self {
+            Self::Native => "native",
             Self::Tract => "tract",
             Self::OnnxRuntime => "onnxruntime",
         })
@@ -42,10 +46,13 @@ impl fmt::Display for Backend {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum BackendChoice {
-    /// ONNX Runtime when the crate feature `onnxruntime` is on and a library is found, else
+    /// ONNX Runtime when the crate feature `onnxruntime` is on and a library is found (the
+    /// fastest); else the native backend when it runs the graph (SEG's and SIM's do), else
     /// tract (see [`runtime_notice`]).
     #[default]
     Auto,
+    /// Always the native backend; an error for a graph it does not run.
+    Native,
     /// Always tract.
     Tract,
     /// Always ONNX Runtime; an error when it cannot be used.
@@ -56,6 +63,7 @@ impl fmt::Display for BackendChoice {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.pad(match self {
             Self::Auto => "auto",
+            Self::Native => "native",
             Self::Tract => "tract",
             Self::OnnxRuntime => "onnxruntime",
         })
@@ -65,15 +73,17 @@ impl fmt::Display for BackendChoice {
 impl FromStr for BackendChoice {
     type Err = LocalizeError;
 
-    /// Parses `auto`, `tract` or `onnxruntime` (any case, surrounding blanks ignored).
+    /// Parses `auto`, `native`, `tract` or `onnxruntime` (any case, surrounding blanks
+    /// ignored).
     fn from_str(s: &str) -> Result<Self> {
         match s.trim().to_ascii_lowercase().as_str() {
             "auto" => Ok(Self::Auto),
+            "native" => Ok(Self::Native),
             "tract" => Ok(Self::Tract),
             "onnxruntime" => Ok(Self::OnnxRuntime),
             _ => Err(LocalizeError::invalid(
                 BACKEND_ENV,
-                format!("`{s}` is not a backend; use `auto`, `tract` or `onnxruntime`"),
+                format!("`{s}` is not a backend; use `auto`, `native`, `tract` or `onnxruntime`"),
             )),
         }
     }
@@ -105,7 +115,7 @@ impl RuntimeOptions {
             Err(std::env::VarError::NotPresent) => Self::from_env_value(None),
             Err(std::env::VarError::NotUnicode(value)) => Err(LocalizeError::invalid(
                 BACKEND_ENV,
-                format!("{value:?} is not UTF-8; use `auto`, `tract` or `onnxruntime`"),
+                format!("{value:?} is not UTF-8; use `auto`, `native`, `tract` or `onnxruntime`"),
             )),
         }
     }
@@ -130,8 +140,9 @@ impl RuntimeOptions {
 }
 
 /// The one-line notice to show when [`BackendChoice::Auto`] falls back to tract (the slower
-/// backend): why, and how to get ONNX Runtime. `None` when ONNX Runtime is used, when tract was
-/// asked for explicitly, or when the options are an error (then [`OnnxModel::load`] says why).
+/// backend) for a model the native backend does not run ([`super::native_refusal`]): why, and
+/// how to get ONNX Runtime. `None` when ONNX Runtime is used, when a backend was asked for
+/// explicitly, or when the options are an error (then [`OnnxModel::load`] says why).
 ///
 /// This may load the ONNX Runtime library (once per process), as loading a model would.
 ///
@@ -166,7 +177,7 @@ pub(crate) enum Selected {
 pub(crate) fn select(options: &RuntimeOptions) -> Result<Selected> {
     options.validate()?;
     match options.backend {
-        BackendChoice::Tract => Ok(Selected::Tract { notice: None }),
+        BackendChoice::Tract | BackendChoice::Native => Ok(Selected::Tract { notice: None }),
         BackendChoice::Auto => match onnxruntime() {
             #[cfg(feature = "onnxruntime")]
             Ok(rt) => Ok(Selected::OnnxRuntime(rt)),
@@ -233,7 +244,8 @@ impl Unavailable {
 
     pub(crate) fn notice(&self) -> String {
         format!(
-            "ONNX models run on tract (pure Rust, about 10x slower than ONNX Runtime): {}",
+            "ONNX models the native backend cannot run use tract (pure Rust, several times slower \
+             than ONNX Runtime): {}",
             self.message()
         )
     }

@@ -427,17 +427,19 @@ fn backend_env_values_parse() {
     assert_eq!(parse(Some("")).unwrap(), BackendChoice::Auto);
     assert_eq!(parse(Some(" auto ")).unwrap(), BackendChoice::Auto);
     assert_eq!(parse(Some("tract")).unwrap(), BackendChoice::Tract);
+    assert_eq!(parse(Some("Native")).unwrap(), BackendChoice::Native);
     assert_eq!(parse(Some("ONNXRuntime")).unwrap(), BackendChoice::OnnxRuntime);
     let err = parse(Some("ort")).unwrap_err();
     assert_eq!(
         err.to_string(),
-        "invalid value for `KOALA_ONNX_BACKEND`: `ort` is not a backend; use `auto`, `tract` or `onnxruntime`"
+        "invalid value for `KOALA_ONNX_BACKEND`: `ort` is not a backend; use `auto`, `native`, `tract` or `onnxruntime`"
     );
     assert_eq!(RuntimeOptions::default().intra_threads, 1);
-    for c in [BackendChoice::Auto, BackendChoice::Tract, BackendChoice::OnnxRuntime] {
+    for c in [BackendChoice::Auto, BackendChoice::Native, BackendChoice::Tract, BackendChoice::OnnxRuntime] {
         assert_eq!(c.to_string().parse::<BackendChoice>().unwrap(), c);
     }
     assert_eq!(Backend::Tract.to_string(), "tract");
+    assert_eq!(Backend::Native.to_string(), "native");
     assert_eq!(Backend::OnnxRuntime.to_string(), "onnxruntime");
     // From the process: CI and developers leave it unset or valid.
     RuntimeOptions::from_env().unwrap();
@@ -500,7 +502,7 @@ fn onnxruntime_library_discovery() {
         panic!("must not be found")
     };
     let notice = err.notice();
-    assert!(notice.starts_with("ONNX models run on tract"), "{notice}");
+    assert!(notice.starts_with("ONNX models the native backend cannot run use tract"), "{notice}");
     assert!(
         notice.contains(&tried[0].display().to_string()) && notice.contains("ORT_DYLIB_PATH"),
         "{notice}"
@@ -509,10 +511,15 @@ fn onnxruntime_library_discovery() {
 
 #[cfg(not(feature = "onnxruntime"))]
 #[test]
-fn without_the_feature_auto_is_tract_and_onnxruntime_an_error() {
+fn without_the_feature_auto_is_native_or_tract_and_onnxruntime_an_error() {
     let auto = RuntimeOptions::default();
     let model =
         OnnxModel::load(&model_path("sim-tiny.onnx"), &ModelRequest::new(ModelKind::Sim, None), &auto)
+            .unwrap();
+    assert_eq!(model.backend(), Backend::Native);
+    // seg-tiny has a bilinear Resize, which the native backend does not run.
+    let model =
+        OnnxModel::load(&model_path("seg-tiny.onnx"), &ModelRequest::new(ModelKind::Seg, None), &auto)
             .unwrap();
     assert_eq!(model.backend(), Backend::Tract);
     let notice = runtime_notice(&auto).unwrap();

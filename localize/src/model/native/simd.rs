@@ -1,0 +1,188 @@
+//! Run-time CPU dispatch for the native backend's loops: the only `unsafe` in the workspace.
+//!
+//! The loops in [`super::kernels`] are plain safe Rust. Each is compiled here twice: for the
+//! baseline target (SSE2 on x86-64), and inside a function with AVX2 enabled, where the
+//! compiler vectorises the same loops eight lanes wide. The AVX2 copy is called only after the
+//! CPU has been seen to support AVX2, which is the one condition that makes calling a
+//! `#[target_feature]` function sound. FMA is deliberately not enabled: Rust never fuses a
+//! product and a sum on its own, so both copies do the same IEEE operations in the same order
+//! and give the same bits, on any x86-64 CPU (tested in `tests` below).
+//!
+//! `KOALA_NATIVE_SIMD=off` forces the baseline copy (for measuring what AVX2 gives).
+
+use std::sync::OnceLock;
+
+use super::kernels::{self, ConvGeom};
+
+/// Whether the AVX2 copies run: the CPU has AVX2 and `KOALA_NATIVE_SIMD` is not `off`.
+pub(crate) fn avx2() -> bool {
+    static AVX2: OnceLock<bool> = OnceLock::new();
+    *AVX2.get_or_init(|| {
+        let off = std::env::var("KOALA_NATIVE_SIMD").is_ok_and(|v| v.trim().eq_ignore_ascii_case("off"));
+        !off && detected()
+    })
+}
+
+#[cfg(target_arch = "x86_64")]
+fn detected() -> bool {
+    std::arch::is_x86_feature_detected!("avx2")
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn detected() -> bool {
+    false
+}
+
+/// The instruction set the native backend's loops run with on this CPU, for reports: `avx2`
+/// or `baseline`.
+pub fn isa() -> &'static str {
+    if avx2() { "avx2" } else { "baseline" }
+}
+
+/// [`kernels::conv`] on the best copy for this CPU.
+pub(crate) fn conv(
+    g: &ConvGeom,
+    input: &[f32],
+    packed: &[f32],
+    bias: &[f32],
+    out: &mut [f32],
+    padded: &mut Vec<f32>,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2() {
+        #[allow(unsafe_code)]
+        // SAFETY: `avx2()` is true only when the running CPU reports AVX2, the only feature
+        // `conv_avx2` enables.
+        unsafe {
+            return conv_avx2(g, input, packed, bias, out, padded);
+        }
+    }
+    kernels::conv(g, input, packed, bias, out, padded);
+}
+
+/// [`kernels::depthwise`] on the best copy for this CPU.
+pub(crate) fn depthwise(
+    g: &ConvGeom,
+    input: &[f32],
+    weights: &[f32],
+    bias: &[f32],
+    out: &mut [f32],
+    padded: &mut Vec<f32>,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2() {
+        #[allow(unsafe_code)]
+        // SAFETY: as in `conv`: AVX2 was detected on this CPU.
+        unsafe {
+            return depthwise_avx2(g, input, weights, bias, out, padded);
+        }
+    }
+    kernels::depthwise(g, input, weights, bias, out, padded);
+}
+
+/// [`kernels::max_pool`] on the best copy for this CPU.
+pub(crate) fn max_pool(g: &ConvGeom, input: &[f32], out: &mut [f32], padded: &mut Vec<f32>) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2() {
+        #[allow(unsafe_code)]
+        // SAFETY: as in `conv`: AVX2 was detected on this CPU.
+        unsafe {
+            return max_pool_avx2(g, input, out, padded);
+        }
+    }
+    kernels::max_pool(g, input, out, padded);
+}
+
+/// [`kernels::dense`] on the best copy for this CPU.
+pub(crate) fn dense(x: &[f32], w: &[f32], bias: &[f32], out: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2() {
+        #[allow(unsafe_code)]
+        // SAFETY: as in `conv`: AVX2 was detected on this CPU.
+        unsafe {
+            return dense_avx2(x, w, bias, out);
+        }
+    }
+    kernels::dense(x, w, bias, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn conv_avx2(
+    g: &ConvGeom,
+    input: &[f32],
+    packed: &[f32],
+    bias: &[f32],
+    out: &mut [f32],
+    padded: &mut Vec<f32>,
+) {
+    kernels::conv(g, input, packed, bias, out, padded);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn depthwise_avx2(
+    g: &ConvGeom,
+    input: &[f32],
+    weights: &[f32],
+    bias: &[f32],
+    out: &mut [f32],
+    padded: &mut Vec<f32>,
+) {
+    kernels::depthwise(g, input, weights, bias, out, padded);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn max_pool_avx2(g: &ConvGeom, input: &[f32], out: &mut [f32], padded: &mut Vec<f32>) {
+    kernels::max_pool(g, input, out, padded);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn dense_avx2(x: &[f32], w: &[f32], bias: &[f32], out: &mut [f32]) {
+    kernels::dense(x, w, bias, out);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values(n: usize, seed: u32) -> Vec<f32> {
+        (0..n)
+            .map(|i| {
+                ((i as u32).wrapping_mul(2_654_435_761).wrapping_add(seed) >> 8) as f32 / 16_777_216.0 - 0.5
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_dispatched_copies_give_the_baseline_bits() {
+        let g = ConvGeom { cin: 8, h: 32, w: 40, cout: 12, kh: 3, kw: 3, stride: [1, 1], pads: [1, 1, 1, 1] };
+        let input = values(g.cin * g.h * g.w, 4);
+        let packed = kernels::pack_conv_weights(&g, &values(g.cout * g.cin * 9, 5));
+        let bias = values(g.cout, 6);
+        let n = g.cout * g.ho() * g.wo();
+        let (mut base, mut best) = (vec![0.0f32; n], vec![0.0f32; n]);
+        kernels::conv(&g, &input, &packed, &bias, &mut base, &mut Vec::new());
+        conv(&g, &input, &packed, &bias, &mut best, &mut Vec::new());
+        assert!(base.iter().zip(&best).all(|(a, b)| a.to_bits() == b.to_bits()), "conv on {}", isa());
+
+        let dw = ConvGeom { cout: 8, stride: [2, 2], ..g };
+        let weights = values(8 * 9, 10);
+        let n = 8 * dw.ho() * dw.wo();
+        let (mut base, mut best) = (vec![0.0f32; n], vec![0.0f32; n]);
+        kernels::depthwise(&dw, &input, &weights, &bias, &mut base, &mut Vec::new());
+        depthwise(&dw, &input, &weights, &bias, &mut best, &mut Vec::new());
+        assert!(base.iter().zip(&best).all(|(a, b)| a.to_bits() == b.to_bits()), "depthwise on {}", isa());
+        kernels::max_pool(&dw, &input, &mut base, &mut Vec::new());
+        max_pool(&dw, &input, &mut best, &mut Vec::new());
+        assert!(base.iter().zip(&best).all(|(a, b)| a.to_bits() == b.to_bits()), "max pool on {}", isa());
+
+        let (x, w, b) = (values(300, 7), values(300 * 30, 8), values(30, 9));
+        let (mut base, mut best) = ([0.0f32; 30], [0.0f32; 30]);
+        kernels::dense(&x, &w, &b, &mut base);
+        dense(&x, &w, &b, &mut best);
+        assert!(base.iter().zip(&best).all(|(a, b)| a.to_bits() == b.to_bits()), "dense on {}", isa());
+    }
+}
