@@ -57,9 +57,10 @@ pub enum Command {
     Eval(EvalArgs),
     /// Synthesise, map, localize and evaluate a scenario in one go, in memory.
     Run(RunArgs),
-    /// Benchmarks: `koala bench knn` (kNN index build time, latency and recall).
-    #[command(subcommand)]
-    Bench(BenchCommand),
+    /// Benchmarks: `koala bench` times the whole path (camera, SEG and SIM on every backend,
+    /// SIFT and CenSure against OpenCV, kNN, RANSAC, map building) in one table; `koala bench
+    /// knn` compares kNN indexes (build time, latency, recall).
+    Bench(BenchArgs),
     /// List the detector-descriptor methods and the model files each needs.
     Methods(ModelArgs),
     /// Train the SEG or a SIM network on synthetic data (export, then the `train/` Python
@@ -450,6 +451,48 @@ pub enum TrainExportCommand {
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+/// `koala bench [knn]`.
+#[derive(Debug, Args)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct BenchArgs {
+    /// A single benchmark instead of the whole path.
+    #[command(subcommand)]
+    pub command: Option<BenchCommand>,
+    /// The whole path's options.
+    #[command(flatten)]
+    pub pipeline: BenchPipelineArgs,
+}
+
+/// `koala bench`: every stage of the path timed on frames rendered here.
+#[derive(Debug, Args)]
+pub struct BenchPipelineArgs {
+    /// Scenario whose first evaluation run gives the frames (built-in name or TOML path).
+    #[arg(long, default_value = "ci-small")]
+    pub scenario: String,
+    /// Frames rendered and timed.
+    #[arg(long, default_value_t = 60, value_parser = at_least_one)]
+    pub frames: usize,
+    /// Points of the map the kNN rows query (random unit SIM descriptors; 5000000 is the
+    /// paper's 144 m²).
+    #[arg(long, default_value_t = 100_000, value_parser = at_least_one)]
+    pub map_points: usize,
+    /// Threads for map building (default: all cores); every other stage runs on one thread.
+    #[arg(long, value_parser = job_count)]
+    pub jobs: Option<usize>,
+    /// Python with `cv2` (opencv-contrib-python-headless) for the OpenCV rows (default:
+    /// `$KOALA_PYREF`, else `.venv/bin/python` when it exists).
+    #[arg(long)]
+    pub python: Option<PathBuf>,
+    /// Skip the OpenCV rows.
+    #[arg(long)]
+    pub no_opencv: bool,
+    #[command(flatten)]
+    pub models: ModelArgs,
+    /// Output folder for bench.json and bench.md.
+    #[arg(long, default_value = "out/bench")]
+    pub out: PathBuf,
 }
 
 /// `koala bench …`.

@@ -173,3 +173,52 @@ fn scenario_files_carry_the_index_and_min_inliers() {
     let err = koala_err(&["scenario", "show", bad.to_str().unwrap()]);
     assert!(err.contains("bad.toml") && err.contains("estimate.index.nprobe"), "{err}");
 }
+
+/// `koala bench`: every stage has a row with a positive time, on every backend available, and
+/// the report names the frames it timed.
+#[test]
+fn bench_times_every_stage_of_the_path() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("bench");
+    let s = |p: &Path| p.to_str().unwrap().to_owned();
+    koala_ok(&[
+        "bench",
+        "--frames",
+        "2",
+        "--map-points",
+        "2000",
+        "--no-opencv",
+        "--jobs",
+        "2",
+        "--out",
+        &s(&out),
+    ]);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("bench.json")).unwrap()).unwrap();
+    assert_eq!(report["frames"], 2);
+    let rows = report["rows"].as_array().unwrap();
+    let has = |stage: &str, backend: &str| {
+        rows.iter().any(|r| r["stage"].as_str().unwrap().starts_with(stage) && r["backend"] == backend)
+    };
+    for backend in ["native", "tract"] {
+        assert!(has("seg-sim-3 extraction", backend), "{backend}: {rows:?}");
+        assert!(has("SEG network", backend) && has("SIM-3", backend), "{backend}: {rows:?}");
+    }
+    for stage in
+        ["camera model", "sift-sift", "censure-sift", "kNN, k = 20, 2000", "mode + RANSAC", "map building"]
+    {
+        assert!(rows.iter().any(|r| r["stage"].as_str().unwrap().starts_with(stage)), "{stage}: {rows:?}");
+    }
+    for r in rows {
+        let t = r["ms_per_frame"].as_f64().unwrap();
+        assert!(t > 0.0 && t.is_finite(), "{r}");
+        assert!((r["budget_ratio"].as_f64().unwrap() - t / (1000.0 / 60.0)).abs() < 1e-9, "{r}");
+    }
+    let md = std::fs::read_to_string(out.join("bench.md")).unwrap();
+    assert!(md.contains("| seg-sim-3 extraction | native |"), "{md}");
+    assert!(md.contains("OpenCV not measured"), "{md}");
+
+    // An unknown scenario is refused, naming it.
+    let e = koala_err(&["bench", "--scenario", "no-such-scenario", "--frames", "1", "--out", &s(&out)]);
+    assert!(e.contains("no-such-scenario"), "{e}");
+}

@@ -16,6 +16,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod bench;
 mod error;
 pub mod localization;
 mod npy;

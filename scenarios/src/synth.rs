@@ -218,6 +218,19 @@ impl PreparedRun {
         camera.render(cache, &self.trajectory, &request)
     }
 
+    /// [`PreparedRun::render_frame_with`] plus the wall time of each camera stage.
+    pub fn render_frame_timed(
+        &self,
+        camera: &Camera,
+        cache: &mut TileCache,
+        index: u64,
+        labels: bool,
+    ) -> (Frame, koala_synth::camera::StageTimes) {
+        let request =
+            FrameRequest { index, noise_seed: derive_seed(self.plan.seed, "camera-noise", &[index]), labels };
+        camera.render_timed(cache, &self.trajectory, &request)
+    }
+
     /// The recorded `world_from_camera` at `t_s`: mocap interpolated to the frame time,
     /// composed with the camera mount, as a real dataset's ground truth would be. `None`
     /// outside the mocap stream.

@@ -24,7 +24,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::progress::Bar;
-use crate::cli::{BenchCommand, BenchKnnArgs};
+use crate::cli::{BenchArgs, BenchCommand, BenchKnnArgs, BenchPipelineArgs};
 
 /// Descriptors per evaluation frame assumed when choosing how many frames to render for the
 /// queries of a scenario (SIFT keeps at most 70; rendering twice the need leaves room).
@@ -32,10 +32,43 @@ const QUERY_DESCRIPTORS_PER_FRAME: usize = 35;
 /// Frames rendered and described at once (bounds memory).
 const RENDER_BATCH: usize = 64;
 
-pub fn run(cmd: &BenchCommand, json: bool) -> anyhow::Result<()> {
-    match cmd {
-        BenchCommand::Knn(args) => knn(args, json),
+pub fn run(args: &BenchArgs, json: bool) -> anyhow::Result<()> {
+    match &args.command {
+        Some(BenchCommand::Knn(knn_args)) => knn(knn_args, json),
+        None => pipeline(&args.pipeline, json),
     }
+}
+
+/// `koala bench`: the table of every stage.
+fn pipeline(args: &BenchPipelineArgs, json: bool) -> anyhow::Result<()> {
+    let python = if args.no_opencv {
+        None
+    } else {
+        args.python
+            .clone()
+            .or_else(|| std::env::var_os("KOALA_PYREF").filter(|v| !v.is_empty()).map(Into::into))
+            .or_else(|| Some(Path::new(".venv/bin/python").to_path_buf()).filter(|p| p.is_file()))
+    };
+    let options = koala_scenarios::bench::BenchOptions {
+        scenario: args.scenario.clone(),
+        frames: args.frames,
+        map_points: args.map_points,
+        models_dir: super::localize::models_dir(&args.models),
+        jobs: args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from)),
+        python,
+    };
+    let report = koala_scenarios::bench::run_bench(&options)?;
+    let markdown = koala_scenarios::bench::to_markdown(&report);
+    std::fs::create_dir_all(&args.out).with_context(|| format!("{}", args.out.display()))?;
+    write_atomic(&args.out.join("bench.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
+    write_atomic(&args.out.join("bench.md"), markdown.as_bytes())?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{markdown}");
+        eprintln!("wrote {}", args.out.join("bench.md").display());
+    }
+    Ok(())
 }
 
 /// Where a data set comes from.

@@ -20,12 +20,7 @@ use crate::cli::{EstimateArgs, EvalArgs, IndexArg, LocalizeArgs, MapArgs, ModelA
 /// one-line notice when a model of a learned method falls back to tract.
 fn extractor_options(args: &ModelArgs, method: Method, json: bool) -> anyhow::Result<ExtractorOptions> {
     let mut options = ExtractorOptions::from_env()?;
-    options.models_dir = match &args.models {
-        Some(dir) => dir.clone(),
-        None if std::env::var_os(koala_localize::MODELS_DIR_ENV).is_some() => options.models_dir,
-        None if Path::new("models").is_dir() => PathBuf::from("models"),
-        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("models"),
-    };
+    options.models_dir = models_dir(args);
     // The native backend runs the shipped models; warn only when one falls back to tract.
     let falls_back = method
         .model_files()
@@ -38,6 +33,19 @@ fn extractor_options(args: &ModelArgs, method: Method, json: bool) -> anyhow::Re
         eprintln!("{notice}");
     }
     Ok(options)
+}
+
+/// The models folder: `--models`, else `$KOALA_MODELS`, else `./models` when it exists, else
+/// the source tree's `models/`.
+pub fn models_dir(args: &ModelArgs) -> PathBuf {
+    match &args.models {
+        Some(dir) => dir.clone(),
+        None => match std::env::var_os(koala_localize::MODELS_DIR_ENV) {
+            Some(dir) if !dir.is_empty() => PathBuf::from(dir),
+            _ if Path::new("models").is_dir() => PathBuf::from("models"),
+            _ => Path::new(env!("CARGO_MANIFEST_DIR")).join("models"),
+        },
+    }
 }
 
 pub fn methods(args: &ModelArgs, json: bool) -> anyhow::Result<()> {

@@ -20,7 +20,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Localize(args) => localize::localize(&args, cli.json),
         Command::Eval(args) => localize::eval(&args, cli.json),
         Command::Run(args) => localize::run(&args, cli.json),
-        Command::Bench(cmd) => bench::run(&cmd, cli.json),
+        Command::Bench(args) => bench::run(&args, cli.json),
         Command::Train(cmd) => train::run(&cmd, cli.json),
         Command::Methods(args) => localize::methods(&args, cli.json),
     }

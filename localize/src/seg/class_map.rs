@@ -70,21 +70,20 @@ impl ClassMap {
             let w = (width as usize).max(1);
             LocalizeError::invalid(format!("logits[{c}, {}, {}]", i / w, i % w), "NaN logit")
         };
-        let (first, rest) = logits.split_at(n);
-        if let Some(i) = first.iter().position(|v| v.is_nan()) {
-            return Err(nan_error(0, i));
+        // NaN first (one vectorised pass), so that the argmax below has no branch.
+        if logits.iter().any(|v| v.is_nan()) {
+            let i = logits.iter().position(|v| v.is_nan()).unwrap_or(0);
+            return Err(nan_error(i / n, i % n));
         }
+        let (first, rest) = logits.split_at(n);
         let mut best = first.to_vec();
         let mut classes = vec![CLASS_BLACK; n];
         for (c, plane) in rest.chunks_exact(n).enumerate() {
             let class = (c + 1) as u8;
-            for (i, ((&v, b), k)) in plane.iter().zip(best.iter_mut()).zip(classes.iter_mut()).enumerate() {
-                if v > *b {
-                    *b = v;
-                    *k = class;
-                } else if v.is_nan() {
-                    return Err(nan_error(c + 1, i));
-                }
+            for ((&v, b), k) in plane.iter().zip(best.iter_mut()).zip(classes.iter_mut()) {
+                let above = v > *b;
+                *b = if above { v } else { *b };
+                *k = if above { class } else { *k };
             }
         }
         Ok(Self { width, height, classes })
