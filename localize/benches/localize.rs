@@ -16,8 +16,8 @@ use std::time::{Duration, Instant};
 
 use koala_localize::geometry::{BruteForceIndex, KnnIndex, normalize};
 use koala_localize::{
-    DescriptorKind, DescriptorSet, EstimateConfig, Localizer, Map, MapBuilder, MapConfig, MapFrame,
-    MapKeypoint, MapStats, Method, PixelCalibration, Pose2, RgbImageView,
+    DescriptorSet, EstimateConfig, Extractor, ExtractorOptions, Localizer, Map, MapBuilder, MapConfig,
+    MapFrame, MapKeypoint, MapStats, Method, PixelCalibration, Pose2, RgbImageView,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -31,9 +31,13 @@ fn load(name: &str) -> (u32, u32, Vec<u8>) {
 }
 
 fn random_rows(n: usize, seed: u64) -> Vec<f32> {
+    random_rows_of(n, DIM, seed)
+}
+
+fn random_rows_of(n: usize, dim: usize, seed: u64) -> Vec<f32> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut data: Vec<f32> = (0..n * DIM).map(|_| rng.random::<f32>()).collect();
-    data.chunks_exact_mut(DIM).for_each(normalize);
+    let mut data: Vec<f32> = (0..n * dim).map(|_| rng.random::<f32>()).collect();
+    data.chunks_exact_mut(dim).for_each(normalize);
     data
 }
 
@@ -50,7 +54,10 @@ fn synthetic_map(method: Method, n: usize) -> Map {
         method,
         calibration: PixelCalibration::paper(),
         keypoints,
-        descriptors: DescriptorSet { kind: DescriptorKind::Sift, data: random_rows(n, 6) },
+        descriptors: DescriptorSet {
+            kind: method.descriptor_kind(),
+            data: random_rows_of(n, method.descriptor_kind().dim(), 6),
+        },
         stats: MapStats { frames: 0, keypoints: n as u64, clusters: n as u64 },
         config: MapConfig::default(),
         models: Vec::new(),
@@ -66,11 +73,20 @@ fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
 }
 
+/// The method's extractor on the workspace's shipped models (any backend `auto` picks).
+fn extractor(method: Method) -> Extractor {
+    let mut options = ExtractorOptions::from_env().expect("options");
+    options.models_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
+    method.extractor_with(&PixelCalibration::paper(), &options).expect("extractor")
+}
+
 fn bench_localize(frame: &(u32, u32, Vec<u8>)) {
     let view = RgbImageView::new(frame.0, frame.1, &frame.2).expect("frame size");
     for &method in Method::ALL {
-        let loc =
-            Localizer::new(synthetic_map(method, 100_000), EstimateConfig::default()).expect("localizer");
+        let ex = extractor(method);
+        let mut map = synthetic_map(method, 100_000);
+        map.models = ex.models();
+        let loc = Localizer::with_extractor(map, EstimateConfig::default(), ex).expect("localizer");
         let runs: Vec<_> = (0..15).map(|s| loc.localize(view, s).timing).collect();
         let p = loc.localize(view, 0);
         println!(
@@ -100,7 +116,8 @@ fn bench_map_build(frames: &[(u32, u32, Vec<u8>)]) {
         .collect();
     for &method in Method::ALL {
         let t = Instant::now();
-        let mut b = MapBuilder::new(method, cal.clone(), MapConfig::default()).expect("builder");
+        let mut b = MapBuilder::with_extractor(extractor(method), cal.clone(), MapConfig::default())
+            .expect("builder");
         b.add_frames(&mapping).expect("frames");
         let map = b.finish().expect("map");
         let dt = t.elapsed();

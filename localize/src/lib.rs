@@ -19,6 +19,7 @@ mod estimate;
 mod learned;
 mod map;
 mod method;
+mod simd;
 mod types;
 
 pub mod censure;

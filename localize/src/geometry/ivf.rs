@@ -20,7 +20,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::knn::{KnnIndex, Neighbor, TopK, normalize, tile_scores, to_tiles};
+use super::knn::{KnnIndex, Neighbor, TopK, max_score, normalize, to_tiles};
 use crate::error::{LocalizeError, Result};
 
 /// Default seed of the k-means training sample and initialisation.
@@ -254,7 +254,11 @@ impl IvfIndex {
         for &l in order.iter() {
             let (s0, s1) = (self.list_starts[l as usize], self.list_starts[l as usize + 1]);
             for t0 in (s0..s1).step_by(IVF_TILE) {
-                tile_scores(&self.tiles[t0 * dim..(t0 + IVF_TILE) * dim], q, &mut tile_score);
+                crate::simd::tile_scores(&self.tiles[t0 * dim..(t0 + IVF_TILE) * dim], q, &mut tile_score);
+                // Padding rows can only raise the maximum, so the skip never drops a neighbour.
+                if max_score(&tile_score) < top.floor() {
+                    continue;
+                }
                 for (&id, &s) in self.ids[t0..t0 + IVF_TILE].iter().zip(&tile_score) {
                     if id != PAD {
                         top.push(id, s);
@@ -285,7 +289,7 @@ fn centroid_scores(centroid_tiles: &[f32], dim: usize, q: &[f32], out: &mut Vec<
     out.clear();
     let mut s = [0.0f32; IVF_TILE];
     for tile in centroid_tiles.chunks_exact(IVF_TILE * dim) {
-        tile_scores(tile, q, &mut s);
+        crate::simd::tile_scores(tile, q, &mut s);
         out.extend_from_slice(&s);
     }
 }

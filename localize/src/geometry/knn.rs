@@ -262,7 +262,10 @@ impl BruteForceIndex {
             let tile = &self.tiles[t0 * dim..(t0 + TILE) * dim];
             let valid = (end - t0).min(TILE);
             for (top, q) in tops.iter_mut().zip(qs.chunks_exact(dim)) {
-                tile_scores(tile, q, &mut scores);
+                crate::simd::tile_scores(tile, q, &mut scores);
+                if max_score(&scores[..valid]) < top.floor() {
+                    continue;
+                }
                 for (r, &s) in scores[..valid].iter().enumerate() {
                     top.push((t0 + r) as u32, s);
                 }
@@ -276,7 +279,7 @@ impl BruteForceIndex {
 /// (`dim × T` floats, dimension-major): each score is the sequential sum over the dimensions,
 /// starting from 0, so every index that uses this kernel computes bitwise the same score for
 /// the same (row, query) pair.
-#[inline]
+#[inline(always)]
 pub(crate) fn tile_scores<const T: usize>(tile: &[f32], q: &[f32], scores: &mut [f32; T]) {
     scores.fill(0.0);
     for (col, &qd) in tile.chunks_exact(T).zip(q) {
@@ -284,6 +287,12 @@ pub(crate) fn tile_scores<const T: usize>(tile: &[f32], q: &[f32], scores: &mut 
             *s += x * qd;
         }
     }
+}
+
+/// The largest of `scores`, NaN ignored (−∞ when there is none).
+#[inline]
+pub(crate) fn max_score(scores: &[f32]) -> f32 {
+    scores.iter().fold(f32::NEG_INFINITY, |m, &s| if s > m { s } else { m })
 }
 
 /// Transposes `n` row-major rows (`n × dim`) into tiles of `T` rows, each `dim × T` floats,
@@ -330,6 +339,16 @@ impl TopK {
         let pos = self.items.partition_point(|&(i, s)| Self::before(i, s, index, score));
         self.items.insert(pos, (index, score));
         self.items.truncate(self.k);
+    }
+
+    /// A score below this one cannot enter: the worst kept when full, else −∞. (A score equal
+    /// to it may, with a lower index.)
+    #[inline]
+    pub(crate) fn floor(&self) -> f32 {
+        match self.items.last() {
+            Some(&(_, s)) if self.items.len() == self.k => s,
+            _ => f32::NEG_INFINITY,
+        }
     }
 
     /// The neighbours, nearest first, as (index, cosine distance `1 − dot`).

@@ -34,7 +34,7 @@
 mod cluster;
 mod grid;
 mod ivf;
-mod knn;
+pub(crate) mod knn;
 mod metrics;
 mod mode;
 mod outliers;

@@ -18,7 +18,7 @@
 //! once per process and must be ONNX Runtime 1.31 or newer.
 
 mod info;
-mod native;
+pub(crate) mod native;
 #[cfg(feature = "onnxruntime")]
 mod ort_backend;
 mod runtime;

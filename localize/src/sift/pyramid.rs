@@ -19,7 +19,10 @@ const MIN_INITIAL_VARIANCE: f32 = 0.01;
 /// non-8-bit depths).
 const KERNEL_SIGMAS: f64 = 4.0;
 
-/// A single-channel `f32` image, row-major.
+/// A single-channel `f32` image, row-major. Its buffer goes back to this thread's pool when it
+/// is dropped, and [`Plane::scratch`] takes from there: a frame's pyramid (about 40 MB on a
+/// 632×480 frame) then reuses the previous frame's pages instead of faulting fresh zeroed
+/// ones in (19 % of SIFT's time before).
 #[derive(Clone, Debug, Default)]
 pub(crate) struct Plane {
     pub width: usize,
@@ -27,9 +30,56 @@ pub(crate) struct Plane {
     pub data: Vec<f32>,
 }
 
+/// Most buffers a thread keeps (a pyramid has 6 layers × up to 8 octaves; the large ones
+/// matter).
+const POOL_MAX: usize = 40;
+/// Buffers smaller than this (values) are not worth keeping.
+const POOL_MIN: usize = 1 << 14;
+
+thread_local! {
+    static POOL: std::cell::RefCell<Vec<Vec<f32>>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+impl Drop for Plane {
+    fn drop(&mut self) {
+        let data = std::mem::take(&mut self.data);
+        if data.capacity() >= POOL_MIN {
+            // At thread exit the pool may be gone: the buffer is then just freed.
+            let _ = POOL.try_with(|p| {
+                if let Ok(mut p) = p.try_borrow_mut()
+                    && p.len() < POOL_MAX
+                {
+                    p.push(data);
+                }
+            });
+        }
+    }
+}
+
 impl Plane {
+    #[cfg(test)]
     pub fn zeros(width: usize, height: usize) -> Self {
-        Self { width, height, data: vec![0.0; width * height] }
+        let mut p = Self::scratch(width, height);
+        p.data.fill(0.0);
+        p
+    }
+
+    /// A `width × height` plane whose values are unspecified (a pooled buffer's old ones): the
+    /// caller must write every value.
+    pub fn scratch(width: usize, height: usize) -> Self {
+        let n = width * height;
+        let pooled = POOL
+            .try_with(|p| {
+                let mut p = p.try_borrow_mut().ok()?;
+                let i = (0..p.len()).filter(|&i| p[i].capacity() >= n).min_by_key(|&i| p[i].capacity())?;
+                Some(p.swap_remove(i))
+            })
+            .ok()
+            .flatten();
+        let mut data = pooled.unwrap_or_default();
+        data.truncate(n);
+        data.resize(n, 0.0);
+        Self { width, height, data }
     }
 
     #[inline]
@@ -47,20 +97,18 @@ impl Plane {
 /// input, as floats.
 pub(crate) fn gray_from_rgb(image: RgbImageView<'_>) -> Plane {
     let (w, h) = (image.width as usize, image.height as usize);
-    let data = image
-        .data
-        .chunks_exact(3)
-        .take(w * h)
-        .map(|p| {
-            let y = (u32::from(p[0]) * GRAY_R_WEIGHT
-                + u32::from(p[1]) * GRAY_G_WEIGHT
-                + u32::from(p[2]) * GRAY_B_WEIGHT
-                + (1 << (GRAY_SHIFT - 1)))
-                >> GRAY_SHIFT;
-            y as f32
-        })
-        .collect();
-    Plane { width: w, height: h, data }
+    let n = (image.data.len() / 3).min(w * h);
+    let mut plane = Plane::scratch(w, h);
+    plane.data.truncate(n);
+    for (o, p) in plane.data.iter_mut().zip(image.data.chunks_exact(3)) {
+        let y = (u32::from(p[0]) * GRAY_R_WEIGHT
+            + u32::from(p[1]) * GRAY_G_WEIGHT
+            + u32::from(p[2]) * GRAY_B_WEIGHT
+            + (1 << (GRAY_SHIFT - 1)))
+            >> GRAY_SHIFT;
+        *o = y as f32;
+    }
+    plane
 }
 
 /// Doubles the size with bilinear interpolation, as `cv::resize(…, INTER_LINEAR)` does for an
@@ -89,7 +137,7 @@ pub(crate) fn upsample_2x(src: &Plane) -> Plane {
     };
     let xt = taps(w, dw);
     let yt = taps(h, dh);
-    let mut rows = Plane::zeros(dw, h);
+    let mut rows = Plane::scratch(dw, h);
     for y in 0..h {
         let s = src.row(y);
         let d = &mut rows.data[y * dw..(y + 1) * dw];
@@ -97,7 +145,7 @@ pub(crate) fn upsample_2x(src: &Plane) -> Plane {
             *o = s[x0] * a0 + s[x1] * a1;
         }
     }
-    let mut dst = Plane::zeros(dw, dh);
+    let mut dst = Plane::scratch(dw, dh);
     for (y, &(y0, y1, b0, b1)) in yt.iter().enumerate() {
         let (r0, r1) = (rows.row(y0), rows.row(y1));
         let d = &mut dst.data[y * dw..(y + 1) * dw];
@@ -112,7 +160,7 @@ pub(crate) fn upsample_2x(src: &Plane) -> Plane {
 /// `(w/2, h/2)` picks source pixel `(2x, 2y)`).
 pub(crate) fn downsample_nearest(src: &Plane) -> Plane {
     let (dw, dh) = (src.width / 2, src.height / 2);
-    let mut dst = Plane::zeros(dw, dh);
+    let mut dst = Plane::scratch(dw, dh);
     for y in 0..dh {
         let s = src.row(2 * y);
         for (x, o) in dst.data[y * dw..(y + 1) * dw].iter_mut().enumerate() {
@@ -175,10 +223,13 @@ pub(crate) fn blur(src: &Plane, kernel: &[f32], scratch: &mut BlurScratch) -> Pl
     let pad = &mut scratch.padded_row;
     pad.clear();
     pad.resize(w + 2 * r, 0.0);
+    if scratch.rows.data.capacity() < w * h {
+        scratch.rows = Plane::scratch(w, h);
+    }
     let rows = &mut scratch.rows;
     rows.width = w;
     rows.height = h;
-    rows.data.clear();
+    rows.data.truncate(w * h);
     rows.data.resize(w * h, 0.0);
     let left: Vec<usize> = (0..r).map(|i| reflect101(i as i64 - r as i64, w)).collect();
     let right: Vec<usize> = (0..r).map(|i| reflect101((w + i) as i64, w)).collect();
@@ -194,8 +245,8 @@ pub(crate) fn blur(src: &Plane, kernel: &[f32], scratch: &mut BlurScratch) -> Pl
         let out = &mut rows.data[y * w..(y + 1) * w];
         horizontal_taps(out, pad, kernel);
     }
-    // Vertical pass, centre tap then symmetric pairs.
-    let mut dst = Plane::zeros(w, h);
+    // Vertical pass, centre tap then symmetric pairs (every value written).
+    let mut dst = Plane::scratch(w, h);
     let kc = kernel[r];
     for y in 0..h {
         let out = &mut dst.data[y * w..(y + 1) * w];

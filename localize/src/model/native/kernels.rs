@@ -2,7 +2,7 @@
 //! register blocks of [`OUT_BLOCK`] output channels × [`LANES`] output columns for the
 //! convolution, a row update for the dense layer.
 //!
-//! Every function here is `#[inline(always)]` and free of `unsafe`: [`super::simd`] compiles
+//! Every function here is `#[inline(always)]` and free of `unsafe`: [`crate::simd`] compiles
 //! each one twice, for the baseline target and inside a function with AVX2 enabled, and picks
 //! one at run time. Both copies do the same IEEE operations in the same order (a product and a
 //! sum, never a fused multiply-add), so they give the same bits.

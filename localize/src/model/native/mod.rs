@@ -5,7 +5,7 @@
 //! the packing costs more than the products (about 55 % of its time in
 //! `LazyIm2colInput::write`, 20 % in its matrix kernels, measured with `perf` on `sim-3`). Here
 //! each convolution is a register-blocked direct loop ([`kernels`]) that reads every input
-//! once per block of four output channels, with AVX2 chosen at run time ([`simd`]).
+//! once per block of four output channels, with AVX2 chosen at run time ([`crate::simd`]).
 //!
 //! [`graph::plan`] accepts a graph only when every node is one it runs (see [`graph`]);
 //! otherwise the loader uses another backend. The results equal tract's and ONNX Runtime's to
@@ -13,8 +13,7 @@
 //! depend on the batch, the thread or the CPU.
 
 mod graph;
-mod kernels;
-mod simd;
+pub(crate) mod kernels;
 
 use std::path::Path;
 
@@ -24,7 +23,8 @@ use crate::error::{LocalizeError, Result};
 pub(crate) use graph::Unsupported;
 use graph::{Graph, Op, Src};
 
-pub use simd::isa as native_isa;
+use crate::simd;
+pub use crate::simd::isa as native_isa;
 
 /// A planned graph, shared by every thread (each call has its own buffers).
 pub(crate) struct NativeEngine {

@@ -1,18 +1,20 @@
-//! Run-time CPU dispatch for the native backend's loops: the only `unsafe` in the workspace.
+//! Run-time CPU dispatch for koala's hot loops (the native backend's convolutions, pooling and
+//! dense layer; the kNN dot products): the only `unsafe` in the workspace.
 //!
-//! The loops in [`super::kernels`] are plain safe Rust. Each is compiled here twice: for the
-//! baseline target (SSE2 on x86-64), and inside a function with AVX2 enabled, where the
-//! compiler vectorises the same loops eight lanes wide. The AVX2 copy is called only after the
+//! The loops (in `model/native/kernels.rs` and `geometry/knn.rs`) are plain safe Rust. Each is
+//! compiled here twice: for the baseline target (SSE2 on x86-64), and inside a function with
+//! AVX2 enabled, where the compiler vectorises the same loops eight lanes wide. The AVX2 copy is called only after the
 //! CPU has been seen to support AVX2, which is the one condition that makes calling a
 //! `#[target_feature]` function sound. FMA is deliberately not enabled: Rust never fuses a
 //! product and a sum on its own, so both copies do the same IEEE operations in the same order
 //! and give the same bits, on any x86-64 CPU (tested in `tests` below).
 //!
-//! `KOALA_NATIVE_SIMD=off` forces the baseline copy (for measuring what AVX2 gives).
+//! `KOALA_NATIVE_SIMD=off` forces the baseline copies (for measuring what AVX2 gives).
 
 use std::sync::OnceLock;
 
-use super::kernels::{self, ConvGeom};
+use crate::geometry::knn;
+use crate::model::native::kernels::{self, ConvGeom};
 
 /// Whether the AVX2 copies run: the CPU has AVX2 and `KOALA_NATIVE_SIMD` is not `off`.
 pub(crate) fn avx2() -> bool {
@@ -33,8 +35,8 @@ fn detected() -> bool {
     false
 }
 
-/// The instruction set the native backend's loops run with on this CPU, for reports: `avx2`
-/// or `baseline`.
+/// The instruction set koala's hot loops run with on this CPU, for reports: `avx2` or
+/// `baseline`.
 pub fn isa() -> &'static str {
     if avx2() { "avx2" } else { "baseline" }
 }
@@ -104,6 +106,25 @@ pub(crate) fn dense(x: &[f32], w: &[f32], bias: &[f32], out: &mut [f32]) {
         }
     }
     kernels::dense(x, w, bias, out);
+}
+
+/// [`knn::tile_scores`] for tiles of 32 rows on the best copy for this CPU.
+pub(crate) fn tile_scores(tile: &[f32], q: &[f32], scores: &mut [f32; 32]) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2() {
+        #[allow(unsafe_code)]
+        // SAFETY: as in `conv`: AVX2 was detected on this CPU.
+        unsafe {
+            return tile_scores_avx2(tile, q, scores);
+        }
+    }
+    knn::tile_scores(tile, q, scores);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn tile_scores_avx2(tile: &[f32], q: &[f32], scores: &mut [f32; 32]) {
+    knn::tile_scores(tile, q, scores);
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -184,5 +205,11 @@ mod tests {
         kernels::dense(&x, &w, &b, &mut base);
         dense(&x, &w, &b, &mut best);
         assert!(base.iter().zip(&best).all(|(a, b)| a.to_bits() == b.to_bits()), "dense on {}", isa());
+
+        let (tile, q) = (values(32 * 30, 11), values(30, 12));
+        let (mut base, mut best) = ([0.0f32; 32], [0.0f32; 32]);
+        knn::tile_scores(&tile, &q, &mut base);
+        tile_scores(&tile, &q, &mut best);
+        assert!(base.iter().zip(&best).all(|(a, b)| a.to_bits() == b.to_bits()), "tile scores on {}", isa());
     }
 }
