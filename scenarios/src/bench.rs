@@ -285,19 +285,28 @@ pub fn run_bench(options: &BenchOptions) -> Result<BenchReport> {
         })
         .collect();
     let extractor = Method::SegSim3.extractor_with(&cal, &auto).map_err(loc("bench: map building"))?;
-    let built = pool.install(|| -> Result<Duration> {
+    // Every thread runs the models once first, so that ONNX Runtime's per-thread sessions are
+    // built before the clock starts (a long mapping run builds them once too).
+    if let Some(f) = frames.first() {
+        pool.broadcast(|_| {
+            let _ = extractor.extract(f.view());
+        });
+    }
+    let (added, finished) = pool.install(|| -> Result<(Duration, Duration)> {
         let t = Instant::now();
         let mut b =
             MapBuilder::with_extractor(extractor, cal.clone(), MapConfig::default()).map_err(loc("bench"))?;
         b.add_frames(&mapping).map_err(loc("bench: map building"))?;
+        let added = t.elapsed();
+        let t = Instant::now();
         b.finish().map_err(loc("bench: map building"))?;
-        Ok(t.elapsed())
+        Ok((added, t.elapsed()))
     })?;
-    rows.push(row(
-        "map building, seg-sim-3 (extraction to clusters)",
-        &format!("{} threads", options.jobs.max(1)),
-        ms(built) / frames.len().max(1) as f64,
-    ));
+    let per = |d: Duration| ms(d) / frames.len().max(1) as f64;
+    let threads = format!("{} threads", options.jobs.max(1));
+    rows.push(row("map building, seg-sim-3 (extraction to clusters)", &threads, per(added + finished)));
+    rows.push(row("  extraction and placing", &threads, per(added)));
+    rows.push(row("  clustering and merging", &threads, per(finished)));
 
     Ok(BenchReport { frames_from, frames: frames.len(), native_isa: native_isa().to_owned(), rows, notes })
 }
