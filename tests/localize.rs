@@ -363,7 +363,27 @@ fn methods_lists_every_method_and_its_missing_models() {
     assert_eq!(shipped.len(), empty.len());
     for r in &shipped {
         assert_eq!(r["missing"], serde_json::json!([]), "{r}");
+        assert_eq!(r["invalid"], serde_json::json!([]), "{r}");
     }
+    // A corrupt file, and a SIM model under SEG's name, are there but not ready.
+    let bad = dir.path().join("bad");
+    std::fs::create_dir_all(&bad).unwrap();
+    let models = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
+    std::fs::write(bad.join("seg.onnx"), b"not a model").unwrap();
+    std::fs::copy(models.join("sim-1.onnx"), bad.join("sim-2.onnx")).unwrap();
+    let rows = list(&s(&bad));
+    let row = |m: &str| rows.iter().find(|r| r["method"] == m).unwrap().clone();
+    let seg = row("seg-sift");
+    assert_eq!(seg["invalid"][0]["file"], "seg.onnx", "{seg}");
+    assert!(seg["invalid"][0]["reason"].as_str().unwrap().contains("not an ONNX model"), "{seg}");
+    let sim2 = &row("seg-sim-2")["invalid"];
+    assert!(
+        sim2.as_array().unwrap().iter().any(|i| i["file"] == "sim-2.onnx"
+            && i["reason"].as_str().unwrap().contains("named `sim-1`, expected a sim model named `sim-2`")),
+        "{sim2}"
+    );
+    let text = koala_ok(&["methods", "--models", &s(&bad)]);
+    assert!(text.lines().any(|l| l.starts_with("seg-sift ") && l.contains("invalid model")), "{text}");
     // The table's columns stay aligned with the longest name.
     let text = koala_ok(&["methods", "--models", &s(dir.path())]);
     let starts: Vec<usize> =

@@ -3,9 +3,9 @@
 //!
 //! The loops (in `model/native/kernels.rs` and `geometry/knn.rs`) are plain safe Rust. Each is
 //! compiled here twice: for the baseline target (SSE2 on x86-64), and inside a function with
-//! AVX2 enabled, where the compiler vectorises the same loops eight lanes wide. The AVX2 copy is called only after the
-//! CPU has been seen to support AVX2, which is the one condition that makes calling a
-//! `#[target_feature]` function sound. FMA is deliberately not enabled: Rust never fuses a
+//! AVX2 enabled, where the compiler vectorises the same loops eight lanes wide (`dispatched!`).
+//! The AVX2 copy is called only after the CPU has been seen to support AVX2, which is the one
+//! condition that makes calling a `#[target_feature]` function sound. FMA is deliberately not enabled: Rust never fuses a
 //! product and a sum on its own, so both copies do the same IEEE operations in the same order
 //! and give the same bits, on any x86-64 CPU (tested in `tests` below).
 //!
@@ -41,141 +41,67 @@ pub fn isa() -> &'static str {
     if avx2() { "avx2" } else { "baseline" }
 }
 
-/// [`kernels::conv`] on the best copy for this CPU.
-pub(crate) fn conv(
-    g: &ConvGeom,
-    input: &[f32],
-    packed: &[f32],
-    bias: &[f32],
-    out: &mut [f32],
-    padded: &mut Vec<f32>,
-) {
-    #[cfg(target_arch = "x86_64")]
-    if avx2() {
-        #[allow(unsafe_code)]
-        // SAFETY: `avx2()` is true only when the running CPU reports AVX2, the only feature
-        // `conv_avx2` enables.
-        unsafe {
-            return conv_avx2(g, input, packed, bias, out, padded);
+/// Defines `$name`, which runs `$kernel` on its AVX2 copy `$avx2` when [`avx2`] says so, else
+/// on the baseline one.
+macro_rules! dispatched {
+    ($(#[$doc:meta])* $name:ident, $avx2:ident, $kernel:path, ($($arg:ident: $ty:ty),*)) => {
+        $(#[$doc])*
+        pub(crate) fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            if avx2() {
+                #[allow(unsafe_code)]
+                // SAFETY: `avx2()` is true only when the running CPU reports AVX2, the only
+                // feature the AVX2 copy enables.
+                unsafe {
+                    return $avx2($($arg),*);
+                }
+            }
+            $kernel($($arg),*)
         }
-    }
-    kernels::conv(g, input, packed, bias, out, padded);
-}
 
-/// [`kernels::depthwise`] on the best copy for this CPU.
-pub(crate) fn depthwise(
-    g: &ConvGeom,
-    input: &[f32],
-    weights: &[f32],
-    bias: &[f32],
-    out: &mut [f32],
-    padded: &mut Vec<f32>,
-) {
-    #[cfg(target_arch = "x86_64")]
-    if avx2() {
-        #[allow(unsafe_code)]
-        // SAFETY: as in `conv`: AVX2 was detected on this CPU.
-        unsafe {
-            return depthwise_avx2(g, input, weights, bias, out, padded);
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        fn $avx2($($arg: $ty),*) {
+            $kernel($($arg),*)
         }
-    }
-    kernels::depthwise(g, input, weights, bias, out, padded);
+    };
 }
 
-/// [`kernels::max_pool`] on the best copy for this CPU.
-pub(crate) fn max_pool(g: &ConvGeom, input: &[f32], out: &mut [f32], padded: &mut Vec<f32>) {
-    #[cfg(target_arch = "x86_64")]
-    if avx2() {
-        #[allow(unsafe_code)]
-        // SAFETY: as in `conv`: AVX2 was detected on this CPU.
-        unsafe {
-            return max_pool_avx2(g, input, out, padded);
-        }
-    }
-    kernels::max_pool(g, input, out, padded);
-}
+dispatched!(
+    /// [`kernels::conv`] on the best copy for this CPU.
+    conv, conv_avx2, kernels::conv,
+    (g: &ConvGeom, input: &[f32], packed: &[f32], bias: &[f32], out: &mut [f32], padded: &mut Vec<f32>)
+);
 
-/// [`kernels::dense`] on the best copy for this CPU.
-pub(crate) fn dense(x: &[f32], w: &[f32], bias: &[f32], out: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if avx2() {
-        #[allow(unsafe_code)]
-        // SAFETY: as in `conv`: AVX2 was detected on this CPU.
-        unsafe {
-            return dense_avx2(x, w, bias, out);
-        }
-    }
-    kernels::dense(x, w, bias, out);
-}
+dispatched!(
+    /// [`kernels::depthwise`] on the best copy for this CPU.
+    depthwise, depthwise_avx2, kernels::depthwise,
+    (g: &ConvGeom, input: &[f32], weights: &[f32], bias: &[f32], out: &mut [f32], padded: &mut Vec<f32>)
+);
 
-/// [`knn::tile_scores`] for tiles of 32 rows on the best copy for this CPU.
-pub(crate) fn tile_scores(tile: &[f32], q: &[f32], scores: &mut [f32; 32]) {
-    #[cfg(target_arch = "x86_64")]
-    if avx2() {
-        #[allow(unsafe_code)]
-        // SAFETY: as in `conv`: AVX2 was detected on this CPU.
-        unsafe {
-            return tile_scores_avx2(tile, q, scores);
-        }
-    }
-    knn::tile_scores(tile, q, scores);
-}
+dispatched!(
+    /// [`kernels::max_pool`] on the best copy for this CPU.
+    max_pool, max_pool_avx2, kernels::max_pool,
+    (g: &ConvGeom, input: &[f32], out: &mut [f32], padded: &mut Vec<f32>)
+);
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn tile_scores_avx2(tile: &[f32], q: &[f32], scores: &mut [f32; 32]) {
-    knn::tile_scores(tile, q, scores);
-}
+dispatched!(
+    /// [`kernels::dense`] on the best copy for this CPU.
+    dense, dense_avx2, kernels::dense,
+    (x: &[f32], w: &[f32], bias: &[f32], out: &mut [f32])
+);
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn conv_avx2(
-    g: &ConvGeom,
-    input: &[f32],
-    packed: &[f32],
-    bias: &[f32],
-    out: &mut [f32],
-    padded: &mut Vec<f32>,
-) {
-    kernels::conv(g, input, packed, bias, out, padded);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn depthwise_avx2(
-    g: &ConvGeom,
-    input: &[f32],
-    weights: &[f32],
-    bias: &[f32],
-    out: &mut [f32],
-    padded: &mut Vec<f32>,
-) {
-    kernels::depthwise(g, input, weights, bias, out, padded);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn max_pool_avx2(g: &ConvGeom, input: &[f32], out: &mut [f32], padded: &mut Vec<f32>) {
-    kernels::max_pool(g, input, out, padded);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn dense_avx2(x: &[f32], w: &[f32], bias: &[f32], out: &mut [f32]) {
-    kernels::dense(x, w, bias, out);
-}
+dispatched!(
+    /// [`knn::tile_scores`] for tiles of 32 rows on the best copy for this CPU.
+    tile_scores, tile_scores_avx2, knn::tile_scores::<32>,
+    (tile: &[f32], q: &[f32], scores: &mut [f32; 32])
+);
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn values(n: usize, seed: u32) -> Vec<f32> {
-        (0..n)
-            .map(|i| {
-                ((i as u32).wrapping_mul(2_654_435_761).wrapping_add(seed) >> 8) as f32 / 16_777_216.0 - 0.5
-            })
-            .collect()
-    }
+    use crate::model::native::kernels::tests::values;
 
     #[test]
     fn the_dispatched_copies_give_the_baseline_bits() {

@@ -410,6 +410,7 @@ pub fn read_predictions(path: &Path) -> Result<Vec<PredictionRow>> {
         _ => return Err(bad(1, &format!("expected the header `{PREDICTIONS_HEADER}`")).into()),
     }
     let mut rows = Vec::new();
+    let mut seen: BTreeMap<(String, u64), usize> = BTreeMap::new();
     for (i, line) in lines {
         let n = i + 1;
         if line.trim().is_empty() {
@@ -420,9 +421,14 @@ pub fn read_predictions(path: &Path) -> Result<Vec<PredictionRow>> {
             return Err(bad(n, &format!("expected 14 fields, found {}", f.len())).into());
         }
         let num = |k: usize, name: &str| -> Result<f64> {
-            f[k].trim()
+            let v = f[k]
+                .trim()
                 .parse::<f64>()
-                .map_err(|_| bad(n, &format!("field `{name}` is not a number: `{}`", f[k])).into())
+                .map_err(|_| bad(n, &format!("field `{name}` is not a number: `{}`", f[k])))?;
+            if !v.is_finite() {
+                return Err(bad(n, &format!("field `{name}` is not finite: `{}`", f[k])).into());
+            }
+            Ok(v)
         };
         let int = |k: usize, name: &str| -> Result<u64> {
             f[k].trim()
@@ -434,9 +440,17 @@ pub fn read_predictions(path: &Path) -> Result<Vec<PredictionRow>> {
             "0" => None,
             other => return Err(bad(n, &format!("field `predicted` must be 0 or 1, found `{other}`")).into()),
         };
+        let (run, index) = (f[0].to_owned(), int(1, "index")?);
+        if let Some(first) = seen.insert((run.clone(), index), n) {
+            return Err(bad(
+                n,
+                &format!("a second row for run `{run}` frame {index} (the first is line {first})"),
+            )
+            .into());
+        }
         rows.push(PredictionRow {
-            run: f[0].to_owned(),
-            index: int(1, "index")?,
+            run,
+            index,
             t_s: num(2, "t_s")?,
             predicted,
             keypoints: int(7, "keypoints")? as usize,
@@ -452,15 +466,25 @@ pub fn read_predictions(path: &Path) -> Result<Vec<PredictionRow>> {
     Ok(rows)
 }
 
-/// Writes bytes to a temporary sibling, then renames it into place.
+/// Writes bytes to a temporary sibling of its own (`.NAME.<random>.partial`, so two writers
+/// never share one), then renames it into place; a failed write leaves no temporary behind.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| SynthError::io(dir, e))?;
-    }
+    use std::io::Write;
+    let dir = match path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        Some(dir) => {
+            std::fs::create_dir_all(dir).map_err(|e| SynthError::io(dir, e))?;
+            dir.to_path_buf()
+        }
+        None => PathBuf::from("."),
+    };
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.partial"));
-    std::fs::write(&tmp, bytes).map_err(|e| SynthError::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| SynthError::io(path, e))?;
+    let mut tmp = tempfile::Builder::new()
+        .prefix(&format!(".{name}."))
+        .suffix(".partial")
+        .tempfile_in(&dir)
+        .map_err(|e| SynthError::io(&dir, e))?;
+    tmp.write_all(bytes).map_err(|e| SynthError::io(tmp.path(), e))?;
+    tmp.persist(path).map_err(|e| SynthError::io(path, e.error))?;
     Ok(())
 }
 
@@ -711,6 +735,20 @@ pub fn evaluate(
 ) -> Result<Report> {
     let by_key: BTreeMap<(&str, u64), &PredictionRow> =
         predictions.iter().map(|r| ((r.run.as_str(), r.index), r)).collect();
+    // A prediction no dataset has a truth for would silently drop out of the metrics.
+    let known: std::collections::BTreeSet<(&str, u64)> =
+        truth.iter().map(|t| (t.run.as_str(), t.index)).collect();
+    let unknown: Vec<&PredictionRow> =
+        predictions.iter().filter(|r| !known.contains(&(r.run.as_str(), r.index))).collect();
+    if let Some(first) = unknown.first() {
+        return Err(ScenarioError::Selection(format!(
+            "{} predictions have no frame in the datasets, the first for run `{}` frame {}: pass every \
+             dataset the predictions were made on",
+            unknown.len(),
+            first.run,
+            first.index
+        )));
+    }
     let mut runs: BTreeMap<&str, Joined<'_>> = BTreeMap::new();
     let mut groups: BTreeMap<&str, Joined<'_>> = BTreeMap::new();
     let mut all = (Vec::new(), Vec::new());
@@ -1154,6 +1192,33 @@ mod tests {
 
     fn truth(run: &str, group: &str) -> TruthRow {
         TruthRow { run: run.into(), group: group.into(), index: 0, truth: pose3([0.0; 3]) }
+    }
+
+    #[test]
+    fn predictions_with_duplicate_non_finite_or_unknown_rows_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("p.csv");
+        let rows = [row("r1", Some([1.0, 2.0, 0.5])), PredictionRow { index: 1, ..row("r1", None) }];
+        write_predictions(&path, &rows).unwrap();
+        assert_eq!(read_predictions(&path).unwrap().len(), 2);
+        let good = std::fs::read_to_string(&path).unwrap();
+        let second = good.lines().nth(1).unwrap().to_owned();
+        let cases = [
+            (format!("{good}{second}\n"), "line 4: a second row for run `r1` frame 0 (the first is line 2)"),
+            (good.replacen(",1.000000000,", ",NaN,", 1), "line 2: field `x_m` is not finite: `NaN`"),
+            (good.replacen(",0.500000000,", ",inf,", 1), "line 2: field `yaw_rad` is not finite: `inf`"),
+        ];
+        for (text, want) in cases {
+            std::fs::write(&path, text).unwrap();
+            let e = read_predictions(&path).unwrap_err().to_string();
+            assert!(e.contains(want) && e.contains("p.csv"), "expected `{want}` in `{e}`");
+        }
+        // A prediction for a frame no dataset has is not dropped silently.
+        let e = evaluate("s", "m", None, &rows, &[truth("r1", "")]).unwrap_err().to_string();
+        assert!(
+            e.contains("1 predictions have no frame in the datasets, the first for run `r1` frame 1"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -259,6 +259,19 @@ impl Scenario {
                 return Err(invalid(format!("{prefix}.cell_m"), format!("{} must be >= 0", group.cell_m)));
             }
             group.path.validate_at(&format!("{prefix}.path")).map_err(|e| at(origin, e))?;
+            // Each run must fit: the whole path, or each of its cells.
+            let path = format!("{prefix}.path");
+            if group.cell_m > 0.0 {
+                let cells = group
+                    .path
+                    .cells(group.path.min_m, group.path.max_m, group.cell_m)
+                    .map_err(|e| at(origin, e))?;
+                for cell in cells {
+                    cell.check_size_at(&path).map_err(|e| at(origin, e))?;
+                }
+            } else {
+                group.path.check_size_at(&path).map_err(|e| at(origin, e))?;
+            }
         }
         for (i, run) in self.evaluation.iter().enumerate() {
             let prefix = format!("evaluation[{i}]");
@@ -407,6 +420,23 @@ mod tests {
         let text = s.to_toml().unwrap();
         let wider = Scenario::from_toml_str(&text, Path::new("x.toml")).unwrap();
         assert!((wider.mapping[0].path.lane_spacing_m / paper - 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_mapping_run_too_large_for_memory_is_refused_before_any_allocation() {
+        // 1000 × 1000 m in one run would ask for hundreds of GB of path (issue 14, item 5).
+        let mut s = tiny();
+        s.mapping[0].cell_m = 0.0;
+        s.mapping[0].path.min_m = [0.0, 0.0];
+        s.mapping[0].path.max_m = [1000.0, 1000.0];
+        let err = s.validate(Path::new("big.toml")).unwrap_err().to_string();
+        assert!(
+            err.contains("big.toml") && err.contains("mapping[0].path.max_m") && err.contains("cell_m"),
+            "{err}"
+        );
+        // The same area in 2 m cells is fine (each cell is a run of its own).
+        s.mapping[0].cell_m = 2.0;
+        s.validate(Path::new("big.toml")).unwrap();
     }
 
     #[test]

@@ -56,7 +56,16 @@ pub fn methods(args: &ModelArgs, json: bool) -> anyhow::Result<()> {
             let files = m.model_files();
             let missing: Vec<&String> =
                 files.iter().filter(|f| !options.models_dir.join(f).is_file()).collect();
-            serde_json::json!({"method": m.name(), "models": files, "missing": missing})
+            // A file that is there must also be the model the method needs.
+            let invalid: Vec<serde_json::Value> = files
+                .iter()
+                .filter(|f| !missing.contains(f))
+                .filter_map(|f| {
+                    let problem = model_problem(&options.models_dir.join(f), f)?;
+                    Some(serde_json::json!({"file": f, "reason": problem}))
+                })
+                .collect();
+            serde_json::json!({"method": m.name(), "models": files, "missing": missing, "invalid": invalid})
         })
         .collect();
     if json {
@@ -71,11 +80,37 @@ pub fn methods(args: &ModelArgs, json: bool) -> anyhow::Result<()> {
     let name_w = Method::ALL.iter().map(|m| m.name().len()).max().unwrap_or(0);
     let files_w = files.iter().map(String::len).max().unwrap_or(0);
     for ((m, r), files) in Method::ALL.iter().zip(&rows).zip(&files) {
-        let state =
-            if r["missing"].as_array().is_some_and(|a| a.is_empty()) { "ready" } else { "missing models" };
+        let empty = |key: &str| r[key].as_array().is_none_or(|a| a.is_empty());
+        let state = if !empty("missing") {
+            "missing models".to_owned()
+        } else if !empty("invalid") {
+            format!("invalid model: {}", r["invalid"][0]["reason"].as_str().unwrap_or(""))
+        } else {
+            "ready".to_owned()
+        };
         println!("{:<name_w$} {files:<files_w$} {state}", m.name());
     }
     Ok(())
+}
+
+/// Why the file at `path` (named `file` in a models folder, e.g. `sim-3.onnx`) is not the model
+/// a method needs: unreadable, not ONNX, against the contract, or another kind or name.
+fn model_problem(path: &Path, file: &str) -> Option<String> {
+    let info = match koala_localize::model::read_info(path) {
+        Ok(info) => info,
+        Err(e) => return Some(e.to_string()),
+    };
+    let name = file.strip_suffix(".onnx").unwrap_or(file);
+    let kind = if name == "seg" { "seg" } else { "sim" };
+    if info.kind.as_str() != kind || info.name != name {
+        return Some(format!(
+            "{}: a {} model named `{}`, expected a {kind} model named `{name}`",
+            path.display(),
+            info.kind.as_str(),
+            info.name
+        ));
+    }
+    None
 }
 
 fn method(name: &str) -> anyhow::Result<Method> {

@@ -71,6 +71,9 @@ fn parse_pose(text: &str) -> anyhow::Result<RobotPose> {
         if !v.is_finite() {
             bail!("--pose: {what} `{s}` must be finite");
         }
+        if what != "yaw" && v.abs() > koala_synth::MAX_FLOOR_COORD_M {
+            bail!("--pose: {what} `{s}` lies beyond the floor's ±{:.0e} m", koala_synth::MAX_FLOOR_COORD_M);
+        }
         Ok(v)
     };
     Ok(RobotPose::planar(num(x, "x")?, num(y, "y")?, num(yaw, "yaw")?.to_radians()))

@@ -32,7 +32,8 @@ pub mod trajectory;
 pub use camera::{Calibration, Camera, CameraConfig, Frame, FrameRequest};
 pub use error::{Result, SynthError};
 pub use floor::{
-    Floor, FloorClass, FloorRaster, FloorRecipe, FloorSample, FloorWindow, Granule, TileCache, WearRecipe,
+    Floor, FloorClass, FloorRaster, FloorRecipe, FloorSample, FloorWindow, Granule, MAX_FLOOR_COORD_M,
+    TileCache, WearRecipe,
 };
 pub use mocap::{MocapConfig, MocapSample, interpolate_pose, simulate_mocap};
 pub use pose::{ConstantVelocity, Motion, RobotPose};

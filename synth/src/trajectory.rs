@@ -156,6 +156,14 @@ fn check_at_most(prefix: &str, name: &str, value: f64, max: f64) -> Result<()> {
 
 fn check_rectangle(prefix: &str, min_m: [f64; 2], max_m: [f64; 2]) -> Result<()> {
     for axis in 0..2 {
+        for (name, v) in [("min_m", min_m[axis]), ("max_m", max_m[axis])] {
+            if v.abs() > crate::MAX_FLOOR_COORD_M {
+                return Err(SynthError::invalid(
+                    field_path(prefix, &format!("{name}[{axis}]")),
+                    format!("{v} m lies beyond the floor's ±{:.0e} m", crate::MAX_FLOOR_COORD_M),
+                ));
+            }
+        }
         if !min_m[axis].is_finite() {
             return Err(SynthError::invalid(
                 field_path(prefix, &format!("min_m[{axis}]")),
@@ -294,16 +302,47 @@ impl Default for MappingSpec {
 /// Largest accepted number of mapping lanes (a guard against absurd spacings).
 const MAX_MAPPING_LANES: f64 = 1.0e6;
 
+/// Most path knots one mapping run may have (lanes × lane length / [`LANE_KNOT_SPACING_M`]),
+/// about 3 GB of path: a larger area is mapped in cells (`cell_m`), which are runs of their
+/// own. A 100 × 100 m hall in one run, at the paper's 18 mm lanes, has 1.1·10⁸.
+pub const MAX_MAPPING_KNOTS: f64 = 5.0e7;
+
+/// Fastest speed a run may ask for, m/s (the paper drives at 0.2 and 0.3): bounds the time
+/// steps a path is sampled with.
+pub const MAX_SPEED_M_S: f64 = 50.0;
+
 impl MappingSpec {
-    /// Checks every range; errors name the bare field, e.g. `speed_m_s`.
+    /// Checks every range and the size of the run ([`MappingSpec::check_size_at`]); errors
+    /// name the bare field, e.g. `speed_m_s`.
     pub fn validate(&self) -> Result<()> {
-        self.validate_at("")
+        self.validate_at("")?;
+        self.check_size_at("")
+    }
+
+    /// Refuses a zigzag too large for one run (more than [`MAX_MAPPING_KNOTS`] path knots)
+    /// before anything is allocated; the error names `prefix.max_m` and the way out, cells.
+    pub fn check_size_at(&self, prefix: &str) -> Result<()> {
+        let lanes = ((self.max_m[1] - self.min_m[1]) / self.lane_spacing_m).ceil() + 1.0;
+        let knots = lanes * ((self.max_m[0] - self.min_m[0]) / LANE_KNOT_SPACING_M).ceil().max(1.0);
+        if knots > MAX_MAPPING_KNOTS {
+            return Err(SynthError::invalid(
+                field_path(prefix, "max_m"),
+                format!(
+                    "a {:.0} × {:.0} m zigzag is {knots:.2e} path knots in one run, more than {MAX_MAPPING_KNOTS:.0e}: \
+                     map a large area in cells (`cell_m`), each a run of its own",
+                    self.max_m[0] - self.min_m[0],
+                    self.max_m[1] - self.min_m[1]
+                ),
+            ));
+        }
+        Ok(())
     }
 
     /// Checks every range; errors name `prefix.field`, e.g. `runs.mapping[0].speed_m_s`.
     pub fn validate_at(&self, prefix: &str) -> Result<()> {
         check_rectangle(prefix, self.min_m, self.max_m)?;
         check_positive(prefix, "speed_m_s", self.speed_m_s)?;
+        check_at_most(prefix, "speed_m_s", self.speed_m_s, MAX_SPEED_M_S)?;
         check_positive(prefix, "lane_spacing_m", self.lane_spacing_m)?;
         let lanes = (self.max_m[1] - self.min_m[1]) / self.lane_spacing_m;
         if lanes > MAX_MAPPING_LANES {
@@ -312,6 +351,7 @@ impl MappingSpec {
                 format!("gives {lanes:.0} lanes, more than {MAX_MAPPING_LANES}"),
             ));
         }
+
         check_positive(prefix, "accel_m_s2", self.accel_m_s2)?;
         check_positive(prefix, "max_yaw_rate_rad_s", self.max_yaw_rate_rad_s)?;
         check_positive(prefix, "max_lateral_accel_m_s2", self.max_lateral_accel_m_s2)?;
@@ -466,6 +506,7 @@ impl EvalSpec {
     pub fn validate_at(&self, prefix: &str) -> Result<()> {
         check_rectangle(prefix, self.min_m, self.max_m)?;
         check_positive(prefix, "speed_m_s", self.speed_m_s)?;
+        check_at_most(prefix, "speed_m_s", self.speed_m_s, MAX_SPEED_M_S)?;
         match self.length_m {
             Some(length_m) => {
                 check_positive(prefix, "length_m", length_m)?;
@@ -1649,6 +1690,25 @@ mod tests {
         let bad = EvalSpec { wander_curvature_per_m: 10.0, ..EvalSpec::default() };
         assert_eq!(field_of(bad.validate().unwrap_err()), "wander_curvature_per_m");
         assert!(MappingSpec::default().cells([0.0, 0.0], [1.0, 1.0], 0.0).is_err());
+
+        // Sizes that would abort on allocation, or take for ever, are refused before anything is
+        // allocated (issue 14, items 5 to 7).
+        let huge = MappingSpec { min_m: [0.0, 0.0], max_m: [1000.0, 1000.0], ..MappingSpec::default() };
+        assert!(huge.validate_at("runs.mapping[0]").is_ok(), "ranges alone are fine");
+        let e = huge.check_size_at("runs.mapping[0]").unwrap_err();
+        let text = e.to_string();
+        assert_eq!(field_of(e), "runs.mapping[0].max_m");
+        assert!(text.contains("map a large area in cells (`cell_m`)"), "{text}");
+        let fast = MappingSpec { speed_m_s: 1e6, ..MappingSpec::default() };
+        assert_eq!(field_of(fast.validate().unwrap_err()), "speed_m_s");
+        let fast = EvalSpec { speed_m_s: 1e300, ..EvalSpec::default() };
+        assert_eq!(field_of(Trajectory::evaluation(&fast, 0).unwrap_err()), "speed_m_s");
+        // The largest built-in runs stay well inside the bounds.
+        let hall_cell = MappingSpec { min_m: [0.0, 0.0], max_m: [10.0, 10.0], ..MappingSpec::default() };
+        assert!(hall_cell.validate().is_ok());
+        let far = MappingSpec { min_m: [1e17, 0.0], max_m: [1e17 + 1e3, 1.0], ..MappingSpec::default() };
+        assert_eq!(field_of(far.validate().unwrap_err()), "min_m[0]");
+        assert_eq!(field_of(Trajectory::mapping(&huge, 0).unwrap_err()), "max_m");
     }
 
     #[test]

@@ -51,7 +51,9 @@ impl Grid2 {
         let (cx, cy) = cell_of(p, self.cell_m);
         for dy in -1..=1 {
             for dx in -1..=1 {
-                if let Some(&(s, e)) = self.cells.get(&(cx + dx, cy + dy)) {
+                // A neighbour beyond i64 holds nothing (far points saturate onto the last cell).
+                let (Some(x), Some(y)) = (cx.checked_add(dx), cy.checked_add(dy)) else { continue };
+                if let Some(&(s, e)) = self.cells.get(&(x, y)) {
                     for &i in &self.order[s as usize..e as usize] {
                         f(i);
                     }
@@ -103,6 +105,15 @@ pub(crate) fn dist2(a: [f64; 2], b: [f64; 2]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn extreme_coordinates_do_not_overflow() {
+        // Poses of 1e300 m are finite, so they reach the grid (issue 14, item 6).
+        let grid = Grid2::new(&[[1e300, -1e300], [0.0, 0.0]], 0.005);
+        let mut found = Vec::new();
+        grid.for_each_candidate([1e300, -1e300], |i| found.push(i));
+        assert_eq!(found, [0]);
+    }
 
     #[test]
     fn candidates_cover_every_point_within_the_cell_size() {

@@ -210,6 +210,15 @@ pub(super) fn decode(bytes: &[u8], path: &Path) -> Result<Map> {
     at += 8 * n;
     let data: Vec<f32> =
         bytes[at..body_end].chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+    // A checksum only proves the bytes are the ones written; the values must also be usable.
+    if let Some(i) = keypoints.iter().position(|k| {
+        !(k.position_in_world_m.iter().all(|v| v.is_finite()) && k.spread_m.is_finite() && k.spread_m >= 0.0)
+    }) {
+        return Err(bad(format!("keypoint {i}: position or spread is not finite")));
+    }
+    if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+        return Err(bad(format!("descriptor {}: a value is not finite", i / h.dim.max(1))));
+    }
     Ok(Map {
         method: h.method,
         calibration: h.calibration,

@@ -653,6 +653,18 @@ mod tests {
         assert!(reason(&forged).contains("malformed header"));
     }
 
+    #[test]
+    fn non_finite_values_with_a_valid_checksum_are_refused() {
+        let mut map = random_map(5, 3);
+        map.descriptors.data[2 * 128 + 7] = f32::NAN;
+        let r = reason(&map.to_bytes().unwrap());
+        assert!(r.contains("descriptor 2: a value is not finite"), "{r}");
+        let mut map = random_map(5, 3);
+        map.keypoints[4].position_in_world_m[1] = f64::INFINITY;
+        let r = reason(&map.to_bytes().unwrap());
+        assert!(r.contains("keypoint 4: position or spread is not finite"), "{r}");
+    }
+
     /// The file with its header text replaced and a fresh checksum.
     fn rewrite_header(bytes: &[u8], f: impl Fn(&str) -> String) -> Vec<u8> {
         use sha2::{Digest, Sha256};

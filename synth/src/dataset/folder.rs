@@ -200,11 +200,23 @@ where
         .map_err(|e| SynthError::dataset(root, format!("{name} line {line}: column `{col}` = `{s}`: {e}")))
 }
 
+/// [`parse_num`] for an `f64` that must be finite (times, poses).
+fn parse_finite(root: &Path, name: &str, line: usize, col: &str, s: Option<&&str>) -> Result<f64> {
+    let v: f64 = parse_num(root, name, line, col, s)?;
+    if !v.is_finite() {
+        return Err(SynthError::dataset(
+            root,
+            format!("{name} line {line}: column `{col}` = `{v}` is not finite"),
+        ));
+    }
+    Ok(v)
+}
+
 fn parse_frames(root: &Path, text: &str) -> Result<Vec<FrameRow>> {
     let mut rows: Vec<FrameRow> = Vec::new();
     for (line, cols) in csv_rows(root, "frames.csv", text, FRAMES_HEADER)? {
         let index: u64 = parse_num(root, "frames.csv", line, "index", cols.first())?;
-        let t_s: f64 = parse_num(root, "frames.csv", line, "t_s", cols.get(1))?;
+        let t_s = parse_finite(root, "frames.csv", line, "t_s", cols.get(1))?;
         let file = cols.get(2).copied().unwrap_or("").to_string();
         let rel = Path::new(&file);
         if file.is_empty() || !rel.components().all(|c| matches!(c, Component::Normal(_))) {
@@ -253,10 +265,10 @@ fn parse_poses(
     let mut out = BTreeMap::new();
     for (line, cols) in csv_rows(root, name, text, POSES_HEADER)? {
         let index: u64 = parse_num(root, name, line, "index", cols.first())?;
-        let t_s: f64 = parse_num(root, name, line, "t_s", cols.get(1))?;
-        let x: f64 = parse_num(root, name, line, "x_m", cols.get(2))?;
-        let y: f64 = parse_num(root, name, line, "y_m", cols.get(3))?;
-        let yaw: f64 = parse_num(root, name, line, "yaw_rad", cols.get(4))?;
+        let t_s = parse_finite(root, name, line, "t_s", cols.get(1))?;
+        let x = parse_finite(root, name, line, "x_m", cols.get(2))?;
+        let y = parse_finite(root, name, line, "y_m", cols.get(3))?;
+        let yaw = parse_finite(root, name, line, "yaw_rad", cols.get(4))?;
         match frames.get(&index) {
             None => {
                 return Err(SynthError::dataset(
@@ -287,10 +299,10 @@ fn parse_mocap_csv(root: &Path, text: &str) -> Result<Vec<MocapRecord>> {
     let mut out: Vec<MocapRecord> = Vec::new();
     for (line, cols) in csv_rows(root, name, text, MOCAP_HEADER)? {
         let m = MocapRecord {
-            t_s: parse_num(root, name, line, "t_s", cols.first())?,
-            x_m: parse_num(root, name, line, "x_m", cols.get(1))?,
-            y_m: parse_num(root, name, line, "y_m", cols.get(2))?,
-            yaw_rad: parse_num(root, name, line, "yaw_rad", cols.get(3))?,
+            t_s: parse_finite(root, name, line, "t_s", cols.first())?,
+            x_m: parse_finite(root, name, line, "x_m", cols.get(1))?,
+            y_m: parse_finite(root, name, line, "y_m", cols.get(2))?,
+            yaw_rad: parse_finite(root, name, line, "yaw_rad", cols.get(3))?,
         };
         check_mocap_order(root, name, line, out.last(), &m)?;
         out.push(m);
@@ -362,6 +374,8 @@ impl FolderRunReader {
         let calib_text = std::fs::read_to_string(&calib_path)
             .map_err(|e| SynthError::dataset(root, format!("calibration.json (required): {e}")))?;
         let calibration: Calibration = serde_json::from_str(&calib_text)
+            .map_err(|e| SynthError::dataset(root, format!("calibration.json: {e}")))?;
+        super::validate_calibration(&calibration, "calibration")
             .map_err(|e| SynthError::dataset(root, format!("calibration.json: {e}")))?;
         let frames_text = std::fs::read_to_string(root.join("frames.csv"))
             .map_err(|e| SynthError::dataset(root, format!("frames.csv (required): {e}")))?;
@@ -625,10 +639,25 @@ mod tests {
         assert_eq!(f1.world_from_camera_recorded, Some([3.0, 4.0, 0.5]));
     }
 
+    /// `text` with field `col` of line `line` (0: the header) replaced by `value`.
+    fn set_field(text: &str, line: usize, col: usize, value: &str) -> String {
+        text.lines()
+            .enumerate()
+            .map(|(i, l)| {
+                if i != line {
+                    return format!("{l}\n");
+                }
+                let mut cols: Vec<&str> = l.split(',').collect();
+                cols[col] = value;
+                format!("{}\n", cols.join(","))
+            })
+            .collect()
+    }
+
     #[test]
     fn broken_folders_name_the_file_and_field() {
         type Breaker = fn(&Path);
-        let cases: [(Breaker, &str); 9] = [
+        let cases: [(Breaker, &str); 13] = [
             (|r| std::fs::remove_file(r.join("calibration.json")).unwrap(), "calibration.json (required)"),
             (|r| std::fs::remove_file(r.join("frames.csv")).unwrap(), "frames.csv (required)"),
             (
@@ -662,6 +691,28 @@ mod tests {
             (
                 |r| edit(&r.join("mocap.csv"), |t| t.replacen("\n0.005,", "\n0,", 1)),
                 "mocap.csv line 3: t_s 0 is non-monotonic",
+            ),
+            (
+                |r| edit(&r.join("exact.csv"), |t| set_field(&t, 1, 2, "NaN")),
+                "exact.csv line 2: column `x_m` = `NaN` is not finite",
+            ),
+            (
+                |r| edit(&r.join("poses.csv"), |t| set_field(&t, 1, 4, "inf")),
+                "poses.csv line 2: column `yaw_rad` = `inf` is not finite",
+            ),
+            (
+                |r| edit(&r.join("mocap.csv"), |t| set_field(&t, 2, 1, "-inf")),
+                "mocap.csv line 3: column `x_m` = `-inf` is not finite",
+            ),
+            (
+                |r| {
+                    edit(&r.join("calibration.json"), |t| {
+                        let mut v: serde_json::Value = serde_json::from_str(&t).unwrap();
+                        v["height_m"] = serde_json::json!(0.0);
+                        v.to_string()
+                    })
+                },
+                "calibration.json: invalid value for `calibration.height_m`: 0 must be finite and > 0",
             ),
         ];
         for (breaker, want) in cases {

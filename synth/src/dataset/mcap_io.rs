@@ -607,6 +607,12 @@ fn decode_mocap(path: &Path, seq: u32, ns: u64, data: &[u8]) -> Result<MocapReco
     let [x_m, y_m, yaw_rad] = msg
         .to_planar()
         .ok_or_else(|| SynthError::dataset(path, format!("{TOPIC_MOCAP} seq {seq}: pose missing")))?;
+    if [x_m, y_m, yaw_rad].iter().any(|v| !v.is_finite()) {
+        return Err(SynthError::dataset(
+            path,
+            format!("{TOPIC_MOCAP} seq {seq}: pose {:?} is not finite", [x_m, y_m, yaw_rad]),
+        ));
+    }
     Ok(MocapRecord { t_s: super::ns_to_t(ns), x_m, y_m, yaw_rad })
 }
 
@@ -728,10 +734,14 @@ fn decode_poses(path: &Path, p: &mut Pending) -> Result<FramePoses> {
     let pose = |slot: usize, bytes: Vec<u8>| -> Result<[f64; 3]> {
         let err =
             |what: String| SynthError::dataset(path, format!("{} seq {seq}: {what}", FRAME_TOPICS[slot]));
-        PoseInFrame::decode(bytes.as_slice())
+        let p = PoseInFrame::decode(bytes.as_slice())
             .map_err(|e| err(format!("bad PoseInFrame: {e}")))?
             .to_planar()
-            .ok_or_else(|| err("pose missing".into()))
+            .ok_or_else(|| err("pose missing".into()))?;
+        if p.iter().any(|v| !v.is_finite()) {
+            return Err(err(format!("pose {p:?} is not finite")));
+        }
+        Ok(p)
     };
     let exact = pose(SLOT_POSE_EXACT, p.parts[SLOT_POSE_EXACT].take().unwrap_or_default())?;
     let recorded = p.parts[SLOT_POSE_RECORDED].take().map(|b| pose(SLOT_POSE_RECORDED, b)).transpose()?;

@@ -136,15 +136,46 @@ impl RunMeta {
                 format!("{} must be finite and >= 0", self.mocap_rate_hz),
             ));
         }
-        let c = &self.calibration;
-        if c.width_px == 0 || c.height_px == 0 {
-            return Err(SynthError::invalid(
-                "meta.calibration.width_px",
-                format!("image size {}x{} must be at least 1x1", c.width_px, c.height_px),
-            ));
-        }
+        validate_calibration(&self.calibration, "meta.calibration")?;
         self.image_format.validate("meta.image_format")
     }
+}
+
+/// Checks a calibration read from a dataset: a non-empty image, focal lengths, pixel scales and
+/// height finite and > 0, every other number finite. Errors name `{prefix}.{field}`.
+pub fn validate_calibration(c: &Calibration, prefix: &str) -> Result<()> {
+    if c.width_px == 0 || c.height_px == 0 {
+        return Err(SynthError::invalid(
+            format!("{prefix}.width_px"),
+            format!("image size {}x{} must be at least 1x1", c.width_px, c.height_px),
+        ));
+    }
+    for (field, v) in [
+        ("fx_px", c.fx_px),
+        ("fy_px", c.fy_px),
+        ("m_per_px_x", c.m_per_px_x),
+        ("m_per_px_y", c.m_per_px_y),
+        ("height_m", c.height_m),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(SynthError::invalid(
+                format!("{prefix}.{field}"),
+                format!("{v} must be finite and > 0"),
+            ));
+        }
+    }
+    let others = [("cx_px", c.cx_px), ("cy_px", c.cy_px)].into_iter().chain(
+        c.distortion
+            .iter()
+            .map(|&v| ("distortion", v))
+            .chain(c.robot_from_camera.iter().map(|&v| ("robot_from_camera", v))),
+    );
+    for (field, v) in others {
+        if !v.is_finite() {
+            return Err(SynthError::invalid(format!("{prefix}.{field}"), format!("{v} must be finite")));
+        }
+    }
+    Ok(())
 }
 
 /// One motion-capture sample: the robot marker pose in the world frame.

@@ -24,6 +24,10 @@ use model::Model;
 use shape::MAX_VERTICES;
 pub use tiles::{BayerPlanes, TexelAffine, TileCache, TileView};
 
+/// Largest |x| or |y| of a floor point a scenario or a render may ask for, metres (1000 km): far
+/// beyond any hall, and small enough that tile and cell indices never overflow.
+pub const MAX_FLOOR_COORD_M: f64 = 1.0e6;
+
 /// Ground-truth class of a floor point, as in the paper's segmentation masks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[repr(u8)]
