@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use crate::util::{blessing, golden_dir, koala_err, koala_ok, tiny_scenario};
+use crate::util::{blessing, golden_dir, koala, koala_err, koala_ok, tiny_scenario};
 
 /// How far the true success rate may drop below the golden report before the test fails.
 const TSR_TOLERANCE: f64 = 0.02;
@@ -218,7 +218,11 @@ fn map_localize_eval_on_datasets_and_bad_inputs() {
     let m1 = data.join("map-1.mcap");
     let eval = data.join("eval.mcap");
     let s = |p: &Path| p.to_str().unwrap().to_owned();
-    koala_ok(&["map", "--dataset", &s(&m0), &s(&m1), "--method", "censure-sift", "--out", &s(&map)]);
+    let out = koala(&["map", "--dataset", &s(&m0), &s(&m1), "--method", "censure-sift", "--out", &s(&map)]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // tiny.toml's map has no clusters: written, but with a warning (issue 14, item 9).
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("warning:") && stderr.contains("the map has no clusters"), "{stderr}");
     let preds = dir.path().join("predictions.csv");
     koala_ok(&["localize", "--map", &s(&map), "--dataset", &s(&eval), "--out", &s(&preds)]);
     let text = std::fs::read_to_string(&preds).unwrap();

@@ -145,6 +145,18 @@ pub fn map(args: &MapArgs, json: bool) -> anyhow::Result<()> {
     }
     map.save(&args.out).with_context(|| format!("writing {}", args.out.display()))?;
     let s = summary(&map);
+    if s.clusters == 0 {
+        // Not an error (a tiny test map may be empty on purpose), but never silent.
+        eprintln!(
+            "warning: {}: the map has no clusters ({} keypoints from {} frames never met the \
+             clustering's {} members from different frames): every frame localized against it will fail; \
+             map more densely (overlapping lanes, a smaller --frame-step)",
+            args.out.display(),
+            s.keypoints,
+            s.frames,
+            map.config.cluster.min_members
+        );
+    }
     if json {
         println!("{}", serde_json::to_string_pretty(&s)?);
     } else {
