@@ -364,6 +364,11 @@ pub(crate) mod tests {
         ConvGeom { cin, h, w, cout, kh, kw, stride, pads }
     }
 
+    /// A scratch buffer left over from a larger call: the kernels must write all they read.
+    fn stale() -> Vec<f32> {
+        vec![f32::NAN; 200_000]
+    }
+
     /// Deterministic values in [−0.5, 0.5), exact in f32.
     pub(crate) fn values(n: usize, seed: u32) -> Vec<f32> {
         (0..n)
@@ -391,7 +396,7 @@ pub(crate) mod tests {
             let b = values(g.cout, 3);
             let want = reference(&g, &input, &w, &b);
             let mut out = vec![f32::NAN; want.len()];
-            conv(&g, &input, &pack_conv_weights(&g, &w), &b, &mut out, &mut Vec::new());
+            conv(&g, &input, &pack_conv_weights(&g, &w), &b, &mut out, &mut stale());
             let same = out.iter().zip(&want).all(|(a, b)| a.to_bits() == b.to_bits());
             assert!(same, "{g:?}");
         }
@@ -407,7 +412,7 @@ pub(crate) mod tests {
             let b = values(g.cin, 13);
             let (ho, wo) = (g.ho(), g.wo());
             let mut out = vec![f32::NAN; g.cin * ho * wo];
-            depthwise(&g, &input, &w, &b, &mut out, &mut Vec::new());
+            depthwise(&g, &input, &w, &b, &mut out, &mut stale());
             for c in 0..g.cin {
                 let one = ConvGeom { cin: 1, cout: 1, ..g };
                 let want =
@@ -417,7 +422,7 @@ pub(crate) mod tests {
             }
 
             let mut pooled = vec![0.0f32; g.cin * ho * wo];
-            max_pool(&g, &input, &mut pooled, &mut Vec::new());
+            max_pool(&g, &input, &mut pooled, &mut stale());
             for c in 0..g.cin {
                 for y in 0..ho {
                     for x in 0..wo {
