@@ -200,14 +200,10 @@ pub fn run_bench(options: &BenchOptions) -> Result<BenchReport> {
         });
         keypoints.push(format!("{method} {:.0}", found as f64 / frames.len().max(1) as f64));
         let mut r = row(stage, "-", median(times));
-        match &opencv {
-            Some(Ok(cv)) => {
-                if let Some(&t) = cv.get(cv_key) {
-                    r.opencv_ratio = Some(r.ms_per_frame / t);
-                }
-            }
-            Some(Err(e)) => notes.push(format!("OpenCV not measured: {e}")),
-            None => {}
+        if let Some(Ok(cv)) = &opencv
+            && let Some(&t) = cv.get(cv_key)
+        {
+            r.opencv_ratio = Some(r.ms_per_frame / t);
         }
         rows.push(r);
     }
@@ -227,20 +223,23 @@ pub fn run_bench(options: &BenchOptions) -> Result<BenchReport> {
         }
     }
     notes.push(format!("keypoints per frame: {}", keypoints.join(", ")));
-    if options.python.is_none() {
-        notes.push(
+    match &opencv {
+        Some(Err(e)) => notes.push(format!("OpenCV not measured: {e}")),
+        Some(Ok(_)) => {}
+        None => notes.push(
             "OpenCV not measured: no Python with cv2 (`--python`, KOALA_PYREF or .venv), or `--no-opencv`"
                 .to_owned(),
-        );
+        ),
     }
-    notes.dedup();
 
     // kNN and RANSAC against a map of random unit SIM descriptors, on each frame's real queries.
     let auto = ExtractorOptions {
         models_dir: options.models_dir.clone(),
         ..ExtractorOptions::from_env().map_err(loc("bench"))?
     };
-    match Method::SegSim3.extractor_with(&cal, &auto) {
+    // One extractor (models loaded once) for the kNN rows and map building.
+    let auto_extractor = Method::SegSim3.extractor_with(&cal, &auto);
+    match &auto_extractor {
         Ok(extractor) => {
             let map = random_map(options.map_points, &cal, extractor.models());
             let localizer = Localizer::with_extractor(map, EstimateConfig::default(), extractor.clone())
@@ -284,7 +283,7 @@ pub fn run_bench(options: &BenchOptions) -> Result<BenchReport> {
             frame_id: i as u64,
         })
         .collect();
-    let extractor = Method::SegSim3.extractor_with(&cal, &auto).map_err(loc("bench: map building"))?;
+    let extractor = auto_extractor.map_err(loc("bench: map building"))?;
     // Every thread runs the models once first, so that ONNX Runtime's per-thread sessions are
     // built before the clock starts (a long mapping run builds them once too).
     if let Some(f) = frames.first() {

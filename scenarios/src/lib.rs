@@ -22,6 +22,7 @@ pub mod localization;
 mod npy;
 pub mod outputs;
 pub mod plot;
+mod predictions;
 mod registry;
 mod scenario;
 pub mod synth;

@@ -1,10 +1,35 @@
 //! Outputs that must not destroy inputs: `koala map --out`, `localize --out` and `eval --out`
 //! are refused when they would overwrite one of the command's inputs or write inside it; and
-//! inputs given twice, which would count their frames twice.
+//! inputs given twice, which would count their frames twice; and [`write_atomic`], which every
+//! report, predictions file and plot goes through.
 
 use std::path::{Path, PathBuf};
 
+use koala_synth::SynthError;
+
 use crate::error::{Result, ScenarioError};
+
+/// Writes bytes to a temporary sibling of its own (`.NAME.<random>.partial`, so two writers
+/// never share one), then renames it into place; a failed write leaves no temporary behind.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    use std::io::Write;
+    let dir = match path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        Some(dir) => {
+            std::fs::create_dir_all(dir).map_err(|e| SynthError::io(dir, e))?;
+            dir.to_path_buf()
+        }
+        None => PathBuf::from("."),
+    };
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let mut tmp = tempfile::Builder::new()
+        .prefix(&format!(".{name}."))
+        .suffix(".partial")
+        .tempfile_in(&dir)
+        .map_err(|e| SynthError::io(&dir, e))?;
+    tmp.write_all(bytes).map_err(|e| SynthError::io(tmp.path(), e))?;
+    tmp.persist(path).map_err(|e| SynthError::io(path, e.error))?;
+    Ok(())
+}
 
 /// The absolute, symlink-free form of `path` as far as it exists: an existing path is
 /// canonicalised; for a new one its nearest existing ancestor is, and the rest appended.

@@ -21,14 +21,14 @@ use crate::cli::{EstimateArgs, EvalArgs, IndexArg, LocalizeArgs, MapArgs, ModelA
 fn extractor_options(args: &ModelArgs, method: Method, json: bool) -> anyhow::Result<ExtractorOptions> {
     let mut options = ExtractorOptions::from_env()?;
     options.models_dir = models_dir(args);
-    // The native backend runs the shipped models; warn only when one falls back to tract.
-    let falls_back = method
-        .model_files()
-        .iter()
-        .any(|f| native_refusal(&options.models_dir.join(f)).is_ok_and(|why| why.is_some()));
-    if falls_back
-        && !json
+    // The native backend runs the shipped models; warn only when one falls back to tract (the
+    // files are read for that only when tract is what `auto` falls back to).
+    if !json
         && let Some(notice) = runtime_notice(&options.runtime)
+        && method
+            .model_files()
+            .iter()
+            .any(|f| native_refusal(&options.models_dir.join(f)).is_ok_and(|why| why.is_some()))
     {
         eprintln!("{notice}");
     }

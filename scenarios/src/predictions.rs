@@ -1,0 +1,178 @@
+//! The predictions CSV: one row per localized frame (`koala localize --out`, `koala run`),
+//! written atomically and read back with every field checked.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+use std::time::Duration;
+
+use koala_localize::Prediction;
+use koala_synth::SynthError;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, ScenarioError};
+use crate::outputs::write_atomic;
+
+/// One localized frame.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PredictionRow {
+    /// Run name.
+    pub run: String,
+    /// Frame index.
+    pub index: u64,
+    /// Frame time, seconds.
+    pub t_s: f64,
+    /// Predicted `world_from_camera` [x_m, y_m, yaw_rad], if any.
+    pub predicted: Option<[f64; 3]>,
+    /// Keypoints found.
+    pub keypoints: usize,
+    /// Matches kept by the mode filter.
+    pub matches: usize,
+    /// RANSAC inliers.
+    pub inliers: usize,
+    /// Why there is no prediction (kebab-case), or empty.
+    pub failure: String,
+    /// Detection and description time, milliseconds.
+    pub extract_ms: f64,
+    /// kNN time, milliseconds.
+    pub knn_ms: f64,
+    /// Mode and RANSAC time, milliseconds.
+    pub ransac_ms: f64,
+    /// World positions of the map keypoints this frame's matches point to (kept for plots;
+    /// not written to the predictions CSV).
+    #[serde(skip)]
+    pub matched_map_points: Vec<[f64; 2]>,
+}
+
+impl PredictionRow {
+    pub(crate) fn new(run: &str, index: u64, t_s: f64, p: &Prediction) -> Self {
+        let ms = |d: Duration| d.as_secs_f64() * 1e3;
+        Self {
+            run: run.to_owned(),
+            index,
+            t_s,
+            predicted: p.world_from_camera.map(|w| [w.translation.x, w.translation.y, w.rotation.angle()]),
+            keypoints: p.keypoints,
+            matches: p.matches,
+            inliers: p.inliers,
+            failure: p.failure.as_ref().map(failure_name).unwrap_or_default(),
+            extract_ms: ms(p.timing.extract),
+            knn_ms: ms(p.timing.knn),
+            ransac_ms: ms(p.timing.ransac),
+            matched_map_points: p.matched_in_world_m.clone(),
+        }
+    }
+}
+
+fn failure_name(f: &koala_localize::FailureReason) -> String {
+    match f {
+        koala_localize::FailureReason::NoKeypoints => "no-keypoints".into(),
+        koala_localize::FailureReason::TooFewMatches { required, actual } => {
+            format!("too-few-matches({actual}<{required})")
+        }
+        koala_localize::FailureReason::RansacFailed => "ransac-failed".into(),
+        // The CSV keeps the kind; the runner stops on such an error with the whole message.
+        koala_localize::FailureReason::ExtractionFailed { .. } => "extraction-failed".into(),
+        koala_localize::FailureReason::TooFewInliers { required, actual } => {
+            format!("too-few-inliers({actual}<{required})")
+        }
+    }
+}
+
+/// The CSV header of a predictions file.
+pub const PREDICTIONS_HEADER: &str =
+    "run,index,t_s,predicted,x_m,y_m,yaw_rad,keypoints,matches,inliers,failure,extract_ms,knn_ms,ransac_ms";
+
+/// Writes predictions as CSV, atomically.
+pub fn write_predictions(path: &Path, rows: &[PredictionRow]) -> Result<()> {
+    let mut text = String::from(PREDICTIONS_HEADER);
+    text.push('\n');
+    for r in rows {
+        let (flag, [x, y, yaw]) = match r.predicted {
+            Some(p) => (1, p.map(|v| format!("{v:.9}"))),
+            None => (0, [String::new(), String::new(), String::new()]),
+        };
+        writeln!(
+            text,
+            "{},{},{:.9},{flag},{x},{y},{yaw},{},{},{},{},{:.3},{:.3},{:.3}",
+            r.run,
+            r.index,
+            r.t_s,
+            r.keypoints,
+            r.matches,
+            r.inliers,
+            r.failure,
+            r.extract_ms,
+            r.knn_ms,
+            r.ransac_ms
+        )
+        .map_err(|e| ScenarioError::Selection(e.to_string()))?;
+    }
+    write_atomic(path, text.as_bytes())
+}
+
+/// Reads a predictions CSV written by [`write_predictions`].
+pub fn read_predictions(path: &Path) -> Result<Vec<PredictionRow>> {
+    let text = std::fs::read_to_string(path).map_err(|e| SynthError::io(path, e))?;
+    let bad = |line: usize, what: &str| SynthError::dataset(path, format!("line {line}: {what}"));
+    let mut lines = text.lines().enumerate();
+    match lines.next() {
+        Some((_, h)) if h.trim() == PREDICTIONS_HEADER => {}
+        _ => return Err(bad(1, &format!("expected the header `{PREDICTIONS_HEADER}`")).into()),
+    }
+    let mut rows = Vec::new();
+    let mut seen: BTreeMap<(String, u64), usize> = BTreeMap::new();
+    for (i, line) in lines {
+        let n = i + 1;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != 14 {
+            return Err(bad(n, &format!("expected 14 fields, found {}", f.len())).into());
+        }
+        let num = |k: usize, name: &str| -> Result<f64> {
+            let v = f[k]
+                .trim()
+                .parse::<f64>()
+                .map_err(|_| bad(n, &format!("field `{name}` is not a number: `{}`", f[k])))?;
+            if !v.is_finite() {
+                return Err(bad(n, &format!("field `{name}` is not finite: `{}`", f[k])).into());
+            }
+            Ok(v)
+        };
+        let int = |k: usize, name: &str| -> Result<u64> {
+            f[k].trim()
+                .parse::<u64>()
+                .map_err(|_| bad(n, &format!("field `{name}` is not an integer: `{}`", f[k])).into())
+        };
+        let predicted = match f[3].trim() {
+            "1" => Some([num(4, "x_m")?, num(5, "y_m")?, num(6, "yaw_rad")?]),
+            "0" => None,
+            other => return Err(bad(n, &format!("field `predicted` must be 0 or 1, found `{other}`")).into()),
+        };
+        let (run, index) = (f[0].to_owned(), int(1, "index")?);
+        if let Some(first) = seen.insert((run.clone(), index), n) {
+            return Err(bad(
+                n,
+                &format!("a second row for run `{run}` frame {index} (the first is line {first})"),
+            )
+            .into());
+        }
+        rows.push(PredictionRow {
+            run,
+            index,
+            t_s: num(2, "t_s")?,
+            predicted,
+            keypoints: int(7, "keypoints")? as usize,
+            matches: int(8, "matches")? as usize,
+            inliers: int(9, "inliers")? as usize,
+            failure: f[10].to_owned(),
+            extract_ms: num(11, "extract_ms")?,
+            knn_ms: num(12, "knn_ms")?,
+            ransac_ms: num(13, "ransac_ms")?,
+            matched_map_points: Vec::new(),
+        });
+    }
+    Ok(rows)
+}
