@@ -27,6 +27,7 @@ pub mod dataset;
 pub mod floor;
 pub mod mocap;
 pub mod pose;
+pub mod simd;
 pub mod trajectory;
 
 pub use camera::{Calibration, Camera, CameraConfig, Frame, FrameRequest};

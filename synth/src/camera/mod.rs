@@ -30,6 +30,8 @@
 //! alone, on any thread, and gives the same bytes.
 
 mod config;
+mod develop;
+mod exposure;
 mod optics;
 mod pipeline;
 mod sampler;
@@ -341,8 +343,8 @@ impl Camera {
         request: &FrameRequest,
     ) -> (Frame, StageTimes) {
         let mut times = StageTimes::default();
-        let raw = pipeline::expose(&self.config, &self.tables, cache, motion, request, &mut times);
-        let frame = pipeline::develop(&self.config, &self.tables, cache, motion, request, &raw, &mut times);
+        let raw = exposure::expose(&self.config, &self.tables, cache, motion, request, &mut times);
+        let frame = develop::develop(&self.config, &self.tables, cache, motion, request, &raw, &mut times);
         (frame, times)
     }
 
@@ -350,7 +352,7 @@ impl Camera {
     /// [`Camera::render`] would develop.
     pub fn render_raw(&self, cache: &mut TileCache, motion: &dyn Motion, request: &FrameRequest) -> RawFrame {
         let mut times = StageTimes::default();
-        pipeline::expose(&self.config, &self.tables, cache, motion, request, &mut times)
+        exposure::expose(&self.config, &self.tables, cache, motion, request, &mut times)
     }
 
     /// Mid-exposure time of the centre row of frame `index`, seconds: the frame's timestamp.

@@ -1,7 +1,7 @@
 //! How the exposure loop reads the floor: through the tile cache, or through a view of its
 //! tiles when the whole footprint is cached (the same bits either way).
 
-use crate::floor::{BayerPlanes, TexelAffine, TileCache, TileView};
+use crate::floor::{BayerPlanes, RowRays, TexelAffine, TileCache, TileView};
 
 /// Bilinear floor sampling, through the cache or through a view of it (same bits).
 pub(super) trait Sampler {
@@ -10,16 +10,22 @@ pub(super) trait Sampler {
 
     /// Adds one sample to each photosite of (a stretch of) a raw row through an affine ray →
     /// texel map: the row's Bayer channels (R/G on even rows, G/B on odd ones, `odd_row`) at
-    /// the even and odd photosites. `frame` is the texel origin and span of the frame's
-    /// footprint ([`TileCache::view_frame`]).
+    /// the even and odd photosites, whose rays and sums come split by parity. `frame` is the
+    /// texel origin and span of the frame's footprint ([`TileCache::view_frame`]).
+    #[allow(clippy::too_many_arguments)]
     fn add_bayer_row_affine(
         &mut self,
-        rays: &[[f32; 2]],
-        acc: &mut [f32],
+        rays: RowRays,
+        acc_even: &mut [f32],
+        acc_odd: &mut [f32],
         map: &TexelAffine,
         frame: ([i64; 2], [f32; 2]),
         odd_row: bool,
     );
+
+    /// Starts loading what [`Self::add_bayer_row_affine`] will read for these rays through `map`
+    /// (a hint: it changes no result; nothing through the cache).
+    fn prefetch_bayer_row_affine(&self, _rays: RowRays, _map: &TexelAffine, _odd_row: bool) {}
 }
 
 impl Sampler for TileCache {
@@ -35,14 +41,15 @@ impl Sampler for TileCache {
 
     fn add_bayer_row_affine(
         &mut self,
-        rays: &[[f32; 2]],
-        acc: &mut [f32],
+        rays: RowRays,
+        acc_even: &mut [f32],
+        acc_odd: &mut [f32],
         map: &TexelAffine,
         frame: ([i64; 2], [f32; 2]),
         odd_row: bool,
     ) {
         let (c_even, c_odd) = bayer_row_channels(odd_row);
-        TileCache::add_bayer_row_affine(self, rays, acc, map, frame, c_even, c_odd);
+        TileCache::add_bayer_row_affine(self, rays, acc_even, acc_odd, map, frame, c_even, c_odd);
     }
 }
 
@@ -81,14 +88,20 @@ impl Sampler for ViewSampler<'_> {
     #[inline(always)]
     fn add_bayer_row_affine(
         &mut self,
-        rays: &[[f32; 2]],
-        acc: &mut [f32],
+        rays: RowRays,
+        acc_even: &mut [f32],
+        acc_odd: &mut [f32],
         map: &TexelAffine,
         frame: ([i64; 2], [f32; 2]),
         odd_row: bool,
     ) {
         debug_assert_eq!(frame, (self.view.origin(), self.view.span()));
-        self.view.add_bayer_row_affine(rays, acc, map, &self.planes[usize::from(odd_row)]);
+        self.view.add_bayer_row_affine(rays, acc_even, acc_odd, map, &self.planes[usize::from(odd_row)]);
+    }
+
+    #[inline(always)]
+    fn prefetch_bayer_row_affine(&self, rays: RowRays, map: &TexelAffine, odd_row: bool) {
+        self.view.prefetch_bayer_row_affine(rays, map, &self.planes[usize::from(odd_row)]);
     }
 }
 

@@ -12,17 +12,22 @@
 //!   windows aligned to the same pixel lattice agree bit for bit, in any order, on any thread.
 //! - Overlapping granules: the highest id is on top, in reflectance and in both masks.
 
+mod matrix;
 mod model;
 mod raster;
 mod shape;
 mod tiles;
+mod view;
 
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SynthError};
+pub(crate) use matrix::{MatrixRun, apply_noise, worley_run};
 use model::Model;
 use shape::MAX_VERTICES;
-pub use tiles::{BayerPlanes, TexelAffine, TileCache, TileView};
+pub use tiles::TileCache;
+pub use view::{BayerPlanes, RowRays, TexelAffine, TileView};
+pub(crate) use view::{ViewGeom, add_samples, lerp2, max_ps, min_ps, sample_limits};
 
 /// Largest |x| or |y| of a floor point a scenario or a render may ask for, metres (1000 km): far
 /// beyond any hall, and small enough that tile and cell indices never overflow.

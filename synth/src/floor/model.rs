@@ -381,7 +381,8 @@ pub(super) struct Model {
     matrix_seed: u64,
     noise_seed: u64,
     inv_grain_m: f64,
-    inv_noise_m: f64,
+    /// 1 / fine-noise lattice spacing, per metre.
+    pub inv_noise_m: f64,
     /// The wear layer, `None` when absent or a no-op.
     pub wear: Option<WearModel>,
 }

@@ -10,6 +10,7 @@ use rayon::prelude::*;
 use super::model::{Feature, Grain, Mark, Model};
 use super::shape::{self, MAX_VERTICES};
 use super::{FloorClass, FloorRaster, FloorWindow};
+use super::{MatrixRun, apply_noise};
 
 /// Subsamples per pixel along each axis (4 × 4 = 16 bits of a `u16` coverage mask).
 const SUB: usize = 4;
@@ -172,26 +173,32 @@ fn render_rows(model: &Model, m: f64, xs: &[f64], ys: &[f64]) -> (Vec<[f32; 3]>,
     let mut matrix = vec![base; n];
     if !model.matrix_is_uniform() {
         let cache = MatrixCache::new(model, xs, ys);
-        // The Worley neighbourhood and the noise corners change every few pixels only.
-        let mut cell = (i64::MIN, i64::MIN);
-        let mut features = [Feature { p: [0.0; 2], brightness: 0.0 }; 9];
-        let mut noise_cell = (i64::MIN, i64::MIN);
-        let mut noise = [0.0f32; 4];
+        // The Worley neighbourhood changes every few tens of pixels: each run of pixels that
+        // shares it goes through the batched loop, then the fine noise per noise cell.
+        let mut t = vec![0.0_f32; w];
         for (j, row) in matrix.chunks_exact_mut(w).enumerate() {
             let y = ys[j];
-            for (i, px) in row.iter_mut().enumerate() {
-                let p = [xs[i], y];
-                let c = model.matrix_cell(p);
-                if c != cell {
-                    cell = c;
-                    features = model.features_around(c, |a, b| cache.feature(a, b));
+            let mut i = 0;
+            while i < w {
+                let c = model.matrix_cell([xs[i], y]);
+                let mut e = i + 1;
+                while e < w && model.matrix_cell([xs[e], y]) == c {
+                    e += 1;
                 }
-                let k = model.noise_cell(p);
-                if k != noise_cell {
-                    noise_cell = k;
-                    noise = model.noise_around(k, |a, b| cache.noise(a, b));
+                let run = MatrixRun::new(model, y, model.features_around(c, |a, b| cache.feature(a, b)));
+                crate::simd::worley_run(&run, &xs[i..e], &mut t[i..e]);
+                while i < e {
+                    let k = model.noise_cell([xs[i], y]);
+                    let mut n_end = i + 1;
+                    while n_end < e && model.noise_cell([xs[n_end], y]) == k {
+                        n_end += 1;
+                    }
+                    let noise = model.noise_around(k, |a, b| cache.noise(a, b));
+                    apply_noise(&run, &noise, &xs[i..n_end], &mut t[i..n_end]);
+                    i = n_end;
                 }
-                let t = model.texture_from(p, &features, &noise);
+            }
+            for (px, &t) in row.iter_mut().zip(&t) {
                 *px = [base[0] * t, base[1] * t, base[2] * t];
             }
         }

@@ -7,6 +7,7 @@ use std::sync::Arc;
 use rayon::prelude::*;
 
 use super::shape::floor_i64;
+use super::view::{RowRays, TexelAffine, TileView, ViewGeom, bilinear};
 use super::{Floor, FloorClass, FloorWindow};
 use crate::rng::mix64;
 
@@ -42,10 +43,10 @@ const FALLBACK_M_PER_PX: f64 = 30e-6;
 const NO_KEY: (i64, i64) = (i64::MIN, i64::MIN);
 
 /// One tile: `tile_px + 1` texels per side (a one-texel apron on the +x and +y sides, so that a
-/// bilinear lookup never needs the neighbouring tile), planar reflectance and labels.
+/// bilinear lookup never needs the neighbouring tile). Its reflectance lives in the cache's
+/// arenas (one per channel, slot `s` at `s · stride²`); the tile holds its labels.
 struct Tile {
     key: (i64, i64),
-    planes: [Vec<f32>; 3],
     /// Index into `labels` per texel.
     label_index: Vec<u16>,
     /// (class, granule id) of each distinct label of the tile; entry 0 is the matrix.
@@ -69,6 +70,8 @@ pub struct TileCache {
     stride: usize,
     capacity: usize,
     slots: Vec<Tile>,
+    /// Reflectance of every slot, one arena per channel (slot `s` at `s · stride²`).
+    arenas: [Vec<f32>; 3],
     index: TileIndex,
     last_key: (i64, i64),
     last_slot: usize,
@@ -115,6 +118,7 @@ impl TileCache {
             stride: tile_px + 1,
             capacity: capacity_tiles.max(1),
             slots: Vec::new(),
+            arenas: [Vec::new(), Vec::new(), Vec::new()],
             index: TileIndex::default(),
             last_key: NO_KEY,
             last_slot: 0,
@@ -151,9 +155,9 @@ impl TileCache {
         }
         let missing: Vec<(i64, i64)> =
             wanted.iter().copied().filter(|k| !self.index.contains_key(k)).collect();
-        let drawn: Vec<Tile> = missing.par_iter().map(|&key| self.draw(key)).collect();
-        for tile in drawn {
-            self.insert(tile);
+        let drawn: Vec<(Tile, Vec<[f32; 3]>)> = missing.par_iter().map(|&key| self.draw(key)).collect();
+        for (tile, reflectance) in drawn {
+            self.insert(tile, &reflectance);
         }
     }
 
@@ -175,25 +179,27 @@ impl TileCache {
         if gw.checked_mul(gh)? > self.capacity {
             return None;
         }
-        let mut grid = Vec::with_capacity(gw * gh);
+        let n = self.stride * self.stride;
+        // The arena offsets are u32 (and the AVX2 gathers i32): far above any camera's cache.
+        if self.arenas[0].len() > i32::MAX as usize {
+            return None;
+        }
+        let mut bases = Vec::with_capacity(gw * gh);
         for ty in ty0..=ty1 {
             for tx in tx0..=tx1 {
                 let &slot = self.index.get(&(tx, ty))?;
-                let planes = &self.slots[slot].planes;
-                grid.push([planes[0].as_slice(), planes[1].as_slice(), planes[2].as_slice()]);
+                bases.push((slot * n) as u32);
             }
         }
         Some(TileView {
             inv_m_per_px: self.inv_m_per_px,
-            shift,
-            mask: t - 1,
-            stride: self.stride,
+            geom: ViewGeom { shift, mask: (t - 1) as u32, stride: self.stride as u32, gw: gw as u32 },
             k_min: [tx0 * t, ty0 * t],
             k_max: [(tx1 + 1) * t - 1, (ty1 + 1) * t - 1],
             tx0,
             ty0,
-            gw,
-            grid,
+            arenas: [&self.arenas[0], &self.arenas[1], &self.arenas[2]],
+            bases,
         })
     }
 
@@ -221,24 +227,45 @@ impl TileCache {
 
     /// [`TileView::add_bayer_row_affine`] through the cache (drawing tiles as needed), for a
     /// footprint whose tiles do not fit the cache at once; same bits for the same origin and span.
+    #[allow(clippy::too_many_arguments)]
     pub fn add_bayer_row_affine(
         &mut self,
-        rays: &[[f32; 2]],
-        acc: &mut [f32],
+        rays: RowRays,
+        acc_even: &mut [f32],
+        acc_odd: &mut [f32],
         map: &TexelAffine,
         frame: ([i64; 2], [f32; 2]),
         c_even: usize,
         c_odd: usize,
     ) {
-        let (origin, span) = frame;
-        for (q, a) in rays.chunks_exact(2).zip(acc.chunks_exact_mut(2)) {
-            for (k, c) in [(0, c_even), (1, c_odd)] {
-                let (ku, kv, fx, fy) = map.texel(q[k], span);
-                let (slot, index) = self
-                    .texel(origin[0].saturating_add(i64::from(ku)), origin[1].saturating_add(i64::from(kv)));
-                a[k] += bilinear(&self.slots[slot].planes[c.min(2)], index, self.stride, fx, fy);
+        for (xy, acc, c) in [(rays.even, acc_even, c_even), (rays.odd, acc_odd, c_odd)] {
+            for ((&x, &y), a) in xy[0].iter().zip(xy[1]).zip(acc.iter_mut()) {
+                *a += self.sample_texel_affine([x, y], map, frame, c);
             }
         }
+    }
+
+    /// One bilinear sample through an affine ray → texel map relative to `frame`'s origin.
+    #[inline]
+    fn sample_texel_affine(
+        &mut self,
+        q: [f32; 2],
+        map: &TexelAffine,
+        frame: ([i64; 2], [f32; 2]),
+        c: usize,
+    ) -> f32 {
+        let (origin, span) = frame;
+        let (ku, kv, fx, fy) = map.texel(q, span);
+        let (slot, index) =
+            self.texel(origin[0].saturating_add(i64::from(ku)), origin[1].saturating_add(i64::from(kv)));
+        bilinear(self.plane(slot, c), index, self.stride, fx, fy)
+    }
+
+    /// Channel `c` (larger values read B) of the tile in `slot`.
+    #[inline(always)]
+    fn plane(&self, slot: usize, c: usize) -> &[f32] {
+        let n = self.stride * self.stride;
+        &self.arenas[c.min(2)][slot * n..(slot + 1) * n]
     }
 
     /// Bilinearly interpolated linear reflectance of one channel (0 = R, 1 = G, 2 = B; larger
@@ -246,21 +273,15 @@ impl TileCache {
     #[inline]
     pub fn sample_channel(&mut self, point_m: [f64; 2], channel: usize) -> f32 {
         let hit = self.locate(point_m);
-        let plane = &self.slots[hit.slot].planes[channel.min(2)];
-        bilinear(plane, hit.index, self.stride, hit.fx, hit.fy)
+        bilinear(self.plane(hit.slot, channel), hit.index, self.stride, hit.fx, hit.fy)
     }
 
     /// Bilinearly interpolated linear RGB reflectance.
     #[inline]
     pub fn sample_rgb(&mut self, point_m: [f64; 2]) -> [f32; 3] {
         let hit = self.locate(point_m);
-        let tile = &self.slots[hit.slot];
         let s = self.stride;
-        [
-            bilinear(&tile.planes[0], hit.index, s, hit.fx, hit.fy),
-            bilinear(&tile.planes[1], hit.index, s, hit.fx, hit.fy),
-            bilinear(&tile.planes[2], hit.index, s, hit.fx, hit.fy),
-        ]
+        [0, 1, 2].map(|c| bilinear(self.plane(hit.slot, c), hit.index, s, hit.fx, hit.fy))
     }
 
     /// Nearest-texel class and granule id (the texel that contains the point).
@@ -335,8 +356,8 @@ impl TileCache {
         let slot = match self.index.get(&key) {
             Some(&slot) => slot,
             None => {
-                let tile = self.draw(key);
-                self.insert(tile)
+                let (tile, reflectance) = self.draw(key);
+                self.insert(tile, &reflectance)
             }
         };
         self.tick += 1;
@@ -347,7 +368,7 @@ impl TileCache {
     }
 
     /// Stores a drawn tile, evicting the least recently used one when full.
-    fn insert(&mut self, mut tile: Tile) -> usize {
+    fn insert(&mut self, mut tile: Tile, reflectance: &[[f32; 3]]) -> usize {
         self.tick += 1;
         tile.last_used = self.tick;
         self.tiles_drawn += 1;
@@ -369,11 +390,20 @@ impl TileCache {
             victim
         };
         self.index.insert(self.slots[slot].key, slot);
+        let n = self.stride * self.stride;
+        for (c, arena) in self.arenas.iter_mut().enumerate() {
+            if arena.len() < (slot + 1) * n {
+                arena.resize((slot + 1) * n, 0.0);
+            }
+            for (a, px) in arena[slot * n..(slot + 1) * n].iter_mut().zip(reflectance) {
+                *a = px[c];
+            }
+        }
         slot
     }
 
-    /// Draws one tile (with its apron) through `Floor::render`.
-    fn draw(&self, key: (i64, i64)) -> Tile {
+    /// Draws one tile (with its apron) through `Floor::render`: the tile and its reflectance.
+    fn draw(&self, key: (i64, i64)) -> (Tile, Vec<[f32; 3]>) {
         let t = self.tile_px as i64;
         let origin =
             [key.0.saturating_mul(t) as f64 * self.m_per_px, key.1.saturating_mul(t) as f64 * self.m_per_px];
@@ -385,12 +415,6 @@ impl TileCache {
         };
         let raster = self.floor.render(&window);
         let n = self.stride * self.stride;
-        let mut planes = [Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n)];
-        for px in &raster.reflectance {
-            planes[0].push(px[0]);
-            planes[1].push(px[1]);
-            planes[2].push(px[2]);
-        }
         let mut labels: Vec<(FloorClass, u64)> = vec![(FloorClass::Black, 0)];
         let mut label_index = Vec::with_capacity(n);
         let mut last = (0u64, 0u16);
@@ -415,164 +439,8 @@ impl TileCache {
             };
             label_index.push(index);
         }
-        Tile { key, planes, label_index, labels, last_used: 0 }
+        (Tile { key, label_index, labels, last_used: 0 }, raster.reflectance)
     }
-}
-
-/// A read-only view of a block of cached tiles (see [`TileCache::view`]): bilinear sampling
-/// without hashing or drawing, for the camera's inner loop.
-pub struct TileView<'a> {
-    inv_m_per_px: f64,
-    shift: u32,
-    mask: i64,
-    stride: usize,
-    /// First and last global texel (lower-left bilinear neighbour) the view covers.
-    k_min: [i64; 2],
-    k_max: [i64; 2],
-    tx0: i64,
-    ty0: i64,
-    gw: usize,
-    /// Planes of each tile, row-major over the block.
-    grid: Vec<[&'a [f32]; 3]>,
-}
-
-impl std::fmt::Debug for TileView<'_> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("TileView").field("k_min", &self.k_min).field("k_max", &self.k_max).finish()
-    }
-}
-
-impl<'a> TileView<'a> {
-    /// The planes of channels `c_even` and `c_odd` of every tile of the view, for
-    /// [`Self::add_bayer_row_affine`] (one pair per Bayer row parity, built once per frame).
-    pub fn bayer_planes(&self, c_even: usize, c_odd: usize) -> BayerPlanes<'a> {
-        let (even, odd) =
-            self.grid.iter().map(|planes| (planes[c_even.min(2)], planes[c_odd.min(2)])).unzip();
-        BayerPlanes { even, odd }
-    }
-}
-
-impl TileView<'_> {
-    /// Bilinearly interpolated linear reflectance of one channel (0 = R, 1 = G, 2 = B; larger
-    /// values read B), bit for bit as [`TileCache::sample_channel`].
-    #[inline(always)]
-    pub fn sample_channel(&self, point_m: [f64; 2], channel: usize) -> f32 {
-        let u = point_m[0] * self.inv_m_per_px - 0.5;
-        let v = point_m[1] * self.inv_m_per_px - 0.5;
-        let (ku, kv) = (floor_i64(u), floor_i64(v));
-        let (fx, fy) = ((u - ku as f64) as f32, (v - kv as f64) as f32);
-        let ku = ku.clamp(self.k_min[0], self.k_max[0]);
-        let kv = kv.clamp(self.k_min[1], self.k_max[1]);
-        let cell =
-            ((kv >> self.shift) - self.ty0) as usize * self.gw + ((ku >> self.shift) - self.tx0) as usize;
-        let index = (kv & self.mask) as usize * self.stride + (ku & self.mask) as usize;
-        bilinear(self.grid[cell][channel.min(2)], index, self.stride, fx, fy)
-    }
-
-    /// Adds one sample to each photosite pair of (a stretch of) a Bayer row through an affine
-    /// ray → texel map (see [`TexelAffine`]): the even rays read `planes.even`, the odd ones
-    /// `planes.odd`. Gives the same bits as [`TileCache::add_bayer_row_affine`] with this view's
-    /// origin and span.
-    #[inline]
-    pub fn add_bayer_row_affine(
-        &self,
-        rays: &[[f32; 2]],
-        acc: &mut [f32],
-        map: &TexelAffine,
-        planes: &BayerPlanes,
-    ) {
-        let span = self.span();
-        for (q, a) in rays.chunks_exact(2).zip(acc.chunks_exact_mut(2)) {
-            a[0] += self.sample_in(&planes.even, map, span, q[0]);
-            a[1] += self.sample_in(&planes.odd, map, span, q[1]);
-        }
-    }
-
-    /// One bilinear sample in one plane per tile (`planes`) through `map`, clamped to `span`.
-    #[inline(always)]
-    fn sample_in(&self, planes: &[&[f32]], map: &TexelAffine, span: [f32; 2], q: [f32; 2]) -> f32 {
-        let (shift, mask, stride) = (self.shift, self.mask as u32, self.stride);
-        let (ku, kv, fx, fy) = map.texel(q, span);
-        let cell = (kv >> shift) as usize * self.gw + (ku >> shift) as usize;
-        let index = (kv & mask) as usize * stride + (ku & mask) as usize;
-        let Some(plane) = planes.get(cell) else { return 0.0 };
-        let (Some(top), Some(bottom)) =
-            (plane.get(index..index + 2), plane.get(index + stride..index + stride + 2))
-        else {
-            return 0.0;
-        };
-        lerp2(top[0], top[1], bottom[0], bottom[1], fx, fy)
-    }
-
-    /// First global texel of the view (the origin of its relative texel coordinates).
-    pub fn origin(&self) -> [i64; 2] {
-        self.k_min
-    }
-
-    /// Largest relative texel index along x and y (the clamp of [`TexelAffine::texel`]).
-    pub fn span(&self) -> [f32; 2] {
-        [(self.k_max[0] - self.k_min[0]) as f32, (self.k_max[1] - self.k_min[1]) as f32]
-    }
-
-    /// Bilinearly interpolated linear RGB reflectance, bit for bit as [`TileCache::sample_rgb`].
-    #[inline(always)]
-    pub fn sample_rgb(&self, point_m: [f64; 2]) -> [f32; 3] {
-        [self.sample_channel(point_m, 0), self.sample_channel(point_m, 1), self.sample_channel(point_m, 2)]
-    }
-}
-
-/// One plane per tile of a [`TileView`] for the even and for the odd photosites of a Bayer row.
-#[derive(Debug)]
-pub struct BayerPlanes<'a> {
-    even: Vec<&'a [f32]>,
-    odd: Vec<&'a [f32]>,
-}
-
-/// An affine map from a camera ray (x, y) to texel coordinates relative to an origin texel, in
-/// f32: `u = a[0]·x + a[1]·y + a[2]`, `v = a[3]·x + a[4]·y + a[5]`, where texel `origin + k` has
-/// its centre at `k`. The camera builds one per (raw row, time sample); f32 keeps the position
-/// error near 10⁻⁴ texel over a frame's footprint and lets the inner loop run in single precision.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct TexelAffine {
-    /// The six coefficients, row-major.
-    pub a: [f32; 6],
-}
-
-impl TexelAffine {
-    /// The map of the floor-metre affine `p = m · (x, y, 1)` for texels of `m_per_px` relative to
-    /// global texel `origin`.
-    pub fn new(m: [[f64; 3]; 2], m_per_px: f64, origin: [i64; 2]) -> Self {
-        let inv = 1.0 / m_per_px;
-        let row = |r: [f64; 3], o: i64| [r[0] * inv, r[1] * inv, r[2] * inv - 0.5 - o as f64];
-        let (x, y) = (row(m[0], origin[0]), row(m[1], origin[1]));
-        Self { a: [x[0], x[1], x[2], y[0], y[1], y[2]].map(|v| v as f32) }
-    }
-
-    /// Relative texel of the lower-left bilinear neighbour of ray `q` and the fractions, with the
-    /// coordinates clamped to `[0, span]`.
-    #[inline(always)]
-    pub fn texel(&self, q: [f32; 2], span: [f32; 2]) -> (u32, u32, f32, f32) {
-        let a = &self.a;
-        let u = (a[0] * q[0] + a[1] * q[1] + a[2]).clamp(0.0, span[0]);
-        let v = (a[3] * q[0] + a[4] * q[1] + a[5]).clamp(0.0, span[1]);
-        // Non-negative, so truncation is the floor.
-        let (ku, kv) = (u as u32, v as u32);
-        (ku, kv, u - ku as f32, v - kv as f32)
-    }
-}
-
-/// Bilinear interpolation of four texels: `v00`, `v10` on one row, `v01`, `v11` on the next.
-#[inline(always)]
-fn lerp2(v00: f32, v10: f32, v01: f32, v11: f32, fx: f32, fy: f32) -> f32 {
-    let a = v00 + (v10 - v00) * fx;
-    let b = v01 + (v11 - v01) * fx;
-    a + (b - a) * fy
-}
-
-/// Bilinear interpolation of a planar texel array.
-#[inline]
-fn bilinear(plane: &[f32], index: usize, stride: usize, fx: f32, fy: f32) -> f32 {
-    lerp2(plane[index], plane[index + 1], plane[index + stride], plane[index + stride + 1], fx, fy)
 }
 
 /// The class of a `FloorClass as u8` (unknown values read as black).

@@ -1,0 +1,158 @@
+//! The matrix texture along a run of texels of one row: the rasteriser's batched form of
+//! [`Model::texture_from`], bit for bit.
+//!
+//! Within a run every texel shares its Worley neighbourhood, so the nearest and
+//! second-nearest feature search and the seam are the same arithmetic for each texel. Here that
+//! arithmetic is branch-free (selects instead of the point query's `if`s, the same IEEE
+//! operations in the same order), so the compiler vectorises it across texels;
+//! [`crate::simd`] runs the loop on an AVX2 copy when the CPU has it. The fine noise, whose
+//! cells are ten times smaller, is applied afterwards per noise cell ([`apply_noise`]).
+
+use super::model::{Feature, Model};
+
+/// Everything a run shares: its row, its features, and the recipe's factors.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct MatrixRun {
+    features: [Feature; 9],
+    y: f64,
+    /// Smoothstep of the row's fraction in its noise cell.
+    sy: f32,
+    inv_noise_m: f64,
+    seam_width_m: f64,
+    seam_factor: f32,
+    noise_factor: f32,
+}
+
+impl MatrixRun {
+    /// The run of row `y` in the Worley neighbourhood `features`.
+    pub(super) fn new(model: &Model, y: f64, features: [Feature; 9]) -> Self {
+        let r = &model.recipe;
+        let inv_noise_m = model.inv_noise_m;
+        let gy = y * inv_noise_m;
+        let ty = (gy - super::shape::floor_i64(gy) as f64) as f32;
+        Self {
+            features,
+            y,
+            sy: ty * ty * (3.0 - 2.0 * ty),
+            inv_noise_m,
+            seam_width_m: r.matrix_seam_width_m,
+            seam_factor: r.matrix_seam_darkening * r.matrix_texture_contrast,
+            noise_factor: r.matrix_fine_noise_ratio * r.matrix_texture_contrast,
+        }
+    }
+}
+
+/// The Worley part of the texture factor (grain brightness and seam) of each texel centre
+/// `xs[i]` of the run into `out[i]`: the safe loop that [`crate::simd::worley_run`]
+/// dispatches. [`apply_noise`] completes it.
+#[inline(always)]
+pub(crate) fn worley_run(run: &MatrixRun, xs: &[f64], out: &mut [f32]) {
+    for (&x, o) in xs.iter().zip(out.iter_mut()) {
+        *o = worley(run, x);
+    }
+}
+
+/// Multiplies the Worley values `out` of texel centres `xs` (all in the noise cell whose
+/// corner values are `noise`) by the fine noise, and clamps at 0: the rest of
+/// [`Model::texture_from`].
+#[inline]
+pub(crate) fn apply_noise(run: &MatrixRun, noise: &[f32; 4], xs: &[f64], out: &mut [f32]) {
+    for (&x, value) in xs.iter().zip(out.iter_mut()) {
+        let gx = x * run.inv_noise_m;
+        let tx = (gx - super::shape::floor_i64(gx) as f64) as f32;
+        let sx = tx * tx * (3.0 - 2.0 * tx);
+        let n0 = noise[0] + (noise[1] - noise[0]) * sx;
+        let n1 = noise[2] + (noise[3] - noise[2]) * sx;
+        let n = n0 + (n1 - n0) * run.sy;
+        *value *= 1.0 + run.noise_factor * n;
+        *value = value.max(0.0);
+    }
+}
+
+/// The grain brightness and seam of [`Model::texture_from`] at `(x, run.y)`, without branches.
+#[inline(always)]
+fn worley(run: &MatrixRun, x: f64) -> f32 {
+    let y = run.y;
+    let (mut best_d, mut best_x, mut best_y, mut best_b) = (f64::INFINITY, 0.0_f64, 0.0_f64, 1.0_f32);
+    let (mut second_d, mut second_x, mut second_y) = (f64::INFINITY, 0.0_f64, 0.0_f64);
+    for f in &run.features {
+        let (dx, dy) = (x - f.p[0], y - f.p[1]);
+        let d2 = dx * dx + dy * dy;
+        let (nearer, second) = (d2 < best_d, d2 < second_d);
+        second_d = if nearer {
+            best_d
+        } else if second {
+            d2
+        } else {
+            second_d
+        };
+        second_x = if nearer {
+            best_x
+        } else if second {
+            f.p[0]
+        } else {
+            second_x
+        };
+        second_y = if nearer {
+            best_y
+        } else if second {
+            f.p[1]
+        } else {
+            second_y
+        };
+        best_d = if nearer { d2 } else { best_d };
+        best_x = if nearer { f.p[0] } else { best_x };
+        best_y = if nearer { f.p[1] } else { best_y };
+        best_b = if nearer { f.brightness } else { best_b };
+    }
+    let mut value = best_b;
+    let w = run.seam_width_m;
+    if w > 0.0 {
+        let sep = [second_x - best_x, second_y - best_y];
+        let sep_len2 = sep[0] * sep[0] + sep[1] * sep[1];
+        let gap = second_d - best_d;
+        let dist = gap / (2.0 * sep_len2.sqrt());
+        let t = 1.0 - dist / w;
+        let seamed = value * (1.0 - run.seam_factor * t as f32);
+        value = if gap * gap < 4.0 * w * w * sep_len2 { seamed } else { value };
+    }
+    value
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::floor::FloorRecipe;
+
+    /// Runs of a real floor's rows: the batched loop (on the CPU's best copy) and the noise
+    /// give the point query's bits.
+    #[test]
+    fn runs_match_the_point_query() {
+        let model = Model::new(11, FloorRecipe::default());
+        let m = 2.9e-5;
+        for row in 0..40 {
+            let y = -3.0 + row as f64 * 7.7 * m;
+            let xs: Vec<f64> = (0..400).map(|i| 12.0 + i as f64 * m).collect();
+            let mut i = 0;
+            while i < xs.len() {
+                let c = model.matrix_cell([xs[i], y]);
+                let mut e = i + 1;
+                while e < xs.len() && model.matrix_cell([xs[e], y]) == c {
+                    e += 1;
+                }
+                let features = model.features_around(c, |a, b| model.feature(a, b));
+                let run = MatrixRun::new(&model, y, features);
+                let mut out = vec![0.0; e - i];
+                crate::simd::worley_run(&run, &xs[i..e], &mut out);
+                for (x, t) in xs[i..e].iter().zip(&mut out) {
+                    let k = model.noise_cell([*x, y]);
+                    let noise = model.noise_around(k, |a, b| model.noise_value(a, b));
+                    apply_noise(&run, &noise, std::slice::from_ref(x), std::slice::from_mut(t));
+                    let want = model.texture_from([*x, y], &features, &noise);
+                    assert_eq!(t.to_bits(), want.to_bits(), "({x}, {y})");
+                }
+                i = e;
+            }
+        }
+    }
+}

@@ -1,0 +1,334 @@
+//! Run-time CPU dispatch for the camera's inner loop: koala-synth's only `unsafe`.
+//!
+//! The exposure adds about 1.6 M bilinear texture samples a frame. Their four texel reads are
+//! scattered (a raw row crosses the texel grid at the robot's heading), so the compiler cannot
+//! vectorise the safe loop ([`crate::floor::add_samples`]); this module holds a copy of it,
+//! eight photosites at a time, with AVX2 gathers. It runs only after the CPU has been seen to
+//! support AVX2, and it clamps every index it reads at exactly as the safe loop does, so each
+//! read is in bounds whatever its inputs.
+//!
+//! Both copies do the same IEEE single-precision operations in the same order (no FMA: Rust
+//! never fuses on its own, and the intrinsics used here do not either) and give the same bits
+//! on any x86-64 CPU (tested below). `KOALA_NATIVE_SIMD=off` forces the safe copy, as it does
+//! for koala-localize's loops.
+
+use std::sync::OnceLock;
+
+use crate::floor::{MatrixRun, TexelAffine, ViewGeom};
+
+/// Whether the AVX2 copy runs: the CPU has AVX2 and `KOALA_NATIVE_SIMD` is not `off`.
+fn avx2() -> bool {
+    static AVX2: OnceLock<bool> = OnceLock::new();
+    *AVX2.get_or_init(|| {
+        let off = std::env::var("KOALA_NATIVE_SIMD").is_ok_and(|v| v.trim().eq_ignore_ascii_case("off"));
+        !off && detected()
+    })
+}
+
+#[cfg(target_arch = "x86_64")]
+fn detected() -> bool {
+    std::arch::is_x86_feature_detected!("avx2")
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn detected() -> bool {
+    false
+}
+
+/// The instruction set the camera's inner loop runs with on this CPU: `avx2` or `baseline`.
+pub fn isa() -> &'static str {
+    if avx2() { "avx2" } else { "baseline" }
+}
+
+/// [`crate::floor::add_samples`] on the best copy for this CPU.
+#[inline]
+pub(crate) fn add_samples(
+    rays: [&[f32]; 2],
+    acc: &mut [f32],
+    map: &TexelAffine,
+    span: [f32; 2],
+    g: &ViewGeom,
+    bases: &[u32],
+    plane: &[f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2() && !bases.is_empty() && plane.len() >= g.stride as usize + 2 && plane.len() <= i32::MAX as usize
+    {
+        #[allow(unsafe_code)]
+        // SAFETY: `avx2()` is true only when the running CPU reports AVX2, the only feature the
+        // copy enables; the copy's own reads are justified where it makes them.
+        unsafe {
+            return x86::add_samples_avx2(rays, acc, map, span, g, bases, plane);
+        }
+    }
+    crate::floor::add_samples(rays, acc, map, span, g, bases, plane)
+}
+
+/// [`crate::floor::worley_run`] on the best copy for this CPU: the compiler vectorises the
+/// same safe loop four f64 lanes wide in the AVX2 copy.
+pub(crate) fn worley_run(run: &MatrixRun, xs: &[f64], out: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2() {
+        #[allow(unsafe_code)]
+        // SAFETY: `avx2()` is true only when the running CPU reports AVX2, the only feature the
+        // copy enables; the copy is safe code.
+        unsafe {
+            return worley_run_avx2(run, xs, out);
+        }
+    }
+    crate::floor::worley_run(run, xs, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn worley_run_avx2(run: &MatrixRun, xs: &[f64], out: &mut [f32]) {
+    crate::floor::worley_run(run, xs, out)
+}
+
+/// Asks the CPU to start loading the texels that [`add_samples`] will read for these rays
+/// (the lower-left neighbour's line and the one below it). A hint only: it changes no result,
+/// and does nothing on the baseline copy.
+#[inline]
+pub(crate) fn prefetch_samples(
+    rays: [&[f32]; 2],
+    map: &TexelAffine,
+    span: [f32; 2],
+    g: &ViewGeom,
+    bases: &[u32],
+    plane: &[f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2() && !bases.is_empty() && plane.len() >= g.stride as usize + 2 && plane.len() <= i32::MAX as usize
+    {
+        #[allow(unsafe_code)]
+        // SAFETY: as in `add_samples`.
+        unsafe {
+            x86::prefetch_samples_avx2(rays, map, span, g, bases, plane);
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (rays, map, span, g, bases, plane);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+mod x86 {
+    use std::arch::x86_64::*;
+
+    use crate::floor::{TexelAffine, ViewGeom, lerp2, max_ps, min_ps, sample_limits};
+
+    /// The texel indices of eight rays, exactly as [`add_samples_avx2`] computes them.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    fn indices(
+        x: __m256,
+        y: __m256,
+        map: &TexelAffine,
+        span: [f32; 2],
+        g: &ViewGeom,
+        bases: &[u32],
+        last: (u32, u32),
+    ) -> __m256i {
+        let a = map.a.map(|v| _mm256_set1_ps(v));
+        let zero = _mm256_setzero_ps();
+        let u = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(a[0], x), _mm256_mul_ps(a[1], y)), a[2]);
+        let v = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(a[3], x), _mm256_mul_ps(a[4], y)), a[5]);
+        let u = _mm256_min_ps(_mm256_max_ps(u, zero), _mm256_set1_ps(span[0]));
+        let v = _mm256_min_ps(_mm256_max_ps(v, zero), _mm256_set1_ps(span[1]));
+        let (ku, kv) = (_mm256_cvttps_epi32(u), _mm256_cvttps_epi32(v));
+        let shift = _mm_cvtsi32_si128(g.shift as i32);
+        let mask = _mm256_set1_epi32(g.mask as i32);
+        let cell = _mm256_add_epi32(
+            _mm256_mullo_epi32(_mm256_srl_epi32(kv, shift), _mm256_set1_epi32(g.gw as i32)),
+            _mm256_srl_epi32(ku, shift),
+        );
+        let cell = _mm256_min_epu32(cell, _mm256_set1_epi32(last.0 as i32));
+        // SAFETY: every lane of `cell` is ≤ last.0 = bases.len() − 1.
+        let base = unsafe { _mm256_i32gather_epi32::<4>(bases.as_ptr().cast::<i32>(), cell) };
+        let offset = _mm256_add_epi32(
+            _mm256_mullo_epi32(_mm256_and_si256(kv, mask), _mm256_set1_epi32(g.stride as i32)),
+            _mm256_and_si256(ku, mask),
+        );
+        _mm256_min_epu32(_mm256_add_epi32(base, offset), _mm256_set1_epi32(last.1 as i32))
+    }
+
+    /// Prefetches the lines `add_samples_avx2` would read first for each ray.
+    ///
+    /// # Safety
+    /// As [`add_samples_avx2`].
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn prefetch_samples_avx2(
+        rays: [&[f32]; 2],
+        map: &TexelAffine,
+        span: [f32; 2],
+        g: &ViewGeom,
+        bases: &[u32],
+        plane: &[f32],
+    ) {
+        let n = rays[0].len().min(rays[1].len());
+        let last = sample_limits(g, bases, plane);
+        let stride = g.stride as usize;
+        let mut lanes = [0_u32; 8];
+        let mut i = 0;
+        while i + 8 <= n {
+            // SAFETY: i + 8 ≤ n ≤ the length of both ray slices.
+            let (x, y) = unsafe {
+                (_mm256_loadu_ps(rays[0].as_ptr().add(i)), _mm256_loadu_ps(rays[1].as_ptr().add(i)))
+            };
+            let index = indices(x, y, map, span, g, bases, last);
+            // SAFETY: `lanes` holds exactly eight u32.
+            unsafe { _mm256_storeu_si256(lanes.as_mut_ptr().cast(), index) };
+            for &k in &lanes {
+                // SAFETY: k ≤ last.1 = plane.len() − stride − 2, so both addresses lie inside
+                // `plane`; a prefetch reads nothing architecturally.
+                unsafe {
+                    let p = plane.as_ptr().add(k as usize);
+                    _mm_prefetch::<_MM_HINT_T0>(p.cast());
+                    _mm_prefetch::<_MM_HINT_T0>(p.add(stride).cast());
+                }
+            }
+            i += 8;
+        }
+    }
+
+    /// Eight photosites at a time with gathers, then the tail as the safe loop does it.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2. `bases` must not be empty, and `plane.len()` must lie in
+    /// `[stride + 2, i32::MAX]`.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn add_samples_avx2(
+        rays: [&[f32]; 2],
+        acc: &mut [f32],
+        map: &TexelAffine,
+        span: [f32; 2],
+        g: &ViewGeom,
+        bases: &[u32],
+        plane: &[f32],
+    ) {
+        let n = acc.len().min(rays[0].len()).min(rays[1].len());
+        let (last_cell, last_index) = sample_limits(g, bases, plane);
+        let a = map.a.map(|v| _mm256_set1_ps(v));
+        let (span_u, span_v) = (_mm256_set1_ps(span[0]), _mm256_set1_ps(span[1]));
+        let zero = _mm256_setzero_ps();
+        let shift = _mm_cvtsi32_si128(g.shift as i32);
+        let mask = _mm256_set1_epi32(g.mask as i32);
+        let stride = _mm256_set1_epi32(g.stride as i32);
+        let gw = _mm256_set1_epi32(g.gw as i32);
+        let one = _mm256_set1_epi32(1);
+        let (last_cell_v, last_index_v) =
+            (_mm256_set1_epi32(last_cell as i32), _mm256_set1_epi32(last_index as i32));
+        let (xs, ys) = (rays[0].as_ptr(), rays[1].as_ptr());
+        let (bases_p, plane_p) = (bases.as_ptr().cast::<i32>(), plane.as_ptr());
+        let mut i = 0;
+        while i + 8 <= n {
+            // SAFETY: i + 8 ≤ n ≤ the length of `xs`, `ys` and `acc`.
+            let (x, y) = unsafe { (_mm256_loadu_ps(xs.add(i)), _mm256_loadu_ps(ys.add(i))) };
+            let u = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(a[0], x), _mm256_mul_ps(a[1], y)), a[2]);
+            let v = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(a[3], x), _mm256_mul_ps(a[4], y)), a[5]);
+            let u = _mm256_min_ps(_mm256_max_ps(u, zero), span_u);
+            let v = _mm256_min_ps(_mm256_max_ps(v, zero), span_v);
+            // u, v ∈ [0, span] with span < 2²⁴, so truncation and conversion back are exact
+            // and match `as u32` / `as f32`.
+            let (ku, kv) = (_mm256_cvttps_epi32(u), _mm256_cvttps_epi32(v));
+            let fx = _mm256_sub_ps(u, _mm256_cvtepi32_ps(ku));
+            let fy = _mm256_sub_ps(v, _mm256_cvtepi32_ps(kv));
+            let cell = _mm256_add_epi32(
+                _mm256_mullo_epi32(_mm256_srl_epi32(kv, shift), gw),
+                _mm256_srl_epi32(ku, shift),
+            );
+            let cell = _mm256_min_epu32(cell, last_cell_v);
+            // SAFETY: every lane of `cell` is ≤ last_cell = bases.len() − 1.
+            let base = unsafe { _mm256_i32gather_epi32::<4>(bases_p, cell) };
+            let offset = _mm256_add_epi32(
+                _mm256_mullo_epi32(_mm256_and_si256(kv, mask), stride),
+                _mm256_and_si256(ku, mask),
+            );
+            let index = _mm256_min_epu32(_mm256_add_epi32(base, offset), last_index_v);
+            let right = _mm256_add_epi32(index, one);
+            let below = _mm256_add_epi32(index, stride);
+            let below_right = _mm256_add_epi32(below, one);
+            // SAFETY: every lane of `index` is ≤ last_index = plane.len() − stride − 2 (≤ i32::MAX,
+            // so the lanes are non-negative as i32), so index + stride + 1 < plane.len().
+            let (v00, v10, v01, v11) = unsafe {
+                (
+                    _mm256_i32gather_ps::<4>(plane_p, index),
+                    _mm256_i32gather_ps::<4>(plane_p, right),
+                    _mm256_i32gather_ps::<4>(plane_p, below),
+                    _mm256_i32gather_ps::<4>(plane_p, below_right),
+                )
+            };
+            let top = _mm256_add_ps(v00, _mm256_mul_ps(_mm256_sub_ps(v10, v00), fx));
+            let bottom = _mm256_add_ps(v01, _mm256_mul_ps(_mm256_sub_ps(v11, v01), fx));
+            let sample = _mm256_add_ps(top, _mm256_mul_ps(_mm256_sub_ps(bottom, top), fy));
+            // SAFETY: i + 8 ≤ acc.len().
+            unsafe {
+                let p = acc.as_mut_ptr().add(i);
+                _mm256_storeu_ps(p, _mm256_add_ps(_mm256_loadu_ps(p), sample));
+            }
+            i += 8;
+        }
+        // The tail: the safe loop's body.
+        let stride = g.stride as usize;
+        let m = &map.a;
+        for j in i..n {
+            let (x, y) = (rays[0][j], rays[1][j]);
+            let u = min_ps(max_ps(m[0] * x + m[1] * y + m[2], 0.0), span[0]);
+            let v = min_ps(max_ps(m[3] * x + m[4] * y + m[5], 0.0), span[1]);
+            let (ku, kv) = (u as u32, v as u32);
+            let (fx, fy) = (u - ku as f32, v - kv as f32);
+            let cell = ((kv >> g.shift).wrapping_mul(g.gw).wrapping_add(ku >> g.shift)).min(last_cell);
+            let index = bases[cell as usize]
+                .wrapping_add((kv & g.mask).wrapping_mul(g.stride))
+                .wrapping_add(ku & g.mask)
+                .min(last_index) as usize;
+            acc[j] += lerp2(
+                plane[index],
+                plane[index + 1],
+                plane[index + stride],
+                plane[index + stride + 1],
+                fx,
+                fy,
+            );
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::stream_rng;
+    use rand::Rng;
+
+    /// Random rays through a random map over a random block of tiles, some far outside it (so
+    /// the clamps bind): the dispatched copy gives the safe loop's bits.
+    #[test]
+    fn the_dispatched_copy_gives_the_baseline_bits() {
+        let mut rng = stream_rng(5, "simd-test", &[]);
+        let g = ViewGeom { shift: 5, mask: 31, stride: 33, gw: 3 };
+        let tiles = 6;
+        let plane: Vec<f32> = (0..tiles * 33 * 33 + 7).map(|_| rng.random::<f32>()).collect();
+        let bases: Vec<u32> = (0..tiles as u32).rev().map(|s| s * 33 * 33).collect();
+        let span = [3.0 * 32.0 - 1.0, 2.0 * 32.0 - 1.0];
+        for trial in 0..50 {
+            let n = 1 + trial * 7;
+            let angle: f32 = rng.random::<f32>() * 6.3;
+            let scale = 2.0 + rng.random::<f32>() * 3.0;
+            let (s, c) = angle.sin_cos();
+            let map = TexelAffine { a: [c * scale, -s * scale, 48.0, s * scale, c * scale, 32.0] };
+            let spread = if trial % 5 == 0 { 100.0 } else { 10.0 };
+            let xs: Vec<f32> = (0..n).map(|_| (rng.random::<f32>() - 0.5) * spread).collect();
+            let ys: Vec<f32> = (0..n).map(|_| (rng.random::<f32>() - 0.5) * spread).collect();
+            let start: Vec<f32> = (0..n).map(|_| rng.random::<f32>()).collect();
+            let (mut base, mut best) = (start.clone(), start);
+            crate::floor::add_samples([&xs, &ys], &mut base, &map, span, &g, &bases, &plane);
+            add_samples([&xs, &ys], &mut best, &map, span, &g, &bases, &plane);
+            assert!(
+                base.iter().zip(&best).all(|(a, b)| a.to_bits() == b.to_bits()),
+                "trial {trial} on {}",
+                isa()
+            );
+        }
+    }
+}
