@@ -15,6 +15,25 @@ fn synth(out: &Path, extra: &[&str]) -> serde_json::Value {
 }
 
 #[test]
+fn a_second_writer_into_a_locked_output_folder_is_refused_naming_the_holder() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let lock = koala_scenarios::outputs::OutputLock::acquire(&out).unwrap();
+    let scenario = tiny_scenario();
+    let (scenario, out_s) = (scenario.to_str().unwrap(), out.to_str().unwrap());
+    let holder = format!("process {}", std::process::id());
+    let err = koala_err(&["synth", "--scenario", scenario, "--out", out_s, "--runs", "map-0"]);
+    assert!(err.contains(&holder) && err.contains("--out"), "{err}");
+    let err = koala_err(&["run", "--scenario", scenario, "--out", out_s, "--method", "sift-sift"]);
+    assert!(err.contains(&holder), "{err}");
+    // Nothing was written, and once the holder is gone the folder is free.
+    drop(lock);
+    let names: Vec<_> = std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert_eq!(names, [koala_scenarios::outputs::LOCK_FILE]);
+    synth(&out, &["--runs", "map-0"]);
+}
+
+#[test]
 fn identical_bytes_for_any_jobs_and_shards_and_after_resume() {
     let dir = tempfile::tempdir().unwrap();
     let one = dir.path().join("jobs1");
@@ -25,7 +44,9 @@ fn identical_bytes_for_any_jobs_and_shards_and_after_resume() {
     let summary = synth(&one, &["--jobs", "1"]);
     assert_eq!(summary["runs"].as_array().unwrap().len(), 3);
     let baseline = tree_digest(&one);
-    assert_eq!(baseline.len(), 3, "{baseline:?}");
+    // Three runs and the released (empty) output lock.
+    assert_eq!(baseline.len(), 4, "{baseline:?}");
+    assert!(std::fs::read(one.join(koala_scenarios::outputs::LOCK_FILE)).unwrap().is_empty());
 
     // Twice, and with another thread count: the same bytes.
     synth(&two, &["--jobs", "2"]);

@@ -1,7 +1,8 @@
 //! Outputs that must not destroy inputs: `koala map --out`, `localize --out` and `eval --out`
 //! are refused when they would overwrite one of the command's inputs or write inside it; and
-//! inputs given twice, which would count their frames twice; and [`write_atomic`], which every
-//! report, predictions file and plot goes through.
+//! inputs given twice, which would count their frames twice; [`write_atomic`], which every
+//! report, predictions file and plot goes through; and [`OutputLock`], which keeps a second
+//! `koala synth` or `koala run` out of a folder one is writing.
 
 use std::path::{Path, PathBuf};
 
@@ -29,6 +30,75 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     tmp.write_all(bytes).map_err(|e| SynthError::io(tmp.path(), e))?;
     tmp.persist(path).map_err(|e| SynthError::io(path, e.error))?;
     Ok(())
+}
+
+/// Name of the lock file inside a locked output folder.
+pub const LOCK_FILE: &str = ".koala.lock";
+
+/// An advisory lock on an output folder, held for the life of a command (`koala synth --out`,
+/// `koala run --out`): a second writer is refused with a message naming the holder (its process
+/// id and command line). The lock is the operating system's (`flock` on Unix), so it goes with
+/// its process however that ends, `kill -9` included: there is never a stale lock to remove.
+/// The file stays (removing it would race with a writer that has it open); it is emptied when
+/// the lock is released, so finished folders hold the same bytes whoever wrote them.
+#[derive(Debug)]
+pub struct OutputLock {
+    file: std::fs::File,
+    path: PathBuf,
+}
+
+impl OutputLock {
+    /// Creates `dir` if needed and locks it, or refuses naming the holder.
+    pub fn acquire(dir: &Path) -> Result<Self> {
+        use std::io::{Read, Seek, Write};
+        std::fs::create_dir_all(dir).map_err(|e| SynthError::io(dir, e))?;
+        let path = dir.join(LOCK_FILE);
+        let mut file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(|e| SynthError::io(&path, e))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                let mut holder = String::new();
+                let _ = file.read_to_string(&mut holder);
+                let holder = holder.trim();
+                let holder =
+                    if holder.is_empty() { "another koala process".to_string() } else { holder.to_string() };
+                return Err(ScenarioError::Output {
+                    path: dir.to_path_buf(),
+                    reason: format!(
+                        "the folder is being written by {holder} (lock `{}`); wait for it to finish, or choose another --out",
+                        path.display()
+                    ),
+                });
+            }
+            Err(std::fs::TryLockError::Error(e)) => return Err(SynthError::io(&path, e).into()),
+        }
+        let command: Vec<String> = std::env::args().collect();
+        let holder = format!("process {} (`{}`)\n", std::process::id(), command.join(" "));
+        file.set_len(0)
+            .and_then(|()| file.rewind())
+            .and_then(|()| file.write_all(holder.as_bytes()))
+            .and_then(|()| file.flush())
+            .map_err(|e| SynthError::io(&path, e))?;
+        Ok(Self { file, path })
+    }
+
+    /// The lock file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl Drop for OutputLock {
+    fn drop(&mut self) {
+        // Empty it while still holding it; closing the file releases the lock.
+        let _ = self.file.set_len(0);
+    }
 }
 
 /// The absolute, symlink-free form of `path` as far as it exists: an existing path is
@@ -95,6 +165,25 @@ pub fn check_distinct(flag: &str, inputs: &[&Path]) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_locked_output_folder_refuses_a_second_writer_naming_the_holder() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("out");
+        let lock = OutputLock::acquire(&out).unwrap();
+        let holder = std::fs::read_to_string(lock.path()).unwrap();
+        assert!(holder.contains(&format!("process {}", std::process::id())), "{holder}");
+        // A second open file description conflicts even within one process.
+        let err = OutputLock::acquire(&out).unwrap_err().to_string();
+        assert!(err.contains(&format!("process {}", std::process::id())), "{err}");
+        assert!(err.contains(LOCK_FILE) && err.contains("--out"), "{err}");
+        drop(lock);
+        // Released and emptied: the next writer gets it, and a finished folder holds no trace.
+        assert_eq!(std::fs::read(out.join(LOCK_FILE)).unwrap(), b"");
+        let again = OutputLock::acquire(&out).unwrap();
+        drop(again);
+        assert_eq!(std::fs::read(out.join(LOCK_FILE)).unwrap(), b"");
+    }
 
     #[test]
     fn outputs_equal_to_or_inside_an_input_are_refused() {

@@ -280,7 +280,7 @@ pub fn synthesize(
 ) -> Result<Vec<RunSummary>> {
     let runs = select_runs(scenario, options)?;
     let format = options.format.unwrap_or(scenario.dataset.format);
-    std::fs::create_dir_all(&options.out_dir).map_err(|e| SynthError::io(&options.out_dir, e))?;
+    let _lock = crate::outputs::OutputLock::acquire(&options.out_dir)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(options.jobs.unwrap_or(0))
         .build()

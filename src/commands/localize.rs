@@ -10,7 +10,7 @@ use koala_scenarios::localization::{
     FrameSource, MapOptions, MapSummary, Report, build_map_from_datasets, evaluate, localize_datasets,
     plot_run, read_predictions, run_scenario_many, truth_from_datasets, write_atomic, write_predictions,
 };
-use koala_scenarios::outputs::{check_distinct, check_output};
+use koala_scenarios::outputs::{OutputLock, check_distinct, check_output};
 
 use super::progress::StageBar;
 use crate::cli::{EstimateArgs, EvalArgs, IndexArg, LocalizeArgs, MapArgs, ModelArgs, RunArgs};
@@ -265,6 +265,9 @@ pub fn run(args: &RunArgs, json: bool) -> anyhow::Result<()> {
             PathBuf::from(format!("out/run-{}-{}", scenario.name, names[0]))
         }
     });
+    // Held until the reports are written: a second `koala run` into the same folder is refused
+    // at once, not after its run.
+    let _lock = OutputLock::acquire(&out)?;
     let pool =
         rayon::ThreadPoolBuilder::new().num_threads(args.jobs.unwrap_or(0)).build().context("--jobs")?;
     let bar = StageBar::new(json);
