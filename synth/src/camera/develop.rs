@@ -60,7 +60,8 @@ fn isp(config: &CameraConfig, tables: &Tables, raw: &RawFrame) -> Vec<u8> {
     let lsc = config.isp.lens_shading_correction;
     let lut_scale = (GAMMA_LUT_SIZE - 1) as f32;
     let encode = |lin: f32| -> u8 {
-        let idx = (lin.clamp(0.0, 1.0) * lut_scale + 0.5) as usize;
+        // In [0, 16383.5] (NaN gives 0), so the u32 truncation is the usize one.
+        let idx = (lin.clamp(0.0, 1.0) * lut_scale + 0.5) as u32 as usize;
         tables.gamma[idx.min(GAMMA_LUT_SIZE - 1)]
     };
     let mut out = vec![0_u8; w * h * 3];
@@ -87,6 +88,8 @@ fn isp(config: &CameraConfig, tables: &Tables, raw: &RawFrame) -> Vec<u8> {
     }
     // Bilinear demosaic: each missing colour is the mean of the same-colour photosites in the
     // 3×3 neighbourhood (clamped at the border). The interior uses the closed forms of that mean.
+    // The interior of a row is `w - 2` photosites, an even number: `w` is even.
+    let mut row_rgb = vec![0.0_f32; (w - 2) * 3];
     for (y, o_row) in out.chunks_exact_mut(w * 3).enumerate() {
         if y == 0 || y + 1 == h {
             for (x, o) in o_row.chunks_exact_mut(3).enumerate() {
@@ -100,23 +103,26 @@ fn isp(config: &CameraConfig, tables: &Tables, raw: &RawFrame) -> Vec<u8> {
         o_row[(w - 1) * 3..].copy_from_slice(&last.map(encode));
         let (up, mid, down) =
             (&lin[(y - 1) * w..y * w], &lin[y * w..(y + 1) * w], &lin[(y + 1) * w..(y + 2) * w]);
+        // The interior a pair of photosites (odd x, then even x) at a time, each with its own
+        // closed form (no per-pixel branch), into linear RGB; then the row through the gamma
+        // table in one pass.
+        let cross = |x: usize| 0.25 * (up[x] + down[x] + mid[x + 1] + mid[x - 1]);
+        let diagonal = |x: usize| 0.25 * (up[x - 1] + up[x + 1] + down[x - 1] + down[x + 1]);
+        let across = |x: usize| 0.5 * (mid[x + 1] + mid[x - 1]);
+        let vertical = |x: usize| 0.5 * (up[x] + down[x]);
         let even_row = y % 2 == 0;
-        for (x, o) in o_row.chunks_exact_mut(3).enumerate().take(w - 1).skip(1) {
-            let c = mid[x];
-            let (n, s, e, wst) = (up[x], down[x], mid[x + 1], mid[x - 1]);
-            let rgb = match (even_row, x % 2 == 0) {
-                (true, true) => {
-                    [c, 0.25 * (n + s + e + wst), 0.25 * (up[x - 1] + up[x + 1] + down[x - 1] + down[x + 1])]
-                }
-                (true, false) => [0.5 * (e + wst), c, 0.5 * (n + s)],
-                (false, true) => [0.5 * (n + s), c, 0.5 * (e + wst)],
-                (false, false) => {
-                    [0.25 * (up[x - 1] + up[x + 1] + down[x - 1] + down[x + 1]), 0.25 * (n + s + e + wst), c]
-                }
+        for (pair, o) in row_rgb.chunks_exact_mut(6).enumerate() {
+            let (x_odd, x_even) = (2 * pair + 1, 2 * pair + 2);
+            let (odd, even) = if even_row {
+                ([across(x_odd), mid[x_odd], vertical(x_odd)], [mid[x_even], cross(x_even), diagonal(x_even)])
+            } else {
+                ([diagonal(x_odd), cross(x_odd), mid[x_odd]], [vertical(x_even), mid[x_even], across(x_even)])
             };
-            o[0] = encode(rgb[0]);
-            o[1] = encode(rgb[1]);
-            o[2] = encode(rgb[2]);
+            o[..3].copy_from_slice(&odd);
+            o[3..].copy_from_slice(&even);
+        }
+        for (o, &v) in o_row[3..(w - 1) * 3].iter_mut().zip(&row_rgb) {
+            *o = encode(v);
         }
     }
     out
