@@ -40,6 +40,13 @@ pub fn isa() -> &'static str {
     if avx2() { "avx2" } else { "baseline" }
 }
 
+/// Whether the AVX2 gather copies run for this view: the CPU has AVX2, and the slices meet the
+/// copies' safety conditions (a tile, and a plane whose indices fit an i32).
+#[inline]
+fn gathers_fit(g: &ViewGeom, bases: &[u32], plane: &[f32]) -> bool {
+    avx2() && !bases.is_empty() && plane.len() >= g.stride as usize + 2 && plane.len() <= i32::MAX as usize
+}
+
 /// [`crate::floor::add_samples`] on the best copy for this CPU.
 #[inline]
 pub(crate) fn add_samples(
@@ -52,8 +59,7 @@ pub(crate) fn add_samples(
     plane: &[f32],
 ) {
     #[cfg(target_arch = "x86_64")]
-    if avx2() && !bases.is_empty() && plane.len() >= g.stride as usize + 2 && plane.len() <= i32::MAX as usize
-    {
+    if gathers_fit(g, bases, plane) {
         #[allow(unsafe_code)]
         // SAFETY: `avx2()` is true only when the running CPU reports AVX2, the only feature the
         // copy enables; the copy's own reads are justified where it makes them.
@@ -98,8 +104,7 @@ pub(crate) fn prefetch_samples(
     plane: &[f32],
 ) {
     #[cfg(target_arch = "x86_64")]
-    if avx2() && !bases.is_empty() && plane.len() >= g.stride as usize + 2 && plane.len() <= i32::MAX as usize
-    {
+    if gathers_fit(g, bases, plane) {
         #[allow(unsafe_code)]
         // SAFETY: as in `add_samples`.
         unsafe {
@@ -115,7 +120,7 @@ pub(crate) fn prefetch_samples(
 mod x86 {
     use std::arch::x86_64::*;
 
-    use crate::floor::{TexelAffine, ViewGeom, lerp2, max_ps, min_ps, sample_limits};
+    use crate::floor::{TexelAffine, ViewGeom, sample_limits};
 
     /// The texel indices of eight rays, exactly as [`add_samples_avx2`] computes them.
     #[target_feature(enable = "avx2")]
@@ -269,29 +274,16 @@ mod x86 {
             }
             i += 8;
         }
-        // The tail: the safe loop's body.
-        let stride = g.stride as usize;
-        let m = &map.a;
-        for j in i..n {
-            let (x, y) = (rays[0][j], rays[1][j]);
-            let u = min_ps(max_ps(m[0] * x + m[1] * y + m[2], 0.0), span[0]);
-            let v = min_ps(max_ps(m[3] * x + m[4] * y + m[5], 0.0), span[1]);
-            let (ku, kv) = (u as u32, v as u32);
-            let (fx, fy) = (u - ku as f32, v - kv as f32);
-            let cell = ((kv >> g.shift).wrapping_mul(g.gw).wrapping_add(ku >> g.shift)).min(last_cell);
-            let index = bases[cell as usize]
-                .wrapping_add((kv & g.mask).wrapping_mul(g.stride))
-                .wrapping_add(ku & g.mask)
-                .min(last_index) as usize;
-            acc[j] += lerp2(
-                plane[index],
-                plane[index + 1],
-                plane[index + stride],
-                plane[index + stride + 1],
-                fx,
-                fy,
-            );
-        }
+        // The tail: the safe loop itself.
+        crate::floor::add_samples(
+            [&rays[0][i..n], &rays[1][i..n]],
+            &mut acc[i..n],
+            map,
+            span,
+            g,
+            bases,
+            plane,
+        );
     }
 }
 

@@ -27,7 +27,7 @@ use model::Model;
 use shape::MAX_VERTICES;
 pub use tiles::TileCache;
 pub use view::{BayerPlanes, RowRays, TexelAffine, TileView};
-pub(crate) use view::{ViewGeom, add_samples, lerp2, max_ps, min_ps, sample_limits};
+pub(crate) use view::{ViewGeom, add_samples, sample_limits};
 
 /// Largest |x| or |y| of a floor point a scenario or a render may ask for, metres (1000 km): far
 /// beyond any hall, and small enough that tile and cell indices never overflow.

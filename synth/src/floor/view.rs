@@ -183,13 +183,13 @@ pub(crate) fn sample_limits(g: &ViewGeom, bases: &[u32], plane: &[f32]) -> (u32,
 
 /// `maxps` semantics: `a` if `a > b`, else `b` (so NaN gives `b`).
 #[inline(always)]
-pub(crate) fn max_ps(a: f32, b: f32) -> f32 {
+fn max_ps(a: f32, b: f32) -> f32 {
     if a > b { a } else { b }
 }
 
 /// `minps` semantics: `a` if `a < b`, else `b` (so NaN gives `b`).
 #[inline(always)]
-pub(crate) fn min_ps(a: f32, b: f32) -> f32 {
+fn min_ps(a: f32, b: f32) -> f32 {
     if a < b { a } else { b }
 }
 
@@ -228,7 +228,7 @@ impl TexelAffine {
 
 /// Bilinear interpolation of four texels: `v00`, `v10` on one row, `v01`, `v11` on the next.
 #[inline(always)]
-pub(crate) fn lerp2(v00: f32, v10: f32, v01: f32, v11: f32, fx: f32, fy: f32) -> f32 {
+pub(super) fn lerp2(v00: f32, v10: f32, v01: f32, v11: f32, fx: f32, fy: f32) -> f32 {
     let a = v00 + (v10 - v00) * fx;
     let b = v01 + (v11 - v01) * fx;
     a + (b - a) * fy
