@@ -67,6 +67,12 @@ fn bad_scenarios_are_refused_naming_file_and_field() {
     let err = koala_err(&["scenario", "show", &f]);
     assert!(err.contains("speed.toml") && err.contains("evaluation[0].path.speed_m_s"), "{err}");
 
+    // Binary garbage: named as not UTF-8, with the offset and line of the first bad byte.
+    let garbage = dir.path().join("garbage.toml");
+    std::fs::write(&garbage, b"name = \"x\"\nseed = 7\n\x89PNG\r\n\x1a\n\x00\xff").unwrap();
+    let err = koala_err(&["scenario", "show", garbage.to_str().unwrap()]);
+    assert!(err.contains("garbage.toml") && err.contains("offset 20") && err.contains("line 3"), "{err}");
+
     // Neither a built-in nor a file.
     let err = koala_err(&["scenario", "show", "no-such-scenario"]);
     assert!(err.contains("no-such-scenario") && err.contains("ci-small"), "{err}");

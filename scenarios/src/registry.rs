@@ -41,7 +41,18 @@ pub fn load(name_or_path: &str) -> Result<Scenario> {
             known: BUILTINS.iter().map(|b| b.name).collect::<Vec<_>>().join(", "),
         });
     }
-    let text = std::fs::read_to_string(path)
-        .map_err(|source| ScenarioError::Read { path: path.to_path_buf(), source })?;
+    let bytes =
+        std::fs::read(path).map_err(|source| ScenarioError::Read { path: path.to_path_buf(), source })?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        let at = e.utf8_error().valid_up_to();
+        let line = e.as_bytes()[..at].iter().filter(|&&b| b == b'\n').count() + 1;
+        ScenarioError::Parse {
+            path: path.to_path_buf(),
+            message: format!(
+                "not a scenario: the file is not UTF-8 text (first invalid byte at offset {at}, line {line}); \
+                 a scenario is a TOML file (see `koala scenario show ci-small`)"
+            ),
+        }
+    })?;
     Scenario::from_toml_str(&text, path)
 }
