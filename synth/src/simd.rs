@@ -234,8 +234,9 @@ mod x86 {
             let v = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(a[3], x), _mm256_mul_ps(a[4], y)), a[5]);
             let u = _mm256_min_ps(_mm256_max_ps(u, zero), span_u);
             let v = _mm256_min_ps(_mm256_max_ps(v, zero), span_v);
-            // u, v ∈ [0, span] with span < 2²⁴, so truncation and conversion back are exact
-            // and match `as u32` / `as f32`.
+            // u, v ∈ [0, span] with span < 2³¹ (the view's tiles are all in the arena, whose
+            // length exceeds the span and fits an i32), so the truncation equals `as u32` and
+            // the conversion back rounds as `as f32` does.
             let (ku, kv) = (_mm256_cvttps_epi32(u), _mm256_cvttps_epi32(v));
             let fx = _mm256_sub_ps(u, _mm256_cvtepi32_ps(ku));
             let fy = _mm256_sub_ps(v, _mm256_cvtepi32_ps(kv));
