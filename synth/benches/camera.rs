@@ -79,7 +79,10 @@ fn main() {
         }
     };
     let threads = std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "default".into());
-    println!("camera bench: {TIMED_FRAMES} frames at 0.3 m/s, 632x480, rayon threads: {threads}");
+    println!(
+        "camera bench: {TIMED_FRAMES} frames at 0.3 m/s, 632x480, rayon threads: {threads}, simd: {}",
+        koala_synth::simd::isa()
+    );
     run("full model", CameraConfig::default(), false, &floor);
     // A mapping lane: straight at 0.2 m/s along the robot's x (the 1-D motion-blur path).
     let lane = ConstantVelocity {
