@@ -122,7 +122,8 @@ mod x86 {
 
     use crate::floor::{TexelAffine, ViewGeom, sample_limits};
 
-    /// The texel indices of eight rays, exactly as [`add_samples_avx2`] computes them.
+    /// The clamped texel index (lower-left neighbour) and the fractions of eight rays: the
+    /// safe loop's arithmetic, lane for lane.
     #[target_feature(enable = "avx2")]
     #[inline]
     #[allow(clippy::too_many_arguments)]
@@ -134,14 +135,19 @@ mod x86 {
         g: &ViewGeom,
         bases: &[u32],
         last: (u32, u32),
-    ) -> __m256i {
+    ) -> (__m256i, __m256, __m256) {
         let a = map.a.map(|v| _mm256_set1_ps(v));
         let zero = _mm256_setzero_ps();
         let u = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(a[0], x), _mm256_mul_ps(a[1], y)), a[2]);
         let v = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(a[3], x), _mm256_mul_ps(a[4], y)), a[5]);
         let u = _mm256_min_ps(_mm256_max_ps(u, zero), _mm256_set1_ps(span[0]));
         let v = _mm256_min_ps(_mm256_max_ps(v, zero), _mm256_set1_ps(span[1]));
+        // u, v ∈ [0, span] with span < 2³¹ (the view's tiles are all in the arena, whose
+        // length exceeds the span and fits an i32), so the truncation equals `as u32` and
+        // the conversion back rounds as `as f32` does.
         let (ku, kv) = (_mm256_cvttps_epi32(u), _mm256_cvttps_epi32(v));
+        let fx = _mm256_sub_ps(u, _mm256_cvtepi32_ps(ku));
+        let fy = _mm256_sub_ps(v, _mm256_cvtepi32_ps(kv));
         let shift = _mm_cvtsi32_si128(g.shift as i32);
         let mask = _mm256_set1_epi32(g.mask as i32);
         let cell = _mm256_add_epi32(
@@ -155,7 +161,7 @@ mod x86 {
             _mm256_mullo_epi32(_mm256_and_si256(kv, mask), _mm256_set1_epi32(g.stride as i32)),
             _mm256_and_si256(ku, mask),
         );
-        _mm256_min_epu32(_mm256_add_epi32(base, offset), _mm256_set1_epi32(last.1 as i32))
+        (_mm256_min_epu32(_mm256_add_epi32(base, offset), _mm256_set1_epi32(last.1 as i32)), fx, fy)
     }
 
     /// Prefetches the lines `add_samples_avx2` would read first for each ray.
@@ -181,7 +187,7 @@ mod x86 {
             let (x, y) = unsafe {
                 (_mm256_loadu_ps(rays[0].as_ptr().add(i)), _mm256_loadu_ps(rays[1].as_ptr().add(i)))
             };
-            let index = indices(x, y, map, span, g, bases, last);
+            let (index, _, _) = indices(x, y, map, span, g, bases, last);
             // SAFETY: `lanes` holds exactly eight u32.
             unsafe { _mm256_storeu_si256(lanes.as_mut_ptr().cast(), index) };
             for &k in &lanes {
@@ -213,49 +219,20 @@ mod x86 {
         plane: &[f32],
     ) {
         let n = acc.len().min(rays[0].len()).min(rays[1].len());
-        let (last_cell, last_index) = sample_limits(g, bases, plane);
-        let a = map.a.map(|v| _mm256_set1_ps(v));
-        let (span_u, span_v) = (_mm256_set1_ps(span[0]), _mm256_set1_ps(span[1]));
-        let zero = _mm256_setzero_ps();
-        let shift = _mm_cvtsi32_si128(g.shift as i32);
-        let mask = _mm256_set1_epi32(g.mask as i32);
+        let last = sample_limits(g, bases, plane);
         let stride = _mm256_set1_epi32(g.stride as i32);
-        let gw = _mm256_set1_epi32(g.gw as i32);
         let one = _mm256_set1_epi32(1);
-        let (last_cell_v, last_index_v) =
-            (_mm256_set1_epi32(last_cell as i32), _mm256_set1_epi32(last_index as i32));
         let (xs, ys) = (rays[0].as_ptr(), rays[1].as_ptr());
-        let (bases_p, plane_p) = (bases.as_ptr().cast::<i32>(), plane.as_ptr());
+        let plane_p = plane.as_ptr();
         let mut i = 0;
         while i + 8 <= n {
             // SAFETY: i + 8 ≤ n ≤ the length of `xs`, `ys` and `acc`.
             let (x, y) = unsafe { (_mm256_loadu_ps(xs.add(i)), _mm256_loadu_ps(ys.add(i))) };
-            let u = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(a[0], x), _mm256_mul_ps(a[1], y)), a[2]);
-            let v = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(a[3], x), _mm256_mul_ps(a[4], y)), a[5]);
-            let u = _mm256_min_ps(_mm256_max_ps(u, zero), span_u);
-            let v = _mm256_min_ps(_mm256_max_ps(v, zero), span_v);
-            // u, v ∈ [0, span] with span < 2³¹ (the view's tiles are all in the arena, whose
-            // length exceeds the span and fits an i32), so the truncation equals `as u32` and
-            // the conversion back rounds as `as f32` does.
-            let (ku, kv) = (_mm256_cvttps_epi32(u), _mm256_cvttps_epi32(v));
-            let fx = _mm256_sub_ps(u, _mm256_cvtepi32_ps(ku));
-            let fy = _mm256_sub_ps(v, _mm256_cvtepi32_ps(kv));
-            let cell = _mm256_add_epi32(
-                _mm256_mullo_epi32(_mm256_srl_epi32(kv, shift), gw),
-                _mm256_srl_epi32(ku, shift),
-            );
-            let cell = _mm256_min_epu32(cell, last_cell_v);
-            // SAFETY: every lane of `cell` is ≤ last_cell = bases.len() − 1.
-            let base = unsafe { _mm256_i32gather_epi32::<4>(bases_p, cell) };
-            let offset = _mm256_add_epi32(
-                _mm256_mullo_epi32(_mm256_and_si256(kv, mask), stride),
-                _mm256_and_si256(ku, mask),
-            );
-            let index = _mm256_min_epu32(_mm256_add_epi32(base, offset), last_index_v);
+            let (index, fx, fy) = indices(x, y, map, span, g, bases, last);
             let right = _mm256_add_epi32(index, one);
             let below = _mm256_add_epi32(index, stride);
             let below_right = _mm256_add_epi32(below, one);
-            // SAFETY: every lane of `index` is ≤ last_index = plane.len() − stride − 2 (≤ i32::MAX,
+            // SAFETY: every lane of `index` is ≤ last.1 = plane.len() − stride − 2 (≤ i32::MAX,
             // so the lanes are non-negative as i32), so index + stride + 1 < plane.len().
             let (v00, v10, v01, v11) = unsafe {
                 (
