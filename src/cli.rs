@@ -500,9 +500,10 @@ pub struct BenchPipelineArgs {
 pub enum BenchCommand {
     /// kNN indexes (exact, IVF at several nprobe): build time, single-thread latency per query
     /// (median, p95) and recall@k against exact search, on random unit vectors and on real
-    /// descriptors (a `.npy` file, and SIFT of a scenario's frames rendered here). Writes
-    /// `bench-knn.json` and `bench-knn.md` to `--out`.
-    Knn(BenchKnnArgs),
+    /// descriptors (`.npy` files, and SIFT or SIM-3 of a scenario's frames rendered here), with
+    /// usearch's HNSW as a peer when its Python package is installed. Writes `bench-knn.json`
+    /// and `bench-knn.md` to `--out`.
+    Knn(Box<BenchKnnArgs>),
 }
 
 /// `koala bench knn`.
@@ -521,22 +522,57 @@ pub struct BenchKnnArgs {
     #[arg(long, default_value_t = 20)]
     pub k: usize,
     /// Real descriptors: a `.npy` file of float32 [N, D] (repeatable); `--queries` rows of it
-    /// (seeded, at most half) are held out as queries.
+    /// (seeded, at most half) are held out as queries, unless `--query-descriptors` gives them.
     #[arg(long)]
     pub descriptors: Vec<PathBuf>,
+    /// The query rows of each `--descriptors` file, in the same order (a `.npy` of float32
+    /// [M, D]; the first `--queries` rows are used).
+    #[arg(long)]
+    pub query_descriptors: Vec<PathBuf>,
     /// Scenario whose SIFT descriptors are measured: all mapping frames as the index, evaluation
     /// frames as queries (built-in name or TOML path).
     #[arg(long, default_value = "ci-small")]
     pub scenario: String,
-    /// Skip the scenario's real descriptors.
+    /// Skip the `--scenario` SIFT descriptors.
     #[arg(long)]
     pub no_scenario: bool,
+    /// Scenarios whose SIM-3 descriptors (seg-sim-3, on the auto ONNX backend) are measured the
+    /// same way, e.g. `docs/experiments/knn-sim3/knn-sim3.toml` for real SIM-3 rows at 10⁶
+    /// (repeatable).
+    #[arg(long)]
+    pub sim_scenario: Vec<String>,
+    /// Write each scenario set's rows and queries to this folder as NAME-rows.npy and
+    /// NAME-queries.npy, to measure again with `--descriptors` and `--query-descriptors`
+    /// without rendering.
+    #[arg(long)]
+    pub save_descriptors: Option<PathBuf>,
+    /// Also measure each real set's first N rows (a smaller floor of the same kind), for each N
+    /// below its size.
+    #[arg(long, value_delimiter = ',')]
+    pub real_prefixes: Vec<usize>,
+    /// Also measure each real set extended to N rows by a smoothed bootstrap (noisy copies of
+    /// its rows at the scale of their nearest-neighbour distance), e.g. 5000000 for the 144 m²
+    /// map size.
+    #[arg(long)]
+    pub extend_to: Option<usize>,
+    #[command(flatten)]
+    pub models: ModelArgs,
     /// IVF lists (default: what `index = { kind = "auto" }` picks for each size).
     #[arg(long)]
     pub nlist: Option<usize>,
     /// IVF lists probed per query, one report row each (values above nlist become nlist).
     #[arg(long, value_delimiter = ',', default_value = "1,4,8,16,24,32,64,128")]
     pub nprobe: Vec<usize>,
+    /// Python with `usearch` for the peer rows, usearch's HNSW in f32 and i8 on the same data
+    /// (default: `$KOALA_PYREF`, else `.venv/bin/python` when it exists).
+    #[arg(long)]
+    pub python: Option<PathBuf>,
+    /// Skip the usearch rows.
+    #[arg(long)]
+    pub no_peer: bool,
+    /// usearch HNSW `expansion_search` values, one row each per dtype.
+    #[arg(long, value_delimiter = ',', default_value = "16,32,64,128")]
+    pub peer_ef: Vec<usize>,
     /// Output folder for bench-knn.json and bench-knn.md.
     #[arg(long, default_value = "out/bench")]
     pub out: PathBuf,

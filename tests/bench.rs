@@ -75,6 +75,7 @@ fn bench_knn_reports_random_and_npy_data() {
         "--descriptors",
         npy.to_str().unwrap(),
         "--no-scenario",
+        "--no-peer",
         "--out",
         out.to_str().unwrap(),
     ]);
@@ -116,6 +117,7 @@ fn bench_knn_measures_the_sift_descriptors_of_a_scenario() {
         "1,100000",
         "--scenario",
         tiny_scenario().to_str().unwrap(),
+        "--no-peer",
         "--out",
         dir.path().to_str().unwrap(),
     ]);
@@ -126,6 +128,79 @@ fn bench_knn_measures_the_sift_descriptors_of_a_scenario() {
     assert!(n > 100, "{n} mapping descriptors");
     check_set(&real, n, 128, 30);
     assert!(real.iter().all(|r| r["source"] == "real"));
+}
+
+/// The SIM-3 rows of a scenario, saved and measured again from the files, with a bootstrap
+/// extension, a prefix, and usearch's rows when the reference Python (`KOALA_PYREF`, as CI
+/// sets it) is given.
+#[test]
+fn bench_knn_measures_sim3_descriptors_saves_them_and_runs_the_peer() {
+    let dir = tempfile::tempdir().unwrap();
+    let saved = dir.path().join("saved");
+    let tiny = tiny_scenario();
+    let common = [
+        "--json",
+        "bench",
+        "knn",
+        "--sizes",
+        "100",
+        "--dims",
+        "4",
+        "--queries",
+        "30",
+        "--nprobe",
+        "1,4,100000",
+    ];
+    let mut args: Vec<&str> = common.to_vec();
+    args.extend(["--no-scenario", "--no-peer", "--sim-scenario", tiny.to_str().unwrap()]);
+    args.extend(["--save-descriptors", saved.to_str().unwrap(), "--out", dir.path().to_str().unwrap()]);
+    let report: serde_json::Value = serde_json::from_str(&koala_ok(&args)).unwrap();
+    let real = rows(&report, "tiny SIM-3");
+    let n = real[0]["n"].as_u64().unwrap();
+    assert!(n > 30, "{n} SIM-3 rows");
+    check_set(&real, n, 30, real[0]["queries"].as_u64().unwrap());
+    let rows_file = saved.join("tiny-SIM-3-rows.npy");
+    let queries_file = saved.join("tiny-SIM-3-queries.npy");
+    assert!(rows_file.is_file() && queries_file.is_file());
+
+    // Again from the files: the same rows and recall, plus a prefix and a bootstrap to 3n.
+    let three_n = (3 * n).to_string();
+    let half = (n / 2).to_string();
+    let mut args: Vec<&str> = common.to_vec();
+    args.extend(["--no-scenario", "--descriptors", rows_file.to_str().unwrap()]);
+    args.extend(["--query-descriptors", queries_file.to_str().unwrap()]);
+    args.extend(["--real-prefixes", &half, "--extend-to", &three_n, "--peer-ef", "16,64"]);
+    args.extend(["--out", dir.path().to_str().unwrap()]);
+    let pyref = std::env::var_os("KOALA_PYREF").filter(|v| !v.is_empty());
+    if pyref.is_none() {
+        args.push("--no-peer");
+    }
+    let again: serde_json::Value = serde_json::from_str(&koala_ok(&args)).unwrap();
+    let from_file = rows(&again, "tiny-SIM-3");
+    let full: Vec<_> = from_file.iter().filter(|r| r["n"] == n).collect();
+    let recalls = |rs: &[&serde_json::Value]| {
+        rs.iter()
+            .filter(|r| r["index"] != "exact" && r["nprobe"].is_u64())
+            .map(|r| r["recall"].clone())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(recalls(&full), recalls(&real.iter().collect::<Vec<_>>()));
+    assert!(from_file.iter().any(|r| r["n"] == n / 2), "the prefix set");
+    let boot = rows(&again, "tiny-SIM-3 + bootstrap");
+    assert!(!boot.is_empty() && boot.iter().all(|r| r["n"] == 3 * n && r["source"] == "real + bootstrap"));
+    let notes = again["notes"].to_string();
+    if pyref.is_some() {
+        // CI installs usearch (scripts/requirements.txt): its rows must be there, with recall.
+        let peer: Vec<_> =
+            from_file.iter().chain(&boot).filter(|r| r["index"] == "usearch-hnsw-i8").collect();
+        assert_eq!(peer.len(), 2 * 3, "two ef values on each of the three sets: {again}");
+        assert!(
+            peer.iter().all(|r| r["recall"].as_f64().unwrap() > 0.5 && r["batch_us"].as_f64().unwrap() > 0.0)
+        );
+        assert!(notes.contains("usearch 2."), "{notes}");
+    } else {
+        assert!(notes.contains("usearch not measured"), "{notes}");
+    }
 }
 
 #[test]

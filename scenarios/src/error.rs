@@ -52,6 +52,10 @@ pub enum ScenarioError {
     /// `--runs` or `--shard` asks for something the scenario does not have.
     #[error("{0}")]
     Selection(String),
+    /// A bench (`koala bench`, `koala bench knn`) cannot run as asked: the option or what is
+    /// missing is named.
+    #[error("{0}")]
+    Bench(String),
     /// An error from the localization framework, with what was being done.
     #[error("{context}: {source}")]
     Localize {

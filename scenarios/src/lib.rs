@@ -18,8 +18,9 @@
 
 pub mod bench;
 mod error;
+pub mod knn_bench;
 pub mod localization;
-mod npy;
+pub mod npy;
 pub mod outputs;
 pub mod plot;
 mod predictions;

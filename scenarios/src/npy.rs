@@ -1,5 +1,6 @@
-//! Writing NumPy `.npy` files (format 1.0, little-endian, C order), streamed to a temporary
+//! NumPy `.npy` files. Writing: format 1.0, little-endian, C order, streamed to a temporary
 //! sibling and renamed into place, so that a half-written array is never left under its name.
+//! Reading: float32 matrices `[N, D]` ([`read_f32_matrix`]), for descriptor sets.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -164,9 +165,121 @@ pub fn write<T: Element>(path: &Path, shape: &[usize], data: &[T]) -> Result<Pat
     w.finish()
 }
 
+/// Reads a `.npy` file of little-endian float32 `[N, D]` in C order (format 1.0, 2.0 or 3.0):
+/// the values row-major, `N` and `D`. Errors name the file and the header field at fault.
+pub fn read_f32_matrix(path: &Path) -> Result<(Vec<f32>, usize, usize)> {
+    let bytes = std::fs::read(path).map_err(|e| SynthError::io(path, e))?;
+    parse_f32_matrix(&bytes).map_err(|(field, reason)| crate::ScenarioError::Invalid {
+        path: path.to_path_buf(),
+        field: field.to_owned(),
+        reason: format!("{reason} (expected a float32 [N, D] .npy file)"),
+    })
+}
+
+/// A field of the file and why it is refused.
+type Fault = (&'static str, String);
+
+fn parse_f32_matrix(bytes: &[u8]) -> std::result::Result<(Vec<f32>, usize, usize), Fault> {
+    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+        return Err(("magic", "no `\\x93NUMPY` magic".into()));
+    }
+    let (header_len, start): (usize, usize) = match bytes[6] {
+        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        2 | 3 if bytes.len() >= 12 => {
+            (u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize, 12)
+        }
+        v => return Err(("version", format!("format version {v} is not 1, 2 or 3"))),
+    };
+    let end = start
+        .checked_add(header_len)
+        .filter(|&e| e <= bytes.len())
+        .ok_or(("header", "truncated".to_owned()))?;
+    let header = std::str::from_utf8(&bytes[start..end]).map_err(|_| ("header", "not UTF-8".to_owned()))?;
+    let descr = header_value(header, "descr")?;
+    if !matches!(descr, "'<f4'" | "\"<f4\"") {
+        return Err(("descr", format!("{descr}, expected '<f4' (little-endian float32)")));
+    }
+    let fortran = header_value(header, "fortran_order")?;
+    if fortran != "False" {
+        return Err(("fortran_order", format!("{fortran}, expected False (C order)")));
+    }
+    let shape = header_value(header, "shape")?;
+    let dims: Vec<usize> = shape
+        .trim_start_matches('(')
+        .trim_end_matches(')')
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse::<usize>().map_err(|_| ("shape", format!("`{s}` is not a size"))))
+        .collect::<std::result::Result<_, _>>()?;
+    let [n, d] = dims[..] else {
+        return Err(("shape", format!("{shape}, expected two dimensions (N, D)")));
+    };
+    if d == 0 {
+        return Err(("shape", format!("{shape}: D must be at least 1")));
+    }
+    let data = &bytes[end..];
+    let expected =
+        n.checked_mul(d).and_then(|v| v.checked_mul(4)).ok_or(("shape", format!("{shape} is too large")))?;
+    if data.len() != expected {
+        return Err((
+            "data",
+            format!("{} bytes, but `shape` {shape} of float32 needs {expected}", data.len()),
+        ));
+    }
+    let values = data.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+    Ok((values, n, d))
+}
+
+/// The text of `key`'s value in a `.npy` header dict (`{'descr': '<f4', 'shape': (3, 2), …}`).
+fn header_value<'a>(header: &'a str, key: &'static str) -> std::result::Result<&'a str, Fault> {
+    let missing = || (key, "missing from the header".to_owned());
+    let at = header
+        .find(&format!("'{key}'"))
+        .or_else(|| header.find(&format!("\"{key}\"")))
+        .ok_or_else(missing)?;
+    let rest = header[at + key.len() + 2..].trim_start();
+    let rest = rest.strip_prefix(':').ok_or_else(missing)?.trim_start();
+    let len = match rest.chars().next() {
+        Some('(') => rest.find(')').map(|i| i + 1),
+        Some(q @ ('\'' | '"')) => rest[1..].find(q).map(|i| i + 2),
+        Some(_) => rest.find([',', '}']),
+        None => None,
+    }
+    .ok_or((key, "unterminated value".to_owned()))?;
+    Ok(rest[..len].trim())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn float32_matrices_read_back_and_bad_files_name_the_field() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("d.npy");
+        write::<f32>(&p, &[2, 3], &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]).unwrap();
+        assert_eq!(read_f32_matrix(&p).unwrap(), (vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0], 2, 3));
+        let field = |bytes: &[u8]| parse_f32_matrix(bytes).unwrap_err().0;
+        let good = std::fs::read(&p).unwrap();
+        // The same file with one header text replaced by another of the same length.
+        let with = |from: &str, to: &str| {
+            let mut b = good.clone();
+            let at = b.windows(from.len()).position(|w| w == from.as_bytes()).unwrap();
+            b[at..at + to.len()].copy_from_slice(to.as_bytes());
+            b
+        };
+        assert_eq!(field(&with("<f4", "<f8")), "descr");
+        assert_eq!(field(&with("(2, 3)", "(6,  )")), "shape");
+        assert_eq!(field(&with("(2, 3)", "(2, 4)")), "data");
+        assert_eq!(field(&with("False", "True ")), "fortran_order");
+        assert_eq!(field(b"PK\x03\x04 not npy"), "magic");
+        assert_eq!(field(&good[..40]), "header");
+        // The error names the file and the field.
+        std::fs::write(&p, with("<f4", "<i8")).unwrap();
+        let msg = read_f32_matrix(&p).unwrap_err().to_string();
+        assert!(msg.contains("d.npy") && msg.contains("`descr`"), "{msg}");
+    }
 
     #[test]
     fn header_is_aligned_and_parses_back() {
