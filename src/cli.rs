@@ -144,6 +144,10 @@ pub struct EstimateArgs {
     /// IVF lists scanned per query, with `--index ivf` (`= nlist` is exact search).
     #[arg(long, requires = "nlist")]
     pub nprobe: Option<usize>,
+    /// IVF row storage, with `--nlist`: `f32` (IVF-Flat, the default) or `i8` (IVF-SQ8: a
+    /// quarter of the scan's memory traffic, the candidates re-ranked exactly).
+    #[arg(long, value_enum, requires = "nlist")]
+    pub codes: Option<CodesArg>,
     /// Refuse a pose whose RANSAC refit has fewer inliers (default: the scenario's, else 0,
     /// the paper's: no such rule). Off-map frames then fail instead of getting a wrong pose.
     #[arg(long)]
@@ -506,6 +510,24 @@ pub enum BenchCommand {
     Knn(Box<BenchKnnArgs>),
 }
 
+/// `--codes`: how an IVF index stores its rows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum CodesArg {
+    /// f32 rows (IVF-Flat).
+    F32,
+    /// i8 codes (IVF-SQ8), candidates re-ranked exactly.
+    I8,
+}
+
+impl From<CodesArg> for koala_localize::geometry::Codes {
+    fn from(c: CodesArg) -> Self {
+        match c {
+            CodesArg::F32 => Self::F32,
+            CodesArg::I8 => Self::I8,
+        }
+    }
+}
+
 /// `koala bench knn`.
 #[derive(Debug, Args)]
 pub struct BenchKnnArgs {
@@ -515,6 +537,9 @@ pub struct BenchKnnArgs {
     /// Dimensions of the random unit vectors (30: SIM, 128: SIFT).
     #[arg(long, value_delimiter = ',', default_value = "30,128")]
     pub dims: Vec<usize>,
+    /// Skip the random unit vectors (measure real descriptors only).
+    #[arg(long)]
+    pub no_random: bool,
     /// Queries per data set.
     #[arg(long, default_value_t = 1000)]
     pub queries: usize,
@@ -551,15 +576,18 @@ pub struct BenchKnnArgs {
     #[arg(long, value_delimiter = ',')]
     pub real_prefixes: Vec<usize>,
     /// Also measure each real set extended to N rows by a smoothed bootstrap (noisy copies of
-    /// its rows at the scale of their nearest-neighbour distance), e.g. 5000000 for the 144 m²
-    /// map size.
-    #[arg(long)]
-    pub extend_to: Option<usize>,
+    /// its rows at the scale of their nearest-neighbour distance), for each N, e.g. 5000000 for
+    /// the 144 m² map size.
+    #[arg(long, value_delimiter = ',')]
+    pub extend_to: Vec<usize>,
     #[command(flatten)]
     pub models: ModelArgs,
     /// IVF lists (default: what `index = { kind = "auto" }` picks for each size).
     #[arg(long)]
     pub nlist: Option<usize>,
+    /// IVF row storage, one index each: `f32` (IVF-Flat), `i8` (IVF-SQ8, re-ranked exactly).
+    #[arg(long, value_delimiter = ',', default_value = "f32,i8")]
+    pub codes: Vec<CodesArg>,
     /// IVF lists probed per query, one report row each (values above nlist become nlist).
     #[arg(long, value_delimiter = ',', default_value = "1,4,8,16,24,32,64,128")]
     pub nprobe: Vec<usize>,

@@ -186,6 +186,8 @@ fn run_several_methods_on_datasets_equals_each_method_alone_in_memory() {
     let exact = localize("exact.csv", &[]);
     assert!(exact.iter().any(|l| l.split(',').nth(3) == Some("1")), "{exact:?}");
     assert_eq!(exact, localize("ivf.csv", &["--nlist", "4", "--nprobe", "4"]));
+    // i8 codes re-rank their candidates by the exact scores: the same answers here.
+    assert_eq!(exact, localize("sq8.csv", &["--nlist", "4", "--nprobe", "4", "--codes", "i8"]));
     let strict = localize("strict.csv", &["--min-inliers", "100000"]);
     assert!(strict.iter().all(|l| l.split(',').nth(3) == Some("0")), "{strict:?}");
     assert!(strict.iter().any(|l| l.contains("too-few-inliers")), "{strict:?}");

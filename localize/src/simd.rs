@@ -97,6 +97,12 @@ dispatched!(
     (tile: &[f32], q: &[f32], scores: &mut [f32; 32])
 );
 
+dispatched!(
+    /// [`sq8::tile_scores_i8`] for tiles of 32 codes on the best copy for this CPU.
+    tile_scores_i8, tile_scores_i8_avx2, crate::geometry::sq8::tile_scores_i8::<32>,
+    (tile: &[i8], w: &[f32], scores: &mut [f32; 32])
+);
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -137,5 +143,14 @@ mod tests {
         knn::tile_scores(&tile, &q, &mut base);
         tile_scores(&tile, &q, &mut best);
         assert!(base.iter().zip(&best).all(|(a, b)| a.to_bits() == b.to_bits()), "tile scores on {}", isa());
+
+        let codes: Vec<i8> = values(32 * 30, 13).iter().map(|v| (v * 127.0) as i8).collect();
+        crate::geometry::sq8::tile_scores_i8(&codes, &q, &mut base);
+        tile_scores_i8(&codes, &q, &mut best);
+        assert!(
+            base.iter().zip(&best).all(|(a, b)| a.to_bits() == b.to_bits()),
+            "i8 tile scores on {}",
+            isa()
+        );
     }
 }

@@ -6,6 +6,7 @@ use std::sync::Mutex;
 
 use anyhow::{Context, bail};
 use koala_localize::ExtractorOptions;
+use koala_localize::geometry::Codes;
 use koala_scenarios::knn_bench::{KnnBenchOptions, Progress, ScenarioSet, SceneDescriptor};
 use koala_scenarios::localization::write_atomic;
 
@@ -112,7 +113,7 @@ fn knn(args: &BenchKnnArgs, json: bool) -> anyhow::Result<()> {
         ..ExtractorOptions::from_env()?
     };
     let options = KnnBenchOptions {
-        sizes: args.sizes.clone(),
+        sizes: if args.no_random { Vec::new() } else { args.sizes.clone() },
         dims: args.dims.clone(),
         queries: args.queries,
         k: args.k,
@@ -120,10 +121,11 @@ fn knn(args: &BenchKnnArgs, json: bool) -> anyhow::Result<()> {
         scenarios,
         save_descriptors: args.save_descriptors.clone(),
         real_prefixes: args.real_prefixes.clone(),
-        extend_to: args.extend_to,
+        extend_to: args.extend_to.clone(),
         extractor,
         nlist: args.nlist,
         nprobe: args.nprobe.clone(),
+        codes: args.codes.iter().map(|&c| Codes::from(c)).collect(),
         python: if args.no_peer { None } else { reference_python(args.python.as_ref()) },
         peer_ef: args.peer_ef.clone(),
         seed: args.seed,

@@ -216,10 +216,12 @@ pub fn eval(args: &EvalArgs, json: bool) -> anyhow::Result<()> {
     emit(&report, args.out.as_deref(), json)
 }
 
-/// `--index`, `--nlist`, `--nprobe` and `--min-inliers` over `estimate`.
+/// `--index`, `--nlist`, `--nprobe`, `--codes` and `--min-inliers` over `estimate`.
 fn apply_estimate_args(args: &EstimateArgs, estimate: &mut EstimateConfig) -> anyhow::Result<()> {
     let ivf = match (args.nlist, args.nprobe) {
-        (Some(nlist), Some(nprobe)) => Some(IvfParams::new(nlist, nprobe)),
+        (Some(nlist), Some(nprobe)) => {
+            Some(IvfParams::new(nlist, nprobe).with_codes(args.codes.map(Into::into).unwrap_or_default()))
+        }
         _ => None,
     };
     match (args.index, ivf) {

@@ -1,5 +1,7 @@
-//! IVF-Flat: an approximate cosine k-nearest-neighbour index (inverted file over a spherical
-//! k-means coarse quantiser, exact scan of the probed lists).
+//! IVF: an approximate cosine k-nearest-neighbour index (inverted file over a spherical
+//! k-means coarse quantiser, a scan of the probed lists): IVF-Flat with f32 rows by default,
+//! IVF-SQ8 with `codes = "i8"` (one byte a component, the candidates re-ranked exactly: see
+//! [`super::sq8`]).
 //!
 //! Build: the rows are L2-normalised ([`normalize`]); a seeded sample of
 //! `nlist × TRAIN_ROWS_PER_LIST` rows trains `nlist` unit centroids by spherical k-means
@@ -21,6 +23,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::knn::{KnnIndex, Neighbor, TopK, max_score, normalize, to_tiles};
+use super::sq8::{Candidates, Codes, Sq8, rerank_candidates};
 use crate::error::{LocalizeError, Result};
 
 /// Default seed of the k-means training sample and initialisation.
@@ -60,12 +63,20 @@ pub struct IvfParams {
     /// Seed of the training sample and the initial centroids. Default [`DEFAULT_IVF_SEED`].
     #[serde(default = "default_seed")]
     pub seed: u64,
+    /// How the rows are stored and scanned: `f32` (the default) or `i8`.
+    #[serde(default, skip_serializing_if = "Codes::is_f32")]
+    pub codes: Codes,
 }
 
 impl IvfParams {
     /// `nlist` and `nprobe` with the default seed.
     pub fn new(nlist: usize, nprobe: usize) -> Self {
-        Self { nlist, nprobe, seed: DEFAULT_IVF_SEED }
+        Self { nlist, nprobe, seed: DEFAULT_IVF_SEED, codes: Codes::F32 }
+    }
+
+    /// The same settings with rows stored as `codes`.
+    pub fn with_codes(self, codes: Codes) -> Self {
+        Self { codes, ..self }
     }
 
     /// Checks the ranges; errors name `index.nlist` or `index.nprobe`.
@@ -106,8 +117,11 @@ pub struct IvfIndex {
     list_starts: Vec<usize>,
     /// Row index of every slot (`PAD` in padding slots); rows of a list in ascending order.
     ids: Vec<u32>,
-    /// Normalised rows by slot, in tiles of `IVF_TILE` (`dim × IVF_TILE` floats each).
+    /// Normalised rows by slot, in tiles of `IVF_TILE` (`dim × IVF_TILE` floats each); empty
+    /// with i8 codes.
     tiles: Vec<f32>,
+    /// The i8 codes and the rows for re-ranking, with `codes = "i8"`.
+    sq8: Option<Box<Sq8>>,
 }
 
 impl IvfIndex {
@@ -153,6 +167,22 @@ impl IvfIndex {
             ids[fill[l as usize]] = i as u32;
             fill[l as usize] += 1;
         }
+        if params.codes == Codes::I8 {
+            let sq8 = Some(Box::new(Sq8::new::<IVF_TILE>(rows, dim, &ids, PAD)));
+            let tiles = Vec::new();
+            return Ok(Self {
+                dim,
+                len,
+                nlist,
+                params,
+                centroids,
+                centroid_tiles,
+                list_starts,
+                ids,
+                tiles,
+                sq8,
+            });
+        }
         let mut tiles = vec![0.0f32; slots * dim];
         tiles.par_chunks_mut(IVF_TILE * dim).enumerate().for_each(|(t, tile)| {
             for (r, &id) in ids[t * IVF_TILE..(t + 1) * IVF_TILE].iter().enumerate() {
@@ -164,7 +194,7 @@ impl IvfIndex {
                 }
             }
         });
-        Ok(Self { dim, len, nlist, params, centroids, centroid_tiles, list_starts, ids, tiles })
+        Ok(Self { dim, len, nlist, params, centroids, centroid_tiles, list_starts, ids, tiles, sq8: None })
     }
 
     /// The settings the index was built with.
@@ -219,27 +249,25 @@ impl IvfIndex {
                 let mut scores = Vec::with_capacity(self.centroid_tiles.len() / dim);
                 let mut order: Vec<u32> = Vec::with_capacity(self.nlist);
                 let mut q = vec![0.0f32; dim];
+                let mut w = Vec::with_capacity(dim);
                 chunk
                     .chunks_exact(dim)
                     .map(|raw| {
                         q.copy_from_slice(raw);
                         normalize(&mut q);
-                        self.search_one(&q, k, nprobe, &mut scores, &mut order)
+                        self.probe(&q, nprobe, &mut scores, &mut order);
+                        match &self.sq8 {
+                            Some(sq8) => self.scan_i8(sq8, &q, k, &order, &mut w),
+                            None => self.scan_f32(&q, k, &order),
+                        }
                     })
                     .collect::<Vec<_>>()
             })
             .collect())
     }
 
-    /// One normalised query: pick the `nprobe` best lists, scan them exactly.
-    fn search_one(
-        &self,
-        q: &[f32],
-        k: usize,
-        nprobe: usize,
-        scores: &mut Vec<f32>,
-        order: &mut Vec<u32>,
-    ) -> Vec<Neighbor> {
+    /// The `nprobe` best lists of a normalised query, into `order`.
+    fn probe(&self, q: &[f32], nprobe: usize, scores: &mut Vec<f32>, order: &mut Vec<u32>) {
         centroid_scores(&self.centroid_tiles, self.dim, q, scores);
         order.clear();
         order.extend(0..self.nlist as u32);
@@ -248,25 +276,54 @@ impl IvfIndex {
             order.select_nth_unstable_by(nprobe - 1, rank);
             order.truncate(nprobe);
         }
+    }
+
+    /// The slot ranges of the tiles of the probed lists.
+    fn probed_tiles<'a>(&'a self, order: &'a [u32]) -> impl Iterator<Item = usize> + 'a {
+        order.iter().flat_map(move |&l| {
+            (self.list_starts[l as usize]..self.list_starts[l as usize + 1]).step_by(IVF_TILE)
+        })
+    }
+
+    /// Scans the probed lists' f32 rows exactly.
+    fn scan_f32(&self, q: &[f32], k: usize, order: &[u32]) -> Vec<Neighbor> {
         let dim = self.dim;
         let mut top = TopK::new(k);
         let mut tile_score = [0.0f32; IVF_TILE];
-        for &l in order.iter() {
-            let (s0, s1) = (self.list_starts[l as usize], self.list_starts[l as usize + 1]);
-            for t0 in (s0..s1).step_by(IVF_TILE) {
-                crate::simd::tile_scores(&self.tiles[t0 * dim..(t0 + IVF_TILE) * dim], q, &mut tile_score);
-                // Padding rows can only raise the maximum, so the skip never drops a neighbour.
-                if max_score(&tile_score) < top.floor() {
-                    continue;
-                }
-                for (&id, &s) in self.ids[t0..t0 + IVF_TILE].iter().zip(&tile_score) {
-                    if id != PAD {
-                        top.push(id, s);
-                    }
+        for t0 in self.probed_tiles(order) {
+            crate::simd::tile_scores(&self.tiles[t0 * dim..(t0 + IVF_TILE) * dim], q, &mut tile_score);
+            // Padding rows can only raise the maximum, so the skip never drops a neighbour.
+            if max_score(&tile_score) < top.floor() {
+                continue;
+            }
+            for (&id, &s) in self.ids[t0..t0 + IVF_TILE].iter().zip(&tile_score) {
+                if id != PAD {
+                    top.push(id, s);
                 }
             }
         }
         top.into_neighbors()
+    }
+
+    /// Scans the probed lists' i8 codes for [`rerank_candidates`] candidates, then re-ranks
+    /// them exactly.
+    fn scan_i8(&self, sq8: &Sq8, q: &[f32], k: usize, order: &[u32], w: &mut Vec<f32>) -> Vec<Neighbor> {
+        let dim = self.dim;
+        sq8.weights(q, w);
+        let mut candidates = Candidates::new(rerank_candidates(k));
+        let mut tile_score = [0.0f32; IVF_TILE];
+        for t0 in self.probed_tiles(order) {
+            crate::simd::tile_scores_i8(&sq8.tiles[t0 * dim..(t0 + IVF_TILE) * dim], w, &mut tile_score);
+            if max_score(&tile_score) < candidates.floor() {
+                continue;
+            }
+            for (&id, &s) in self.ids[t0..t0 + IVF_TILE].iter().zip(&tile_score) {
+                if id != PAD {
+                    candidates.push(id, s);
+                }
+            }
+        }
+        sq8.rerank(q, candidates, k)
     }
 }
 
@@ -475,6 +532,58 @@ mod tests {
         let one = run(1);
         assert_eq!(one, run(2));
         assert_eq!(one, run(3));
+    }
+
+    #[test]
+    fn i8_codes_rerank_to_exact_scores_and_keep_the_recall() {
+        let (n, dim) = (30_000, 30);
+        let data = clustered(n, dim, 300, 0.08, 31);
+        let queries = clustered(200, dim, 300, 0.08, 31 ^ 0xbeef);
+        let exact = BruteForceIndex::new(&data, dim).unwrap().search(&queries, 20).unwrap();
+        let nlist = 346;
+        let all = IvfIndex::new(&data, dim, IvfParams::new(nlist, nlist).with_codes(Codes::I8)).unwrap();
+        let got = all.search(&queries, 20).unwrap();
+        // Every neighbour returned carries its exact distance, bit for bit.
+        let exact_all = BruteForceIndex::new(&data, dim).unwrap().search(&queries, n).unwrap();
+        for (g, e) in got.iter().zip(&exact_all) {
+            for (id, d) in g {
+                let want = e.iter().find(|(i, _)| i == id).unwrap().1;
+                assert_eq!(d.to_bits(), want.to_bits(), "row {id}");
+            }
+        }
+        let r_all = recall(&got, &exact);
+        assert!(r_all >= 0.99, "all lists probed: {r_all}");
+        let r = recall(&all.search_nprobe(&queries, 20, 24).unwrap(), &exact);
+        let flat = IvfIndex::new(&data, dim, IvfParams::new(nlist, 24)).unwrap();
+        let r_flat = recall(&flat.search(&queries, 20).unwrap(), &exact);
+        assert!(r >= r_flat - 0.02, "i8 {r} vs f32 {r_flat} at 24 lists");
+        // The same lists as the f32 index: the codes change the scan only.
+        assert_eq!(all.lists(), IvfIndex::new(&data, dim, IvfParams::new(nlist, 1)).unwrap().lists());
+    }
+
+    #[test]
+    fn i8_codes_are_identical_for_any_thread_count() {
+        let data = clustered(12_000, 30, 40, 0.1, 41);
+        let queries = random_rows(50, 30, 42);
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| {
+                let ivf = IvfIndex::new(&data, 30, IvfParams::new(100, 6).with_codes(Codes::I8)).unwrap();
+                bits(&ivf.search(&queries, 20).unwrap())
+            })
+        };
+        assert_eq!(run(1), run(2));
+        assert_eq!(run(1), run(3));
+    }
+
+    #[test]
+    fn codes_are_named_only_when_not_the_default() {
+        let flat = serde_json::to_string(&IvfParams::new(10, 2)).unwrap();
+        assert!(!flat.contains("codes"), "{flat}");
+        let sq8: IvfParams = serde_json::from_str(r#"{"nlist": 10, "nprobe": 2, "codes": "i8"}"#).unwrap();
+        assert_eq!(sq8, IvfParams::new(10, 2).with_codes(Codes::I8));
+        assert!(serde_json::to_string(&sq8).unwrap().contains(r#""codes":"i8""#));
+        assert!(serde_json::from_str::<IvfParams>(r#"{"nlist": 10, "nprobe": 2, "codes": "i4"}"#).is_err());
     }
 
     #[test]

@@ -39,6 +39,7 @@ mod metrics;
 mod mode;
 mod outliers;
 mod ransac;
+pub(crate) mod sq8;
 
 pub use cluster::{
     Cluster, ClusterConfig, MergedKeypoint, PAPER_CLUSTER_RADIUS_M, PAPER_MAX_COSINE_DISTANCE,
@@ -62,3 +63,4 @@ pub use ransac::{
     PAPER_RANSAC_MAX_TRIALS, PAPER_RANSAC_MIN_SAMPLES, PAPER_RANSAC_RESIDUAL_THRESHOLD_M, RansacConfig,
     RansacResult, fit_euclidean, ransac_euclidean,
 };
+pub use sq8::{Codes, RERANK_MIN, RERANK_PER_K, rerank_candidates};

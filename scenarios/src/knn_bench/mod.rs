@@ -17,7 +17,7 @@ use std::time::Instant;
 
 use koala_localize::ExtractorOptions;
 use koala_localize::geometry::{
-    AUTO_EXACT_MAX_ROWS, BruteForceIndex, IvfIndex, IvfParams, KnnIndex, Neighbor, auto_ivf_params,
+    AUTO_EXACT_MAX_ROWS, BruteForceIndex, Codes, IvfIndex, IvfParams, KnnIndex, Neighbor, auto_ivf_params,
 };
 use serde::Serialize;
 
@@ -57,7 +57,7 @@ pub struct ScenarioSet {
 /// What to measure.
 #[derive(Clone, Debug)]
 pub struct KnnBenchOptions {
-    /// Rows of the random unit vectors.
+    /// Rows of the random unit vectors (none: no random sets).
     pub sizes: Vec<usize>,
     /// Dimensions of the random unit vectors.
     pub dims: Vec<usize>,
@@ -76,15 +76,17 @@ pub struct KnnBenchOptions {
     /// Besides every real set at full size, the sets of its first N rows, for each N here
     /// below the full size (a smaller floor of the same kind).
     pub real_prefixes: Vec<usize>,
-    /// Also measure each real set extended to this many rows by a smoothed bootstrap
+    /// Also measure each real set extended to each of these many rows by a smoothed bootstrap
     /// ([`data::bootstrap`]), when it has fewer.
-    pub extend_to: Option<usize>,
+    pub extend_to: Vec<usize>,
     /// Models and backend for SIM-3 descriptors.
     pub extractor: ExtractorOptions,
     /// IVF lists (default: the auto setting for each size).
     pub nlist: Option<usize>,
     /// IVF lists probed, one row each.
     pub nprobe: Vec<usize>,
+    /// IVF row storage, one index each: f32 (IVF-Flat) and/or i8 (IVF-SQ8).
+    pub codes: Vec<Codes>,
     /// A Python with `usearch` for the peer rows (`None`: skipped).
     pub python: Option<PathBuf>,
     /// usearch HNSW `expansion_search` values, one row each per dtype.
@@ -163,11 +165,14 @@ pub fn run(options: &KnnBenchOptions, progress: &dyn Progress) -> Result<KnnRepo
         .build()
         .map_err(|e| ScenarioError::Bench(format!("cannot start a one-thread pool: {e}")))?;
     let mut rows = Vec::new();
-    let mut notes = vec![
-        "random: Gaussian vectors normalised (uniform on the sphere) with independent random queries, \
-         the worst case for any index: no structure to exploit."
-            .to_owned(),
-    ];
+    let mut notes = Vec::new();
+    if !options.sizes.is_empty() && !options.dims.is_empty() {
+        notes.push(
+            "random: Gaussian vectors normalised (uniform on the sphere) with independent random queries, \
+             the worst case for any index: no structure to exploit."
+                .to_owned(),
+        );
+    }
     let mut peer_note = None;
     let mut measure = |set: &DataSet, rows: &mut Vec<Row>| -> Result<()> {
         rows.extend(bench_set(set, options, &single, progress, &mut peer_note)?);
@@ -258,7 +263,10 @@ pub fn run(options: &KnnBenchOptions, progress: &dyn Progress) -> Result<KnnRepo
             measure(&set.prefix(n), &mut rows)?;
         }
         measure(set, &mut rows)?;
-        if let Some(n) = options.extend_to.filter(|&n| n > set.len()) {
+        let mut extend: Vec<usize> = options.extend_to.iter().copied().filter(|&n| n > set.len()).collect();
+        extend.sort_unstable();
+        extend.dedup();
+        for n in extend {
             let (big, spread) = data::bootstrap(set, n, options.seed).map_err(|e| {
                 ScenarioError::Localize { context: format!("bench knn: {}", set.name), source: e }
             })?;
@@ -304,6 +312,9 @@ fn check(options: &KnnBenchOptions) -> Result<()> {
     }
     if options.dims.contains(&0) {
         return bad("dims", "every dimension must be at least 1");
+    }
+    if options.codes.is_empty() {
+        return bad("codes", "give at least one of f32, i8");
     }
     if options.nprobe.is_empty() || options.nprobe.contains(&0) {
         return bad("nprobe", "give at least one value, each at least 1");
@@ -357,7 +368,8 @@ fn bench_set(
         top1: 1.0,
     };
     let loc = |e| ScenarioError::Localize { context: format!("bench knn: {}", set.name), source: e };
-    progress.start(&format!("{} {n}×{dim}", set.name), nq as u64 * (1 + options.nprobe.len() as u64));
+    let searches = 1 + options.nprobe.len() * options.codes.len();
+    progress.start(&format!("{} {n}×{dim}", set.name), (nq * searches) as u64);
     let t = Instant::now();
     let exact = BruteForceIndex::new(&set.rows, dim).map_err(loc)?;
     let build_s = t.elapsed().as_secs_f64();
@@ -374,35 +386,39 @@ fn bench_set(
         ..base("exact", n <= AUTO_EXACT_MAX_ROWS)
     }];
     let nlist = options.nlist.unwrap_or(auto.nlist);
-    let t = Instant::now();
-    let ivf = IvfIndex::new(&set.rows, dim, IvfParams::new(nlist, 1)).map_err(loc)?;
-    let build_s = t.elapsed().as_secs_f64();
-    let mut probes: Vec<usize> = options.nprobe.iter().map(|&p| p.min(ivf.nlist())).collect();
-    probes.sort_unstable();
-    probes.dedup();
-    for nprobe in probes {
-        let (got, lat) =
-            timed_queries(single, &set.queries, dim, progress, |q| ivf.search_nprobe(q, k, nprobe))
-                .map_err(loc)?;
-        let batch_us =
-            timed_batch(single, set, || ivf.search_nprobe(&set.queries, k, nprobe)).map_err(loc)?;
-        let (recall, top1) = recall(&got, &truth);
-        let median = percentile(&lat, 0.5);
-        let is_auto = n > AUTO_EXACT_MAX_ROWS && ivf.nlist() == auto.nlist && nprobe == auto.nprobe;
-        rows.push(Row {
-            build_s,
-            median_us: median,
-            p95_us: percentile(&lat, 0.95),
-            batch_us,
-            speedup: exact_median / median.max(1e-9),
-            recall,
-            top1,
-            nlist: Some(ivf.nlist()),
-            nprobe: Some(nprobe),
-            ..base("ivf", is_auto)
-        });
+    for &codes in &options.codes {
+        let t = Instant::now();
+        let ivf = IvfIndex::new(&set.rows, dim, IvfParams::new(nlist, 1).with_codes(codes)).map_err(loc)?;
+        let build_s = t.elapsed().as_secs_f64();
+        let mut probes: Vec<usize> = options.nprobe.iter().map(|&p| p.min(ivf.nlist())).collect();
+        probes.sort_unstable();
+        probes.dedup();
+        for nprobe in probes {
+            let (got, lat) =
+                timed_queries(single, &set.queries, dim, progress, |q| ivf.search_nprobe(q, k, nprobe))
+                    .map_err(loc)?;
+            let batch_us =
+                timed_batch(single, set, || ivf.search_nprobe(&set.queries, k, nprobe)).map_err(loc)?;
+            let (recall, top1) = recall(&got, &truth);
+            let median = percentile(&lat, 0.5);
+            let is_auto = codes == Codes::F32
+                && n > AUTO_EXACT_MAX_ROWS
+                && ivf.nlist() == auto.nlist
+                && nprobe == auto.nprobe;
+            rows.push(Row {
+                build_s,
+                median_us: median,
+                p95_us: percentile(&lat, 0.95),
+                batch_us,
+                speedup: exact_median / median.max(1e-9),
+                recall,
+                top1,
+                nlist: Some(ivf.nlist()),
+                nprobe: Some(nprobe),
+                ..base(if codes == Codes::I8 { "ivf-sq8" } else { "ivf" }, is_auto)
+            });
+        }
     }
-    drop(ivf);
     progress.finish();
     if let Some(python) = &options.python {
         match peer::usearch(python, set, k, &options.peer_ef, rayon::current_num_threads()) {
@@ -431,7 +447,9 @@ fn bench_set(
             Err(e) => *peer_note = Some(format!("usearch not measured: {e}")),
         }
     } else if peer_note.is_none() {
-        *peer_note = Some("usearch not measured: no Python given (`--python`, KOALA_PYREF or .venv)".into());
+        *peer_note = Some(
+            "usearch not measured: `--no-peer`, or no Python found (`--python`, KOALA_PYREF or .venv)".into(),
+        );
     }
     Ok(rows)
 }
@@ -525,10 +543,11 @@ mod tests {
             scenarios: Vec::new(),
             save_descriptors: None,
             real_prefixes: Vec::new(),
-            extend_to: None,
+            extend_to: Vec::new(),
             extractor: ExtractorOptions::from_env().unwrap(),
             nlist: Some(20),
             nprobe: vec![1, 20],
+            codes: vec![Codes::F32],
             python: None,
             peer_ef: vec![16],
             seed: 1,

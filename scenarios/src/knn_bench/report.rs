@@ -10,7 +10,7 @@ pub fn table(rows: &[Row], k: usize) -> String {
     );
     for r in rows {
         let index = match (r.nlist, r.nprobe, r.ef) {
-            (Some(l), Some(p), _) => format!("ivf {l}/{p}"),
+            (Some(l), Some(p), _) => format!("{} {l}/{p}", r.index),
             (_, _, Some(ef)) => format!("{} ef {ef}", r.index),
             _ => r.index.clone(),
         };
@@ -30,7 +30,8 @@ pub fn to_markdown(report: &KnnReport) -> String {
          `{}`\n\n\
          Build on {} threads; latency per query (one query per call) on 1 thread, median and p95 over \
          the queries; batch µs/q: all queries in one call on one thread, per query (a frame's keypoints \
-         are searched so). `ivf L/P`: IVF-Flat with L lists, P probed. `usearch-hnsw-T ef E`: usearch's HNSW \
+         are searched so). `ivf L/P`: IVF-Flat with L lists, P probed; `ivf-sq8 L/P`: the same lists with i8 codes, \
+         the 4k best re-ranked exactly. `usearch-hnsw-T ef E`: usearch's HNSW \
          over T (f32 or i8) vectors, searched with expansion E. recall@{k}: the mean fraction of the \
          exact {k} nearest (cosine, ties to the lower index) that the index returns; top-1: the \
          fraction of queries whose exact nearest row comes first; speed-up: exact median over this \

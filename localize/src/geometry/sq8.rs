@@ -1,0 +1,192 @@
+//! Scalar-quantised rows for [`IvfIndex`](super::IvfIndex) (`codes = "i8"`): every component
+//! of a normalised row stored as one signed byte, a quarter of the f32 rows' memory traffic,
+//! with the candidates re-ranked by their exact scores.
+//!
+//! Dimension `d` has the scale `s_d = 127 / max |x_d|` over the rows, and a row's code is
+//! `round(x_d · s_d)`. A query `q` scores a code `c` approximately as `Σ_d (q_d / s_d) · c_d`
+//! (the scale folded into the query once, so the scan is one multiply-add per byte). The
+//! scan keeps the [`rerank_candidates`]`(k)` best approximate scores (4k, at least 64); those candidates are then
+//! scored exactly against the normalised f32 rows, with the same sequential sum as the exact
+//! index, and the best `k` of them are returned by (exact score, lower index). So whenever the
+//! true k nearest are among the candidates, the result equals exact search bit for bit.
+
+use serde::{Deserialize, Serialize};
+
+use super::knn::TopK;
+
+/// Candidates re-ranked per neighbour asked for.
+pub const RERANK_PER_K: usize = 4;
+/// Candidates re-ranked at least (a small `k` still gets a pool large enough to hold the true
+/// nearest through the quantisation's reordering of near-ties).
+pub const RERANK_MIN: usize = 64;
+
+/// The candidates a scan for `k` neighbours keeps: `max(RERANK_PER_K · k, RERANK_MIN)`.
+pub fn rerank_candidates(k: usize) -> usize {
+    k.saturating_mul(RERANK_PER_K).max(RERANK_MIN)
+}
+
+/// How an IVF index stores its rows.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Codes {
+    /// f32 rows (IVF-Flat): exact scores in the scan.
+    #[default]
+    F32,
+    /// One byte a component (IVF-SQ8), candidates re-ranked exactly.
+    I8,
+}
+
+impl Codes {
+    /// Whether this is the default, f32 (for serde's `skip_serializing_if`).
+    pub fn is_f32(&self) -> bool {
+        *self == Codes::F32
+    }
+}
+
+/// The quantised rows of an IVF index, in its slot order, and the f32 rows by row index.
+#[derive(Clone, Debug)]
+pub(crate) struct Sq8 {
+    /// `1 / s_d` per dimension.
+    inv_scale: Vec<f32>,
+    /// Codes by slot, in tiles of `T` slots (`dim × T` bytes each, dimension-major).
+    pub(crate) tiles: Vec<i8>,
+    /// The normalised rows, row-major by row index (for re-ranking).
+    rows: Vec<f32>,
+}
+
+impl Sq8 {
+    /// Quantises `rows` (normalised, row-major) into tiles of `T` slots; `ids[slot]` is the
+    /// row of each slot, `pad` marks an empty slot (zero codes).
+    pub(crate) fn new<const T: usize>(rows: Vec<f32>, dim: usize, ids: &[u32], pad: u32) -> Self {
+        let mut max_abs = vec![0.0f32; dim];
+        for row in rows.chunks_exact(dim) {
+            for (m, v) in max_abs.iter_mut().zip(row) {
+                if v.abs() > *m {
+                    *m = v.abs();
+                }
+            }
+        }
+        let scale: Vec<f32> =
+            max_abs.iter().map(|&m| if m > 0.0 && m.is_finite() { 127.0 / m } else { 1.0 }).collect();
+        let mut tiles = vec![0i8; ids.len() * dim];
+        for (t, tile) in tiles.chunks_exact_mut(T * dim).enumerate() {
+            for (r, &id) in ids[t * T..(t + 1) * T].iter().enumerate() {
+                if id != pad {
+                    let row = &rows[id as usize * dim..(id as usize + 1) * dim];
+                    for (d, (&v, &s)) in row.iter().zip(&scale).enumerate() {
+                        tile[d * T + r] = (v * s).round().clamp(-127.0, 127.0) as i8;
+                    }
+                }
+            }
+        }
+        Self { inv_scale: scale.iter().map(|s| 1.0 / s).collect(), tiles, rows }
+    }
+
+    /// The query weights `q_d / s_d` of a normalised query.
+    pub(crate) fn weights(&self, q: &[f32], out: &mut Vec<f32>) {
+        out.clear();
+        out.extend(q.iter().zip(&self.inv_scale).map(|(a, b)| a * b));
+    }
+
+    /// The best `k` of the candidates by exact score against the f32 rows (sequential sum
+    /// over the dimensions, as the exact index), as (index, cosine distance).
+    pub(crate) fn rerank(&self, q: &[f32], candidates: Candidates, k: usize) -> Vec<super::Neighbor> {
+        let dim = q.len();
+        let mut top = TopK::new(k);
+        for (id, _) in candidates.into_best() {
+            let row = &self.rows[id as usize * dim..(id as usize + 1) * dim];
+            let mut s = 0.0f32;
+            for (x, qd) in row.iter().zip(q) {
+                s += x * qd;
+            }
+            top.push(id, s);
+        }
+        top.into_neighbors()
+    }
+}
+
+/// The best `r` (index, score) pairs by (higher score, lower index), NaN ignored, kept in an
+/// unsorted buffer that is cut back to the best `r` whenever it holds `4r`: amortised O(1) a
+/// push, where a sorted list of `r` pays O(r). The set kept does not depend on when the cuts
+/// happen, since the order is total.
+pub(crate) struct Candidates {
+    r: usize,
+    buf: Vec<(u32, f32)>,
+    /// A score below this cannot be among the best `r` (−∞ until the first cut).
+    floor: f32,
+}
+
+impl Candidates {
+    pub(crate) fn new(r: usize) -> Self {
+        Self { r, buf: Vec::with_capacity(4 * r.max(1)), floor: f32::NEG_INFINITY }
+    }
+
+    /// Scores below this cannot enter.
+    #[inline]
+    pub(crate) fn floor(&self) -> f32 {
+        self.floor
+    }
+
+    #[inline]
+    pub(crate) fn push(&mut self, index: u32, score: f32) {
+        // NaN fails the comparison and is dropped.
+        if self.r == 0 || score.is_nan() || score < self.floor {
+            return;
+        }
+        self.buf.push((index, score));
+        if self.buf.len() >= 4 * self.r {
+            self.cut();
+        }
+    }
+
+    fn cut(&mut self) {
+        let order = |a: &(u32, f32), b: &(u32, f32)| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0));
+        if self.buf.len() > self.r {
+            self.buf.select_nth_unstable_by(self.r - 1, order);
+            self.buf.truncate(self.r);
+            self.floor = self.buf.iter().map(|c| c.1).fold(f32::INFINITY, f32::min);
+        }
+    }
+
+    /// The best `r`, best first.
+    pub(crate) fn into_best(mut self) -> impl Iterator<Item = (u32, f32)> {
+        self.cut();
+        self.buf.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        self.buf.into_iter()
+    }
+}
+
+/// The approximate scores of one query's weights `w` against the `T` codes of a tile
+/// (`dim × T` bytes, dimension-major): each the sequential sum over the dimensions.
+#[inline(always)]
+pub(crate) fn tile_scores_i8<const T: usize>(tile: &[i8], w: &[f32], scores: &mut [f32; T]) {
+    scores.fill(0.0);
+    for (col, &wd) in tile.chunks_exact(T).zip(w) {
+        for (s, &c) in scores.iter_mut().zip(col) {
+            *s += f32::from(c) * wd;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn candidates_keep_the_best_by_score_then_index_whatever_the_cuts() {
+        let scores: Vec<f32> = (0..1000u32).map(|i| ((i * 7919) % 101) as f32 / 10.0).collect();
+        for r in [1, 5, 20, 80, 2000] {
+            let mut c = Candidates::new(r);
+            for (i, &s) in scores.iter().enumerate() {
+                c.push(i as u32, s);
+            }
+            c.push(5000, f32::NAN);
+            let got: Vec<_> = c.into_best().collect();
+            let mut want: Vec<(u32, f32)> = scores.iter().enumerate().map(|(i, &s)| (i as u32, s)).collect();
+            want.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+            want.truncate(r);
+            assert_eq!(got, want, "r {r}");
+        }
+        assert_eq!(Candidates::new(0).into_best().count(), 0);
+    }
+}
