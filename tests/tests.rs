@@ -3,6 +3,7 @@
 mod bench;
 mod golden;
 mod localize;
+mod properties;
 mod render;
 mod scenario;
 mod synth;
