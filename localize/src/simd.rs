@@ -97,11 +97,53 @@ dispatched!(
     (tile: &[f32], q: &[f32], scores: &mut [f32; 32])
 );
 
-dispatched!(
-    /// [`sq8::tile_scores_i8`] for tiles of 32 codes on the best copy for this CPU.
-    tile_scores_i8, tile_scores_i8_avx2, crate::geometry::sq8::tile_scores_i8::<32>,
-    (tile: &[i8], w: &[f32], scores: &mut [f32; 32])
-);
+/// [`sq8::tile_scores_i8`](crate::geometry::sq8::tile_scores_i8) for tiles of 32 codes: on
+/// AVX2 with `vpmaddwd` (two dimensions of eight rows a multiply-add), else the plain loop.
+/// Both are exact integer sums, so they give the same scores.
+pub(crate) fn tile_scores_i8(tile: &[i8], w: &[i16], scores: &mut [i32; 32]) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2() && w.len().is_multiple_of(2) && tile.len() >= w.len() / 2 * 64 {
+        #[allow(unsafe_code)]
+        // SAFETY: `avx2()` is true only when the running CPU reports AVX2, and the kernel
+        // reads `w.len() / 2 * 64` bytes of `tile`, checked just above.
+        unsafe {
+            return x86::tile_scores_i8_avx2(tile, w, scores);
+        }
+    }
+    crate::geometry::sq8::tile_scores_i8::<32>(tile, w, scores)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+mod x86 {
+    use std::arch::x86_64::{
+        __m128i, __m256i, _mm_loadu_si128, _mm256_add_epi32, _mm256_cvtepi8_epi16, _mm256_madd_epi16,
+        _mm256_set1_epi32, _mm256_setzero_si256, _mm256_storeu_si256,
+    };
+
+    /// The AVX2 copy of the i8 tile kernel. Safety: AVX2 present; `w.len()` even and
+    /// `tile.len() >= w.len() / 2 * 64`.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn tile_scores_i8_avx2(tile: &[i8], w: &[i16], scores: &mut [i32; 32]) {
+        let mut acc: [__m256i; 4] = [_mm256_setzero_si256(); 4];
+        for (p, wp) in w.chunks_exact(2).enumerate() {
+            // (w0, w1) in every 32-bit lane: the pair each row's two codes multiply.
+            let pair = _mm256_set1_epi32(i32::from(wp[0] as u16) | (i32::from(wp[1]) << 16));
+            let base = tile.as_ptr().wrapping_add(p * 64);
+            for (j, a) in acc.iter_mut().enumerate() {
+                // SAFETY: bytes p·64 + 16j .. + 16 lie within `tile` (the caller's bound).
+                let bytes = unsafe { _mm_loadu_si128(base.wrapping_add(16 * j).cast::<__m128i>()) };
+                // 16 bytes = 8 rows × (code of 2p, code of 2p + 1), widened to i16.
+                let codes = _mm256_cvtepi8_epi16(bytes);
+                *a = _mm256_add_epi32(*a, _mm256_madd_epi16(codes, pair));
+            }
+        }
+        for (j, a) in acc.iter().enumerate() {
+            // SAFETY: `scores` holds 32 i32, so lanes 8j .. 8j + 8 are in bounds.
+            unsafe { _mm256_storeu_si256(scores.as_mut_ptr().wrapping_add(8 * j).cast::<__m256i>(), *a) };
+        }
+    }
+}
 
 #[cfg(test)]
 mod tests {
@@ -145,12 +187,16 @@ mod tests {
         assert!(base.iter().zip(&best).all(|(a, b)| a.to_bits() == b.to_bits()), "tile scores on {}", isa());
 
         let codes: Vec<i8> = values(32 * 30, 13).iter().map(|v| (v * 127.0) as i8).collect();
-        crate::geometry::sq8::tile_scores_i8(&codes, &q, &mut base);
-        tile_scores_i8(&codes, &q, &mut best);
-        assert!(
-            base.iter().zip(&best).all(|(a, b)| a.to_bits() == b.to_bits()),
-            "i8 tile scores on {}",
-            isa()
-        );
+        let w: Vec<i16> = values(30, 14).iter().map(|v| (v * 32767.0) as i16).collect();
+        let (mut base, mut best) = ([0i32; 32], [0i32; 32]);
+        crate::geometry::sq8::tile_scores_i8(&codes, &w, &mut base);
+        tile_scores_i8(&codes, &w, &mut best);
+        assert_eq!(base, best, "i8 tile scores on {}", isa());
+        // Against a plain sum over the pair layout.
+        for (r, &got) in base.iter().enumerate() {
+            let want: i32 =
+                (0..30).map(|d| i32::from(codes[(d / 2) * 64 + 2 * r + d % 2]) * i32::from(w[d])).sum();
+            assert_eq!(got, want, "row {r}");
+        }
     }
 }

@@ -307,19 +307,21 @@ impl IvfIndex {
 
     /// Scans the probed lists' i8 codes for [`rerank_candidates`] candidates, then re-ranks
     /// them exactly.
-    fn scan_i8(&self, sq8: &Sq8, q: &[f32], k: usize, order: &[u32], w: &mut Vec<f32>) -> Vec<Neighbor> {
-        let dim = self.dim;
+    fn scan_i8(&self, sq8: &Sq8, q: &[f32], k: usize, order: &[u32], w: &mut Vec<i16>) -> Vec<Neighbor> {
         sq8.weights(q, w);
         let mut candidates = Candidates::new(rerank_candidates(k));
-        let mut tile_score = [0.0f32; IVF_TILE];
+        let mut tile_score = [0i32; IVF_TILE];
         for t0 in self.probed_tiles(order) {
-            crate::simd::tile_scores_i8(&sq8.tiles[t0 * dim..(t0 + IVF_TILE) * dim], w, &mut tile_score);
-            if max_score(&tile_score) < candidates.floor() {
+            crate::simd::tile_scores_i8(sq8.tile::<IVF_TILE>(t0), w, &mut tile_score);
+            // Scores are integers; as f32 they keep their order (ties stay ties or merge, and
+            // merged ties go to the lower index, deterministically).
+            let best = tile_score.iter().copied().max().unwrap_or(i32::MIN) as f32;
+            if best < candidates.floor() {
                 continue;
             }
             for (&id, &s) in self.ids[t0..t0 + IVF_TILE].iter().zip(&tile_score) {
                 if id != PAD {
-                    candidates.push(id, s);
+                    candidates.push(id, s as f32);
                 }
             }
         }

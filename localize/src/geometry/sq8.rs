@@ -3,8 +3,12 @@
 //! with the candidates re-ranked by their exact scores.
 //!
 //! Dimension `d` has the scale `s_d = 127 / max |x_d|` over the rows, and a row's code is
-//! `round(x_d · s_d)`. A query `q` scores a code `c` approximately as `Σ_d (q_d / s_d) · c_d`
-//! (the scale folded into the query once, so the scan is one multiply-add per byte). The
+//! `round(x_d · s_d)`. A query `q` scores a code `c` approximately as `Σ_d w_d · c_d` with
+//! the integer weights `w_d = round((q_d / s_d) · u)`, `u` chosen per query so that the
+//! largest `|w_d|` is the largest that cannot overflow the i32 sum (at most 32767). The sum is
+//! exact integer arithmetic, so every copy of the kernel gives the same scores; codes are
+//! stored in pairs of dimensions (row-major within a pair), so that the AVX2 copy multiplies
+//! and adds two dimensions of eight rows with one `vpmaddwd`. The
 //! scan keeps the [`rerank_candidates`]`(k)` best approximate scores (4k, at least 64); those candidates are then
 //! scored exactly against the normalised f32 rows, with the same sequential sum as the exact
 //! index, and the best `k` of them are returned by (exact score, lower index). So whenever the
@@ -48,8 +52,11 @@ impl Codes {
 pub(crate) struct Sq8 {
     /// `1 / s_d` per dimension.
     inv_scale: Vec<f32>,
-    /// Codes by slot, in tiles of `T` slots (`dim × T` bytes each, dimension-major).
-    pub(crate) tiles: Vec<i8>,
+    /// Bytes of one slot's code: the dimension rounded up to even.
+    padded: usize,
+    /// Codes by slot, in tiles of `T` slots: for each pair of dimensions `(2p, 2p + 1)`, the
+    /// `T` slots' two bytes in slot order (`padded × T` bytes a tile).
+    tiles: Vec<i8>,
     /// The normalised rows, row-major by row index (for re-ranking).
     rows: Vec<f32>,
 }
@@ -68,24 +75,37 @@ impl Sq8 {
         }
         let scale: Vec<f32> =
             max_abs.iter().map(|&m| if m > 0.0 && m.is_finite() { 127.0 / m } else { 1.0 }).collect();
-        let mut tiles = vec![0i8; ids.len() * dim];
-        for (t, tile) in tiles.chunks_exact_mut(T * dim).enumerate() {
+        let padded = dim.next_multiple_of(2);
+        let mut tiles = vec![0i8; ids.len() * padded];
+        for (t, tile) in tiles.chunks_exact_mut(T * padded).enumerate() {
             for (r, &id) in ids[t * T..(t + 1) * T].iter().enumerate() {
                 if id != pad {
                     let row = &rows[id as usize * dim..(id as usize + 1) * dim];
                     for (d, (&v, &s)) in row.iter().zip(&scale).enumerate() {
-                        tile[d * T + r] = (v * s).round().clamp(-127.0, 127.0) as i8;
+                        tile[(d / 2) * 2 * T + 2 * r + d % 2] = (v * s).round().clamp(-127.0, 127.0) as i8;
                     }
                 }
             }
         }
-        Self { inv_scale: scale.iter().map(|s| 1.0 / s).collect(), tiles, rows }
+        Self { inv_scale: scale.iter().map(|s| 1.0 / s).collect(), padded, tiles, rows }
     }
 
-    /// The query weights `q_d / s_d` of a normalised query.
-    pub(crate) fn weights(&self, q: &[f32], out: &mut Vec<f32>) {
+    /// The codes of the `T` slots from `slot` on (a tile start).
+    #[inline]
+    pub(crate) fn tile<const T: usize>(&self, slot: usize) -> &[i8] {
+        &self.tiles[slot * self.padded..(slot + T) * self.padded]
+    }
+
+    /// The integer weights of a normalised query (`padded` of them, the pad 0).
+    pub(crate) fn weights(&self, q: &[f32], out: &mut Vec<i16>) {
+        let w: Vec<f32> = q.iter().zip(&self.inv_scale).map(|(a, b)| a * b).collect();
+        let max = w.iter().fold(0.0f32, |m, v| if v.abs() > m { v.abs() } else { m });
+        // |Σ w_d c_d| ≤ padded · 127 · max|w| must stay below 2^31.
+        let limit = (i32::MAX as usize / (127 * self.padded.max(1))).min(i16::MAX as usize) as f32;
+        let u = if max > 0.0 && max.is_finite() { limit / max } else { 0.0 };
         out.clear();
-        out.extend(q.iter().zip(&self.inv_scale).map(|(a, b)| a * b));
+        out.extend(w.iter().map(|v| (v * u).round().clamp(-limit, limit) as i16));
+        out.resize(self.padded, 0);
     }
 
     /// The best `k` of the candidates by exact score against the f32 rows (sequential sum
@@ -156,14 +176,15 @@ impl Candidates {
     }
 }
 
-/// The approximate scores of one query's weights `w` against the `T` codes of a tile
-/// (`dim × T` bytes, dimension-major): each the sequential sum over the dimensions.
+/// The integer scores of one query's weights `w` (even length) against the `T` codes of a
+/// tile (pairs of dimensions, see [`Sq8`]): exact i32 sums, so the order does not matter.
 #[inline(always)]
-pub(crate) fn tile_scores_i8<const T: usize>(tile: &[i8], w: &[f32], scores: &mut [f32; T]) {
-    scores.fill(0.0);
-    for (col, &wd) in tile.chunks_exact(T).zip(w) {
-        for (s, &c) in scores.iter_mut().zip(col) {
-            *s += f32::from(c) * wd;
+pub(crate) fn tile_scores_i8<const T: usize>(tile: &[i8], w: &[i16], scores: &mut [i32; T]) {
+    scores.fill(0);
+    for (pair, wp) in tile.chunks_exact(2 * T).zip(w.chunks_exact(2)) {
+        let (w0, w1) = (i32::from(wp[0]), i32::from(wp[1]));
+        for (s, c) in scores.iter_mut().zip(pair.chunks_exact(2)) {
+            *s += i32::from(c[0]) * w0 + i32::from(c[1]) * w1;
         }
     }
 }
