@@ -1,5 +1,6 @@
 //! Run-time CPU dispatch for koala's hot loops (the native backend's convolutions, pooling and
-//! dense layer; the kNN dot products): the only `unsafe` in the workspace.
+//! dense layer; the kNN dot products; the IVF-SQ8 integer kernel): koala-localize's only
+//! `unsafe`.
 //!
 //! The loops (in `model/native/kernels.rs` and `geometry/knn.rs`) are plain safe Rust. Each is
 //! compiled here twice: for the baseline target (SSE2 on x86-64), and inside a function with
