@@ -396,3 +396,28 @@ fn methods_lists_every_method_and_its_missing_models() {
         text.lines().skip(1).map(|l| l.find(" -").or_else(|| l.find(" seg.onnx")).unwrap()).collect();
     assert!(starts.windows(2).all(|w| w[0] == w[1]), "{text}");
 }
+
+/// An error's cause is said once: koala's errors name their source in their own text, and
+/// the CLI leaves out a cause the message already holds.
+#[test]
+fn an_error_says_its_cause_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("missing.mcap");
+    let map = dir.path().join("m.koalamap");
+    for args in [
+        vec![
+            "map",
+            "--method",
+            "sift-sift",
+            "--dataset",
+            missing.to_str().unwrap(),
+            "--out",
+            map.to_str().unwrap(),
+        ],
+        vec!["eval", "--predictions", map.to_str().unwrap(), "--dataset", missing.to_str().unwrap()],
+    ] {
+        let err = koala_err(&args);
+        assert_eq!(err.matches("No such file or directory").count(), 1, "{err}");
+        assert!(err.contains("missing.mcap") || err.contains("m.koalamap"), "{err}");
+    }
+}

@@ -97,6 +97,63 @@ fn identical_bytes_for_any_jobs_and_shards_and_after_resume() {
     assert_eq!(tree_digest(&resumed), baseline, "the output after --overwrite differs");
 }
 
+/// A frame image cut short is found only when it is decoded, after the reader moved on: the
+/// error must still name the dataset and the frame.
+#[test]
+fn a_truncated_frame_image_in_a_folder_dataset_names_the_dataset_and_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    synth(dir.path(), &["--format", "folder"]);
+    let run = dir.path().join("eval");
+    let map = dir.path().join("m.koalamap");
+    let mut args = vec!["map", "--method", "sift-sift", "--out", map.to_str().unwrap(), "--dataset"];
+    let mut mapping: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("map-"))
+        .map(|p| p.to_string_lossy().into_owned())
+        .collect();
+    mapping.sort();
+    args.extend(mapping.iter().map(String::as_str));
+    koala_ok(&args);
+    let png = run.join("frames/000000.png");
+    let bytes = std::fs::read(&png).unwrap();
+    std::fs::write(&png, &bytes[..bytes.len() / 2]).unwrap();
+    let out = dir.path().join("p.csv");
+    let err = koala_err(&[
+        "localize",
+        "--map",
+        map.to_str().unwrap(),
+        "--dataset",
+        run.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(err.contains(run.to_str().unwrap()) && err.contains("frame 0"), "{err}");
+    assert!(!out.exists());
+}
+
+/// A truncated MCAP is said to be one, before any record is parsed.
+#[test]
+fn a_truncated_mcap_is_named_as_such() {
+    let dir = tempfile::tempdir().unwrap();
+    synth(dir.path(), &["--runs", "eval"]);
+    let mcap = dir.path().join("eval.mcap");
+    let bytes = std::fs::read(&mcap).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let map = dir.path().join("m.koalamap");
+    let err = koala_err(&[
+        "map",
+        "--method",
+        "sift-sift",
+        "--dataset",
+        cut.to_str().unwrap(),
+        "--out",
+        map.to_str().unwrap(),
+    ]);
+    assert!(err.contains("cut.mcap") && err.contains("truncated or unfinished MCAP file"), "{err}");
+}
+
 #[test]
 fn folder_format_reads_back_with_poses_and_masks() {
     let dir = tempfile::tempdir().unwrap();
@@ -138,4 +195,83 @@ fn truncated_mcap_gives_a_clear_error() {
         Err(e) => e,
     };
     assert!(err.to_string().contains("cut.mcap"), "{err}");
+}
+
+/// Fault injection: `koala synth` and `koala map` killed with SIGKILL at several points, then
+/// run again, give the same bytes as an uninterrupted run, and no temporary file is left or
+/// taken as complete.
+#[test]
+fn killed_synth_and_map_resume_to_the_uninterrupted_bytes() {
+    use std::process::{Command, Stdio};
+    use std::time::Duration;
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = tiny_scenario();
+    let synth_args = |out: &Path| -> Vec<String> {
+        ["synth", "--scenario", scenario.to_str().unwrap(), "--out", out.to_str().unwrap(), "--jobs", "1"]
+            .map(str::to_owned)
+            .to_vec()
+    };
+    let map_args = |data: &Path, out: &Path| -> Vec<String> {
+        let mut a: Vec<String> =
+            ["map", "--method", "sift-sift", "--out", out.to_str().unwrap(), "--dataset"]
+                .map(str::to_owned)
+                .to_vec();
+        let mut runs: Vec<String> = std::fs::read_dir(data)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("map-"))
+            .map(|p| p.to_string_lossy().into_owned())
+            .collect();
+        runs.sort();
+        a.extend(runs);
+        a
+    };
+    let run = |args: &[String]| {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        koala_ok(&args);
+    };
+    let kill_after = |args: &[String], after: Duration| {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_koala"))
+            .args(args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(after);
+        // SIGKILL on Unix; an error only if it already exited, which is a valid point too.
+        let _ = child.kill();
+        child.wait().unwrap();
+    };
+    let no_temporaries = |d: &Path| {
+        let left: Vec<_> = std::fs::read_dir(d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.contains("partial") || n.contains(".tmp-"))
+            .collect();
+        assert!(left.is_empty(), "temporaries left in {}: {left:?}", d.display());
+    };
+
+    let clean = dir.path().join("clean");
+    run(&synth_args(&clean));
+    let want = tree_digest(&clean);
+    let clean_map = dir.path().join("clean.koalamap");
+    run(&map_args(&clean, &clean_map));
+    let want_map = std::fs::read(&clean_map).unwrap();
+
+    for (i, ms) in [150u64, 600, 1500, 3000].into_iter().enumerate() {
+        let out = dir.path().join(format!("killed-{i}"));
+        kill_after(&synth_args(&out), Duration::from_millis(ms));
+        run(&synth_args(&out));
+        assert_eq!(tree_digest(&out), want, "synth killed after {ms} ms, then resumed");
+        no_temporaries(&out);
+
+        let map = dir.path().join(format!("killed-{i}.koalamap"));
+        kill_after(&map_args(&clean, &map), Duration::from_millis(ms / 2));
+        if map.exists() {
+            assert_eq!(std::fs::read(&map).unwrap(), want_map, "a map file exists only complete");
+        }
+        run(&map_args(&clean, &map));
+        assert_eq!(std::fs::read(&map).unwrap(), want_map, "map killed after {} ms, then rerun", ms / 2);
+    }
+    no_temporaries(dir.path());
 }

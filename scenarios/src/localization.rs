@@ -17,7 +17,7 @@ use koala_localize::{
     DescriptorSet, EstimateConfig, Extractor, ExtractorOptions, Features, Keypoint, LocalizeError, Localizer,
     Map, MapBuilder, MapConfig, MapFrame, Method, PixelCalibration, Pose2, RgbImageView,
 };
-use koala_synth::dataset::{DatasetReader, RunKind, decode};
+use koala_synth::dataset::{DatasetReader, RunKind, decode_frame};
 use koala_synth::rng::derive_seed;
 use koala_synth::{Calibration, SynthError};
 use rayon::prelude::*;
@@ -250,11 +250,11 @@ fn build_maps_and_extractors(
             }
             pending.push((frame.index, frame.image, poses[i]));
             if pending.len() == BATCH_FRAMES {
-                done += flush_encoded(builders, extractors, cal, run, &mut pending)?;
+                done += flush_encoded(builders, extractors, cal, (path, run), &mut pending)?;
                 progress(Stage::Advanced { done });
             }
         }
-        done += flush_encoded(builders, extractors, cal, run, &mut pending)?;
+        done += flush_encoded(builders, extractors, cal, (path, run), &mut pending)?;
         progress(Stage::Advanced { done });
     }
     let (builders, extractors, _) =
@@ -288,13 +288,14 @@ fn flush_encoded(
     builders: &mut [MapBuilder],
     extractors: &[Extractor],
     cal: &PixelCalibration,
-    run: usize,
+    (path, run): (&Path, usize),
     pending: &mut Vec<(u64, koala_synth::dataset::EncodedImage, Pose2)>,
 ) -> Result<u64> {
     let decoded: Vec<PendingFrame> = pending
         .par_iter()
         .map(|(index, image, p)| {
-            Ok(PendingFrame { rgb: decode(image)?, world_from_camera: *p, frame_id: frame_id(run, *index) })
+            let rgb = decode_frame(path, *index, image)?;
+            Ok(PendingFrame { rgb, world_from_camera: *p, frame_id: frame_id(run, *index) })
         })
         .collect::<Result<_>>()?;
     add_batch(builders, extractors, cal, &decoded)?;
@@ -408,8 +409,10 @@ fn localize_datasets_with_truth(
         let mut done = 0u64;
         let mut pending = Vec::new();
         let mut flush = |pending: &mut Vec<koala_synth::dataset::FrameRecord>| -> Result<()> {
-            let decoded: Vec<(u64, f64, Vec<u8>)> =
-                pending.par_iter().map(|f| Ok((f.index, f.t_s, decode(&f.image)?))).collect::<Result<_>>()?;
+            let decoded: Vec<(u64, f64, Vec<u8>)> = pending
+                .par_iter()
+                .map(|f| Ok((f.index, f.t_s, decode_frame(path, f.index, &f.image)?)))
+                .collect::<Result<_>>()?;
             done += decoded.len() as u64;
             pending.clear();
             for (all, new) in rows.iter_mut().zip(localize_batch(localizers, &cal, &name, seed, &decoded)?) {

@@ -22,11 +22,13 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         None => PathBuf::from("."),
     };
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let mut tmp = tempfile::Builder::new()
-        .prefix(&format!(".{name}."))
-        .suffix(".partial")
-        .tempfile_in(&dir)
-        .map_err(|e| SynthError::io(&dir, e))?;
+    let prefix = format!(".{name}.");
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(&prefix).suffix(".partial");
+    if let Some(mode) = koala_synth::dataset::output_file_permissions() {
+        builder.permissions(mode);
+    }
+    let mut tmp = builder.tempfile_in(&dir).map_err(|e| SynthError::io(&dir, e))?;
     tmp.write_all(bytes).map_err(|e| SynthError::io(tmp.path(), e))?;
     tmp.persist(path).map_err(|e| SynthError::io(path, e.error))?;
     Ok(())
@@ -165,6 +167,19 @@ pub fn check_distinct(flag: &str, inputs: &[&Path]) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[cfg(unix)]
+    #[test]
+    fn an_atomic_write_has_the_mode_file_create_gives() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let plain = dir.path().join("plain");
+        std::fs::File::create(&plain).unwrap();
+        let report = dir.path().join("report.json");
+        write_atomic(&report, b"{}").unwrap();
+        let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(&report), mode(&plain));
+    }
 
     #[test]
     fn a_locked_output_folder_refuses_a_second_writer_naming_the_holder() {

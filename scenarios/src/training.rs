@@ -18,7 +18,7 @@ use koala_localize::seg::{PatchSource, PatchSpec, SegConfig, cut_patches_u8};
 use koala_localize::sift::Sift;
 use koala_localize::{Describer, PixelCalibration, Pose2, RgbImageView, SegDetector, SimDescriber};
 use koala_synth::SynthError;
-use koala_synth::dataset::{DatasetReader, decode};
+use koala_synth::dataset::{DatasetReader, decode_frame};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -124,8 +124,8 @@ pub fn export_seg(datasets: &[PathBuf], out_dir: &Path, options: &SegExportOptio
         if writers.is_none() {
             let mk = |split: &str| -> Result<(NpyWriter<u8>, NpyWriter<u8>)> {
                 Ok((
-                    NpyWriter::create(&tmp.join(split).join("images.npy"), &[h, w, 3])?,
-                    NpyWriter::create(&tmp.join(split).join("masks.npy"), &[h, w])?,
+                    NpyWriter::create(&tmp.path().join(split).join("images.npy"), &[h, w, 3])?,
+                    NpyWriter::create(&tmp.path().join(split).join("masks.npy"), &[h, w])?,
                 ))
             };
             writers = Some([mk("train")?, mk("val")?]);
@@ -148,7 +148,7 @@ pub fn export_seg(datasets: &[PathBuf], out_dir: &Path, options: &SegExportOptio
                     ),
                 )
             })?;
-            let rgb = decode(&frame.image)?;
+            let rgb = decode_frame(path, frame.index, &frame.image)?;
             let split = usize::from((taken + 1).is_multiple_of(options.val_every));
             ws[split].0.push(&rgb)?;
             ws[split].1.push(&mask)?;
@@ -174,21 +174,32 @@ pub fn export_seg(datasets: &[PathBuf], out_dir: &Path, options: &SegExportOptio
         "train": train,
         "val": val,
     });
-    write_json(&tmp.join("meta.json"), &meta)?;
-    commit_dir(&tmp, out_dir)?;
+    write_json(&tmp.path().join("meta.json"), &meta)?;
+    commit_dir(tmp, out_dir)?;
     Ok(ExportSummary { out_dir: out_dir.to_path_buf(), train, val, labels: 0 })
 }
 
-/// A fresh staging folder next to `out_dir`.
-fn staging_dir(out_dir: &Path) -> Result<PathBuf> {
+/// A fresh staging folder next to `out_dir`, this process's own
+/// (`.NAME.<pid>.<random>.partial`), removed when dropped: an export that fails or is
+/// interrupted by an error leaves nothing behind, and two exports never share one. The
+/// single `.NAME.partial` of older versions is removed.
+fn staging_dir(out_dir: &Path) -> Result<tempfile::TempDir> {
     let name =
         out_dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "export".into());
-    let tmp = out_dir.with_file_name(format!(".{name}.partial"));
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(|e| SynthError::io(&tmp, e))?;
+    let parent = match out_dir.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    std::fs::create_dir_all(&parent).map_err(|e| SynthError::io(&parent, e))?;
+    let legacy = out_dir.with_file_name(format!(".{name}.partial"));
+    if legacy.is_dir() {
+        std::fs::remove_dir_all(&legacy).map_err(|e| SynthError::io(&legacy, e))?;
     }
-    std::fs::create_dir_all(&tmp).map_err(|e| SynthError::io(&tmp, e))?;
-    Ok(tmp)
+    tempfile::Builder::new()
+        .prefix(&format!(".{name}.{}.", std::process::id()))
+        .suffix(".partial")
+        .tempdir_in(&parent)
+        .map_err(|e| SynthError::io(&parent, e).into())
 }
 
 /// The kinds an export writes into its `meta.json`.
@@ -225,13 +236,16 @@ fn check_export_target(out_dir: &Path) -> Result<()> {
     }
 }
 
-/// Replaces `out_dir` (checked again by [`check_export_target`]) by the finished staging folder.
-fn commit_dir(tmp: &Path, out_dir: &Path) -> Result<()> {
+/// Replaces `out_dir` (checked again by [`check_export_target`]) by the finished staging
+/// folder; on an error the staging folder is removed.
+fn commit_dir(tmp: tempfile::TempDir, out_dir: &Path) -> Result<()> {
     check_export_target(out_dir)?;
     if out_dir.exists() {
         std::fs::remove_dir_all(out_dir).map_err(|e| SynthError::io(out_dir, e))?;
     }
-    std::fs::rename(tmp, out_dir).map_err(|e| SynthError::io(out_dir, e))?;
+    std::fs::rename(tmp.path(), out_dir).map_err(|e| SynthError::io(out_dir, e))?;
+    // Renamed away: nothing is left to remove.
+    let _ = tmp.keep();
     Ok(())
 }
 
@@ -452,7 +466,7 @@ pub fn export_sim(
             batch.push((frame_count, poses[i], frame));
             frame_count += 1;
             if batch.len() == 64 {
-                for out in process(&batch, &cal, &seg, &describe, &spec, dim)? {
+                for out in process(path, &batch, &cal, &seg, &describe, &spec, dim)? {
                     observed.extend(out.observed);
                     descriptors.extend(out.descriptors);
                     patches.extend(out.patches);
@@ -460,7 +474,7 @@ pub fn export_sim(
                 batch.clear();
             }
         }
-        for out in process(&batch, &cal, &seg, &describe, &spec, dim)? {
+        for out in process(path, &batch, &cal, &seg, &describe, &spec, dim)? {
             observed.extend(out.observed);
             descriptors.extend(out.descriptors);
             patches.extend(out.patches);
@@ -527,8 +541,8 @@ pub fn export_sim(
     let tmp = staging_dir(out_dir)?;
     let shape = [spec.channels(), spec.size, spec.size];
     let mut pw = [
-        NpyWriter::<u8>::create(&tmp.join("train/patches.npy"), &shape)?,
-        NpyWriter::<u8>::create(&tmp.join("val/patches.npy"), &shape)?,
+        NpyWriter::<u8>::create(&tmp.path().join("train/patches.npy"), &shape)?,
+        NpyWriter::<u8>::create(&tmp.path().join("val/patches.npy"), &shape)?,
     ];
     let mut labels: [Vec<i64>; 2] = [Vec::new(), Vec::new()];
     for (label, g) in usable.iter().enumerate() {
@@ -543,8 +557,8 @@ pub fn export_sim(
     let (train, val) = (pt.rows(), pv.rows());
     pt.finish()?;
     pv.finish()?;
-    crate::npy::write(&tmp.join("train/labels.npy"), &[labels[0].len()], &labels[0])?;
-    crate::npy::write(&tmp.join("val/labels.npy"), &[labels[1].len()], &labels[1])?;
+    crate::npy::write(&tmp.path().join("train/labels.npy"), &[labels[0].len()], &labels[0])?;
+    crate::npy::write(&tmp.path().join("val/labels.npy"), &[labels[1].len()], &labels[1])?;
     let meta = serde_json::json!({
         "kind": "sim",
         "input": options.input.as_str(),
@@ -561,13 +575,14 @@ pub fn export_sim(
         "train": train,
         "val": val,
     });
-    write_json(&tmp.join("meta.json"), &meta)?;
-    commit_dir(&tmp, out_dir)?;
+    write_json(&tmp.path().join("meta.json"), &meta)?;
+    commit_dir(tmp, out_dir)?;
     Ok(ExportSummary { out_dir: out_dir.to_path_buf(), train, val, labels: usable.len() })
 }
 
 /// Decodes, segments and describes a batch of frames in parallel.
 fn process(
+    path: &Path,
     batch: &[(u32, Pose2, koala_synth::dataset::FrameRecord)],
     cal: &PixelCalibration,
     seg: &SegDetector,
@@ -578,7 +593,7 @@ fn process(
     batch
         .par_iter()
         .map(|(frame_id, pose, record)| {
-            let rgb = decode(&record.image)?;
+            let rgb = decode_frame(path, record.index, &record.image)?;
             let view = RgbImageView::new(cal.width_px, cal.height_px, &rgb).ok_or_else(|| {
                 ScenarioError::Selection("sim export: frame size differs from the calibration".into())
             })?;
@@ -646,7 +661,11 @@ mod tests {
         assert!(check_export_target(&file).unwrap_err().to_string().contains("not a folder"));
         // The staging and commit path refuses it too, and the folder is untouched.
         let tmp = staging_dir(&precious).unwrap();
-        assert!(commit_dir(&tmp, &precious).is_err());
+        let staged = tmp.path().to_path_buf();
+        assert!(staged.is_dir());
+        assert!(commit_dir(tmp, &precious).is_err());
         assert_eq!(std::fs::read(precious.join("thesis.tex")).unwrap(), b"years of work");
+        // The refused export left no staging folder behind.
+        assert!(!staged.exists());
     }
 }

@@ -89,6 +89,7 @@ pub(super) fn save(map: &Map, path: &Path) -> Result<()> {
     let bytes = encode(map)?;
     let io = |e: std::io::Error, what: &str| LocalizeError::map_file(path, format!("{what}: {e}"));
     let tmp = temp_path(path);
+    remove_stale_temporaries(path);
     let write = || -> Result<()> {
         let mut f = std::fs::File::create(&tmp).map_err(|e| io(e, "cannot create temporary file"))?;
         f.write_all(&bytes).map_err(|e| io(e, "cannot write temporary file"))?;
@@ -101,6 +102,26 @@ pub(super) fn save(map: &Map, path: &Path) -> Result<()> {
         let _ = std::fs::remove_file(&tmp);
     }
     r
+}
+
+/// Removes the `.<name>.tmp-<pid>` files beside `path` of processes that no longer run (a
+/// writer killed between creating and renaming its temporary): Linux only (`/proc/<pid>`),
+/// best effort, since they are never read.
+fn remove_stale_temporaries(path: &Path) {
+    let (Some(dir), Some(name)) = (path.parent(), path.file_name().and_then(|n| n.to_str())) else { return };
+    let dir = if dir.as_os_str().is_empty() { Path::new(".") } else { dir };
+    if !Path::new("/proc/self").exists() {
+        return;
+    }
+    let prefix = format!(".{name}.tmp-");
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    for entry in entries.flatten() {
+        let file = entry.file_name();
+        let Some(pid) = file.to_str().and_then(|f| f.strip_prefix(&prefix)) else { continue };
+        if pid.parse::<u32>().is_ok() && !Path::new("/proc").join(pid).exists() {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
 }
 
 /// `.<name>.tmp-<pid>` beside `path`.

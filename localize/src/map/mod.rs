@@ -581,6 +581,22 @@ mod tests {
         assert_eq!(back, empty);
     }
 
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_killed_writers_temporary_is_removed_by_the_next_save() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.koalamap");
+        // A process id that does not run (above the kernel's pid_max) and this one's.
+        let dead = dir.path().join(".a.koalamap.tmp-4194305");
+        let live = dir.path().join(format!(".a.koalamap.tmp-{}", std::process::id()));
+        let other = dir.path().join(".b.koalamap.tmp-4194305");
+        for p in [&dead, &other] {
+            std::fs::write(p, b"half a map").unwrap();
+        }
+        random_map(10, 2).save(&path).unwrap();
+        assert!(!dead.exists() && other.exists() && !live.exists() && path.is_file());
+    }
+
     #[test]
     fn save_load_round_trip_is_exact_and_method_is_checked() {
         let dir = tempfile::tempdir().unwrap();

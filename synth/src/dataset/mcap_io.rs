@@ -80,8 +80,13 @@ fn expected_schema(
     })
 }
 
-fn mcap_err(path: &Path, what: &str, e: impl std::fmt::Display) -> SynthError {
-    SynthError::dataset(path, format!("MCAP {what}: {e}"))
+/// An MCAP error, with the I/O error inside it when there is one (the crate's own message for
+/// an I/O error names no cause: a full disk must say ENOSPC).
+fn mcap_err(path: &Path, what: &str, e: mcap::McapError) -> SynthError {
+    match e {
+        mcap::McapError::Io(io) => SynthError::io(path, io),
+        e => SynthError::dataset(path, format!("MCAP {what}: {e}")),
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -351,8 +356,9 @@ struct RecordStream {
 
 impl RecordStream {
     fn open(path: &Path) -> Result<Self> {
-        let file = File::open(path).map_err(|e| SynthError::io(path, e))?;
+        let mut file = File::open(path).map_err(|e| SynthError::io(path, e))?;
         let len = file.metadata().map_err(|e| SynthError::io(path, e))?.len();
+        check_magic(path, &mut file, len)?;
         let options = LinearReaderOptions::default()
             .with_prevalidate_chunk_crcs(true)
             .with_validate_data_section_crc(true)
@@ -387,6 +393,51 @@ impl RecordStream {
             }
         }
     }
+}
+
+/// Refuses a file that does not start and end with the MCAP magic before any record is read:
+/// a truncated or unfinished file otherwise surfaces as a record "length exceeds limit" deep
+/// inside, which names neither the cause nor the way out.
+fn check_magic(path: &Path, file: &mut File, len: u64) -> Result<()> {
+    use std::io::{Seek, SeekFrom};
+    let magic = mcap::MAGIC;
+    let n = magic.len() as u64;
+    let mut head = vec![0u8; magic.len()];
+    let read_at = |file: &mut File, at: u64, buf: &mut [u8]| -> Result<()> {
+        file.seek(SeekFrom::Start(at)).and_then(|_| file.read_exact(buf)).map_err(|e| SynthError::io(path, e))
+    };
+    if len < n || {
+        read_at(file, 0, &mut head)?;
+        head != magic
+    } {
+        return Err(SynthError::dataset(path, "not an MCAP file: it does not start with the MCAP magic"));
+    }
+    let mut tail = vec![0u8; magic.len()];
+    if len < 2 * n || {
+        read_at(file, len - n, &mut tail)?;
+        tail != magic
+    } {
+        return Err(SynthError::dataset(
+            path,
+            format!(
+                "truncated or unfinished MCAP file ({len} bytes): it does not end with the MCAP magic, \
+                 so its footer and summary are missing; copy the file again, or write it again with \
+                 `koala synth`"
+            ),
+        ));
+    }
+    file.seek(SeekFrom::Start(0)).map_err(|e| SynthError::io(path, e))?;
+    Ok(())
+}
+
+#[cfg(test)]
+#[test]
+fn an_io_error_inside_an_mcap_error_is_named() {
+    let full = mcap::McapError::Io(std::io::Error::from_raw_os_error(28));
+    let msg = mcap_err(Path::new("out/map-0.mcap"), "write", full).to_string();
+    assert!(msg.contains("out/map-0.mcap") && msg.contains("No space left on device"), "{msg}");
+    let other = mcap_err(Path::new("x.mcap"), "file", mcap::McapError::UnexpectedEof).to_string();
+    assert!(other.contains("MCAP file") && other.contains("x.mcap"), "{other}");
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

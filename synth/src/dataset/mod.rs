@@ -50,8 +50,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-pub use self::partial::partial_path;
 pub(crate) use self::partial::{create_partial_dir, create_partial_file};
+pub use self::partial::{output_file_permissions, partial_path};
 
 use crate::camera::Calibration;
 use crate::error::{Result, SynthError};
@@ -247,6 +247,13 @@ pub enum DatasetFormat {
     Mcap,
     /// One folder (see the layout above).
     Folder,
+}
+
+/// [`decode`] of frame `index` of the dataset at `path`: an error names the dataset and the
+/// frame (a truncated or corrupt image is found only when it is decoded, after the reader
+/// has moved on).
+pub fn decode_frame(path: &Path, index: u64, image: &EncodedImage) -> Result<Vec<u8>> {
+    decode(image).map_err(|e| SynthError::dataset(path, format!("frame {index}: {e}")))
 }
 
 /// Whether a finished dataset exists at `path` (writers only create the final name on
@@ -960,7 +967,9 @@ mod tests {
         for cut in cuts {
             std::fs::write(&cut_path, &bytes[..cut]).unwrap();
             let reason = dataset_reason(read_everything(&cut_path));
-            assert!(reason.contains("MCAP"), "cut at {cut}: {reason}");
+            // Said as what it is, before any record is parsed.
+            let want = if cut < 8 { "not an MCAP file" } else { "truncated or unfinished MCAP file" };
+            assert!(reason.contains(want), "cut at {cut}: {reason}");
         }
     }
 

@@ -38,7 +38,11 @@ pub(crate) fn create_partial_file(path: &Path) -> Result<(PathBuf, File)> {
     let (parent, name) = split_dataset_path(path)?;
     remove_stale_partials(path, &parent, name)?;
     let prefix = partial_prefix(name);
-    let file = partial_builder(&prefix).tempfile_in(&parent).map_err(|e| SynthError::io(&parent, e))?;
+    let mut builder = partial_builder(&prefix);
+    if let Some(mode) = output_file_permissions() {
+        builder.permissions(mode);
+    }
+    let file = builder.tempfile_in(&parent).map_err(|e| SynthError::io(&parent, e))?;
     let (file, partial) = file.keep().map_err(|e| SynthError::io(&parent, e.error))?;
     Ok((partial, file))
 }
@@ -50,6 +54,21 @@ pub(crate) fn create_partial_dir(path: &Path) -> Result<PathBuf> {
     let prefix = partial_prefix(name);
     let dir = partial_builder(&prefix).tempdir_in(&parent).map_err(|e| SynthError::io(&parent, e))?;
     Ok(dir.keep())
+}
+
+/// The mode of a new output file made through `tempfile`: read-write for everyone less the
+/// umask, as `File::create` gives. `tempfile`'s own default, 0600, would hide a finished
+/// dataset or report from the owner's group and from other users.
+pub fn output_file_permissions() -> Option<std::fs::Permissions> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        Some(std::fs::Permissions::from_mode(0o666))
+    }
+    #[cfg(not(unix))]
+    {
+        None
+    }
 }
 
 /// `.NAME.<pid>.`
@@ -116,6 +135,22 @@ pub(super) mod tests {
     use super::super::tests::{frames, meta, mocap};
     use super::super::{DatasetFormat, DatasetReader, DatasetWriter, ImageFormat};
     use super::*;
+
+    #[cfg(unix)]
+    #[test]
+    fn a_finished_dataset_has_the_mode_file_create_gives() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let plain = dir.path().join("plain");
+        File::create(&plain).unwrap();
+        let path = dir.path().join("run.mcap");
+        let mut w =
+            DatasetWriter::create(&path, DatasetFormat::Mcap, &meta(ImageFormat::Png), &mocap(4)).unwrap();
+        w.write_frames(&frames(ImageFormat::Png, 1, false)).unwrap();
+        w.finish().unwrap();
+        let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(&path), mode(&plain), "umask-respecting, not tempfile's 0600");
+    }
 
     /// The temporaries of `path` in its folder (`.NAME.….partial`).
     pub(in crate::dataset) fn partials(path: &Path) -> Vec<PathBuf> {
