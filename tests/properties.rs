@@ -13,7 +13,7 @@ use proptest::sample::Index;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 use sha2::{Digest, Sha256};
 
-use crate::util::{koala_ok, tiny_scenario};
+use crate::util::{koala_ok, mapping_runs, tiny_scenario};
 
 /// The seed of every suite: the same cases on every run.
 const SEED: [u8; 32] = *b"koala reader properties, seed 1\0";
@@ -145,12 +145,7 @@ fn fixture() -> &'static Fixture {
         args.extend(["--out", folder_dir.to_str().unwrap()]);
         koala_ok(&args);
         let map = dir.path().join("map.koalamap");
-        let datasets: Vec<String> = std::fs::read_dir(&mcap_dir)
-            .unwrap()
-            .map(|e| e.unwrap().path())
-            .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("map"))
-            .map(|p| p.to_string_lossy().into_owned())
-            .collect();
+        let datasets = mapping_runs(&mcap_dir);
         let mut args = vec!["map", "--method", "sift-sift", "--out", map.to_str().unwrap(), "--dataset"];
         args.extend(datasets.iter().map(String::as_str));
         koala_ok(&args);

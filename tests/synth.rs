@@ -4,7 +4,7 @@ use std::path::Path;
 
 use koala_synth::dataset::{DatasetFormat, DatasetReader, RunKind};
 
-use crate::util::{koala_err, koala_ok, tiny_scenario, tree_digest};
+use crate::util::{koala_err, koala_ok, mapping_runs, tiny_scenario, tree_digest};
 
 fn synth(out: &Path, extra: &[&str]) -> serde_json::Value {
     let scenario = tiny_scenario();
@@ -106,13 +106,7 @@ fn a_truncated_frame_image_in_a_folder_dataset_names_the_dataset_and_frame() {
     let run = dir.path().join("eval");
     let map = dir.path().join("m.koalamap");
     let mut args = vec!["map", "--method", "sift-sift", "--out", map.to_str().unwrap(), "--dataset"];
-    let mut mapping: Vec<String> = std::fs::read_dir(dir.path())
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("map-"))
-        .map(|p| p.to_string_lossy().into_owned())
-        .collect();
-    mapping.sort();
+    let mapping = mapping_runs(dir.path());
     args.extend(mapping.iter().map(String::as_str));
     koala_ok(&args);
     let png = run.join("frames/000000.png");
@@ -130,28 +124,6 @@ fn a_truncated_frame_image_in_a_folder_dataset_names_the_dataset_and_frame() {
     ]);
     assert!(err.contains(run.to_str().unwrap()) && err.contains("frame 0"), "{err}");
     assert!(!out.exists());
-}
-
-/// A truncated MCAP is said to be one, before any record is parsed.
-#[test]
-fn a_truncated_mcap_is_named_as_such() {
-    let dir = tempfile::tempdir().unwrap();
-    synth(dir.path(), &["--runs", "eval"]);
-    let mcap = dir.path().join("eval.mcap");
-    let bytes = std::fs::read(&mcap).unwrap();
-    let cut = dir.path().join("cut.mcap");
-    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
-    let map = dir.path().join("m.koalamap");
-    let err = koala_err(&[
-        "map",
-        "--method",
-        "sift-sift",
-        "--dataset",
-        cut.to_str().unwrap(),
-        "--out",
-        map.to_str().unwrap(),
-    ]);
-    assert!(err.contains("cut.mcap") && err.contains("truncated or unfinished MCAP file"), "{err}");
 }
 
 #[test]
@@ -194,7 +166,9 @@ fn truncated_mcap_gives_a_clear_error() {
         Ok(reader) => reader.frames().find_map(Result::err).expect("a truncated file must not read cleanly"),
         Err(e) => e,
     };
-    assert!(err.to_string().contains("cut.mcap"), "{err}");
+    // Said as what it is, naming the file.
+    let err = err.to_string();
+    assert!(err.contains("cut.mcap") && err.contains("truncated or unfinished MCAP file"), "{err}");
 }
 
 /// Fault injection: `koala synth` and `koala map` killed with SIGKILL at several points, then
@@ -216,14 +190,7 @@ fn killed_synth_and_map_resume_to_the_uninterrupted_bytes() {
             ["map", "--method", "sift-sift", "--out", out.to_str().unwrap(), "--dataset"]
                 .map(str::to_owned)
                 .to_vec();
-        let mut runs: Vec<String> = std::fs::read_dir(data)
-            .unwrap()
-            .map(|e| e.unwrap().path())
-            .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("map-"))
-            .map(|p| p.to_string_lossy().into_owned())
-            .collect();
-        runs.sort();
-        a.extend(runs);
+        a.extend(mapping_runs(data));
         a
     };
     let run = |args: &[String]| {

@@ -11,6 +11,19 @@ pub fn tiny_scenario() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/tiny.toml")
 }
 
+/// The mapping datasets (`map-…`) `koala synth` wrote into `dir`, sorted, as strings for
+/// `koala map --dataset`.
+pub fn mapping_runs(dir: &Path) -> Vec<String> {
+    let mut runs: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("map-"))
+        .map(|p| p.to_string_lossy().into_owned())
+        .collect();
+    runs.sort();
+    runs
+}
+
 /// The repository's `golden/` folder.
 pub fn golden_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("golden")
