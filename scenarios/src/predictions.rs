@@ -2,7 +2,6 @@
 //! written atomically and read back with every field checked.
 
 use std::collections::BTreeMap;
-use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Duration;
 
@@ -10,7 +9,7 @@ use koala_localize::Prediction;
 use koala_synth::SynthError;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Result, ScenarioError};
+use crate::error::Result;
 use crate::outputs::write_atomic;
 
 /// One localized frame.
@@ -83,51 +82,67 @@ fn failure_name(f: &koala_localize::FailureReason) -> String {
 pub const PREDICTIONS_HEADER: &str =
     "run,index,t_s,predicted,x_m,y_m,yaw_rad,keypoints,matches,inliers,failure,extract_ms,knn_ms,ransac_ms";
 
-/// Writes predictions as CSV, atomically.
+/// Writes predictions as CSV (RFC 4180: a field with a comma, quote or line break is quoted,
+/// so any run name reads back), atomically.
 pub fn write_predictions(path: &Path, rows: &[PredictionRow]) -> Result<()> {
-    let mut text = String::from(PREDICTIONS_HEADER);
-    text.push('\n');
+    let mut w = csv::WriterBuilder::new().terminator(csv::Terminator::Any(b'\n')).from_writer(Vec::new());
+    let bad = |e: csv::Error| SynthError::dataset(path, format!("cannot write the predictions: {e}"));
+    w.write_record(PREDICTIONS_HEADER.split(',')).map_err(bad)?;
     for r in rows {
         let (flag, [x, y, yaw]) = match r.predicted {
-            Some(p) => (1, p.map(|v| format!("{v:.9}"))),
-            None => (0, [String::new(), String::new(), String::new()]),
+            Some(p) => ("1", p.map(|v| format!("{v:.9}"))),
+            None => ("0", [String::new(), String::new(), String::new()]),
         };
-        writeln!(
-            text,
-            "{},{},{:.9},{flag},{x},{y},{yaw},{},{},{},{},{:.3},{:.3},{:.3}",
-            r.run,
-            r.index,
-            r.t_s,
-            r.keypoints,
-            r.matches,
-            r.inliers,
-            r.failure,
-            r.extract_ms,
-            r.knn_ms,
-            r.ransac_ms
-        )
-        .map_err(|e| ScenarioError::Selection(e.to_string()))?;
+        w.write_record([
+            r.run.clone(),
+            r.index.to_string(),
+            format!("{:.9}", r.t_s),
+            flag.to_owned(),
+            x,
+            y,
+            yaw,
+            r.keypoints.to_string(),
+            r.matches.to_string(),
+            r.inliers.to_string(),
+            r.failure.clone(),
+            format!("{:.3}", r.extract_ms),
+            format!("{:.3}", r.knn_ms),
+            format!("{:.3}", r.ransac_ms),
+        ])
+        .map_err(bad)?;
     }
-    write_atomic(path, text.as_bytes())
+    let bytes = w
+        .into_inner()
+        .map_err(|e| SynthError::dataset(path, format!("cannot write the predictions: {e}")))?;
+    write_atomic(path, &bytes)
 }
 
-/// Reads a predictions CSV written by [`write_predictions`].
+/// Reads a predictions CSV written by [`write_predictions`]. Errors name the file, the line
+/// and the field.
 pub fn read_predictions(path: &Path) -> Result<Vec<PredictionRow>> {
-    let text = std::fs::read_to_string(path).map_err(|e| SynthError::io(path, e))?;
-    let bad = |line: usize, what: &str| SynthError::dataset(path, format!("line {line}: {what}"));
-    let mut lines = text.lines().enumerate();
-    match lines.next() {
-        Some((_, h)) if h.trim() == PREDICTIONS_HEADER => {}
-        _ => return Err(bad(1, &format!("expected the header `{PREDICTIONS_HEADER}`")).into()),
+    let text = std::fs::read(path).map_err(|e| SynthError::io(path, e))?;
+    let bad = |line: u64, what: &str| SynthError::dataset(path, format!("line {line}: {what}"));
+    let mut reader = csv::ReaderBuilder::new().has_headers(false).flexible(true).from_reader(&text[..]);
+    let mut records = reader.records();
+    let header_ok = match records.next() {
+        Some(Ok(h)) => h.iter().map(str::trim).eq(PREDICTIONS_HEADER.split(',')),
+        _ => false,
+    };
+    if !header_ok {
+        return Err(bad(1, &format!("expected the header `{PREDICTIONS_HEADER}`")).into());
     }
     let mut rows = Vec::new();
-    let mut seen: BTreeMap<(String, u64), usize> = BTreeMap::new();
-    for (i, line) in lines {
-        let n = i + 1;
-        if line.trim().is_empty() {
+    let mut seen: BTreeMap<(String, u64), u64> = BTreeMap::new();
+    for record in records {
+        let record = record.map_err(|e| {
+            let line = e.position().map_or(0, |p| p.line());
+            bad(line, &format!("not CSV: {e}"))
+        })?;
+        let n = record.position().map_or(0, |p| p.line());
+        let f: Vec<&str> = record.iter().collect();
+        if f.len() == 1 && f[0].trim().is_empty() {
             continue;
         }
-        let f: Vec<&str> = line.split(',').collect();
         if f.len() != 14 {
             return Err(bad(n, &format!("expected 14 fields, found {}", f.len())).into());
         }
