@@ -267,6 +267,7 @@ pub fn run(options: &KnnBenchOptions, progress: &dyn Progress) -> Result<KnnRepo
         extend.sort_unstable();
         extend.dedup();
         for n in extend {
+            check_set_size("extend-to", n, set.dim)?;
             let (big, spread) = data::bootstrap(set, n, options.seed).map_err(|e| {
                 ScenarioError::Localize { context: format!("bench knn: {}", set.name), source: e }
             })?;
@@ -305,8 +306,37 @@ pub fn run(options: &KnnBenchOptions, progress: &dyn Progress) -> Result<KnnRepo
     })
 }
 
+/// The most f32 values one data set may hold (16 GiB): sizes above it are refused before any
+/// allocation instead of aborting on it.
+pub const MAX_SET_VALUES: usize = 1 << 32;
+/// The most queries a data set may have.
+pub const MAX_QUERIES: usize = 10_000_000;
+
+/// Refuses `n` rows of `dim` values above [`MAX_SET_VALUES`], naming the option.
+fn check_set_size(option: &str, n: usize, dim: usize) -> Result<()> {
+    match n.checked_mul(dim) {
+        Some(v) if v <= MAX_SET_VALUES => Ok(()),
+        _ => Err(ScenarioError::Bench(format!(
+            "--{option}: {n} rows of {dim} values is more than {MAX_SET_VALUES} values (16 GiB of f32)"
+        ))),
+    }
+}
+
 fn check(options: &KnnBenchOptions) -> Result<()> {
     let bad = |field: &str, why: &str| Err(ScenarioError::Bench(format!("--{field}: {why}")));
+    for &n in &options.sizes {
+        for &dim in &options.dims {
+            check_set_size("sizes", n, dim)?;
+        }
+    }
+    // `--extend-to` is checked against each real set's width before its bootstrap; here only
+    // what no width allows.
+    for &n in &options.extend_to {
+        check_set_size("extend-to", n, 1)?;
+    }
+    if options.queries > MAX_QUERIES {
+        return bad("queries", &format!("{} is more than {MAX_QUERIES}", options.queries));
+    }
     if options.sizes.contains(&0) {
         return bad("sizes", "every size must be at least 1");
     }
@@ -559,7 +589,14 @@ mod tests {
         // All lists probed is exact search.
         assert_eq!(report.rows[2].recall, 1.0);
         assert!(report.rows[1].recall < 1.0);
-        let bad = KnnBenchOptions { nprobe: vec![0], ..options };
+        let bad = KnnBenchOptions { nprobe: vec![0], ..options.clone() };
         assert!(run(&bad, &Silent).unwrap_err().to_string().contains("--nprobe"));
+        // Sizes that would not fit in memory are refused before anything is allocated.
+        let huge = KnnBenchOptions { sizes: vec![1 << 40], ..options.clone() };
+        assert!(run(&huge, &Silent).unwrap_err().to_string().contains("--sizes"));
+        let huge = KnnBenchOptions { extend_to: vec![usize::MAX], ..options.clone() };
+        assert!(run(&huge, &Silent).unwrap_err().to_string().contains("--extend-to"));
+        let huge = KnnBenchOptions { queries: MAX_QUERIES + 1, ..options };
+        assert!(run(&huge, &Silent).unwrap_err().to_string().contains("--queries"));
     }
 }
