@@ -191,3 +191,49 @@ pub fn read_predictions(path: &Path) -> Result<Vec<PredictionRow>> {
     }
     Ok(rows)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(run: &str) -> PredictionRow {
+        PredictionRow {
+            run: run.into(),
+            index: 0,
+            t_s: 0.0,
+            predicted: Some([1.0, 2.0, 0.5]),
+            keypoints: 5,
+            matches: 4,
+            inliers: 3,
+            failure: String::new(),
+            extract_ms: 1.0,
+            knn_ms: 0.1,
+            ransac_ms: 0.1,
+            matched_map_points: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn any_run_name_reads_back_and_plain_rows_keep_their_bytes() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("p.csv");
+        let odd = ["a,b", "say \"hi\"", "line\nbreak", " spaced "];
+        let rows: Vec<PredictionRow> = odd.iter().map(|r| row(r)).collect();
+        write_predictions(&path, &rows).unwrap();
+        let back = read_predictions(&path).unwrap();
+        assert_eq!(back.iter().map(|r| r.run.as_str()).collect::<Vec<_>>(), odd);
+        // A name without a delimiter is written as before: no quotes, one line a row.
+        write_predictions(&path, &[row("eval-a")]).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(
+            text,
+            format!(
+                "{PREDICTIONS_HEADER}\neval-a,0,0.000000000,1,1.000000000,2.000000000,0.500000000,5,4,3,,1.000,0.100,0.100\n"
+            )
+        );
+        // A quote left open is an error naming the line, not a panic.
+        std::fs::write(&path, format!("{PREDICTIONS_HEADER}\n\"eval,0\n")).unwrap();
+        let e = read_predictions(&path).unwrap_err().to_string();
+        assert!(e.contains("p.csv") && e.contains("line"), "{e}");
+    }
+}

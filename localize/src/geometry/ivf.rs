@@ -167,34 +167,24 @@ impl IvfIndex {
             ids[fill[l as usize]] = i as u32;
             fill[l as usize] += 1;
         }
-        if params.codes == Codes::I8 {
-            let sq8 = Some(Box::new(Sq8::new::<IVF_TILE>(rows, dim, &ids, PAD)));
-            let tiles = Vec::new();
-            return Ok(Self {
-                dim,
-                len,
-                nlist,
-                params,
-                centroids,
-                centroid_tiles,
-                list_starts,
-                ids,
-                tiles,
-                sq8,
-            });
-        }
-        let mut tiles = vec![0.0f32; slots * dim];
-        tiles.par_chunks_mut(IVF_TILE * dim).enumerate().for_each(|(t, tile)| {
-            for (r, &id) in ids[t * IVF_TILE..(t + 1) * IVF_TILE].iter().enumerate() {
-                if id != PAD {
-                    let row = &rows[id as usize * dim..(id as usize + 1) * dim];
-                    for (d, v) in row.iter().enumerate() {
-                        tile[d * IVF_TILE + r] = *v;
+        let (tiles, sq8) = match params.codes {
+            Codes::I8 => (Vec::new(), Some(Box::new(Sq8::new::<IVF_TILE>(rows, dim, &ids, PAD)))),
+            Codes::F32 => {
+                let mut tiles = vec![0.0f32; slots * dim];
+                tiles.par_chunks_mut(IVF_TILE * dim).enumerate().for_each(|(t, tile)| {
+                    for (r, &id) in ids[t * IVF_TILE..(t + 1) * IVF_TILE].iter().enumerate() {
+                        if id != PAD {
+                            let row = &rows[id as usize * dim..(id as usize + 1) * dim];
+                            for (d, v) in row.iter().enumerate() {
+                                tile[d * IVF_TILE + r] = *v;
+                            }
+                        }
                     }
-                }
+                });
+                (tiles, None)
             }
-        });
-        Ok(Self { dim, len, nlist, params, centroids, centroid_tiles, list_starts, ids, tiles, sq8: None })
+        };
+        Ok(Self { dim, len, nlist, params, centroids, centroid_tiles, list_starts, ids, tiles, sq8 })
     }
 
     /// The settings the index was built with.

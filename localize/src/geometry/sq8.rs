@@ -98,13 +98,13 @@ impl Sq8 {
 
     /// The integer weights of a normalised query (`padded` of them, the pad 0).
     pub(crate) fn weights(&self, q: &[f32], out: &mut Vec<i16>) {
-        let w: Vec<f32> = q.iter().zip(&self.inv_scale).map(|(a, b)| a * b).collect();
-        let max = w.iter().fold(0.0f32, |m, v| if v.abs() > m { v.abs() } else { m });
+        let w = || q.iter().zip(&self.inv_scale).map(|(a, b)| a * b);
+        let max = w().fold(0.0f32, |m, v| if v.abs() > m { v.abs() } else { m });
         // |Σ w_d c_d| ≤ padded · 127 · max|w| must stay below 2^31.
         let limit = (i32::MAX as usize / (127 * self.padded.max(1))).min(i16::MAX as usize) as f32;
         let u = if max > 0.0 && max.is_finite() { limit / max } else { 0.0 };
         out.clear();
-        out.extend(w.iter().map(|v| (v * u).round().clamp(-limit, limit) as i16));
+        out.extend(w().map(|v| (v * u).round().clamp(-limit, limit) as i16));
         out.resize(self.padded, 0);
     }
 

@@ -2,6 +2,7 @@
 //! masks; granule-id masks as a 16-bit PNG of per-frame local indices plus an id table.
 
 use std::io::Cursor;
+use std::path::Path;
 
 use image::codecs::jpeg::JpegEncoder;
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
@@ -132,6 +133,13 @@ pub fn encoded_dimensions(image: &EncodedImage) -> Result<(u32, u32)> {
     image::ImageReader::with_format(Cursor::new(&image.data), fmt)
         .into_dimensions()
         .map_err(|e| image_err("image header", e))
+}
+
+/// [`decode`] of frame `index` of the dataset at `path`: an error names the dataset and the
+/// frame (a truncated or corrupt image is found only when it is decoded, after the reader
+/// has moved on).
+pub fn decode_frame(path: &Path, index: u64, image: &EncodedImage) -> Result<Vec<u8>> {
+    decode(image).map_err(|e| SynthError::dataset(path, format!("frame {index}: {e}")))
 }
 
 /// Decodes an encoded image to 8-bit rgb (`RGBRGB…`, row-major). Errors if the stored size

@@ -402,21 +402,18 @@ fn check_magic(path: &Path, file: &mut File, len: u64) -> Result<()> {
     use std::io::{Seek, SeekFrom};
     let magic = mcap::MAGIC;
     let n = magic.len() as u64;
-    let mut head = vec![0u8; magic.len()];
-    let read_at = |file: &mut File, at: u64, buf: &mut [u8]| -> Result<()> {
-        file.seek(SeekFrom::Start(at)).and_then(|_| file.read_exact(buf)).map_err(|e| SynthError::io(path, e))
+    // The magic-sized bytes at `at`.
+    let mut bytes_at = |at: u64| -> Result<Vec<u8>> {
+        let mut buf = vec![0u8; magic.len()];
+        file.seek(SeekFrom::Start(at))
+            .and_then(|_| file.read_exact(&mut buf))
+            .map_err(|e| SynthError::io(path, e))?;
+        Ok(buf)
     };
-    if len < n || {
-        read_at(file, 0, &mut head)?;
-        head != magic
-    } {
+    if len < n || bytes_at(0)? != magic {
         return Err(SynthError::dataset(path, "not an MCAP file: it does not start with the MCAP magic"));
     }
-    let mut tail = vec![0u8; magic.len()];
-    if len < 2 * n || {
-        read_at(file, len - n, &mut tail)?;
-        tail != magic
-    } {
+    if len < 2 * n || bytes_at(len - n)? != magic {
         return Err(SynthError::dataset(
             path,
             format!(

@@ -57,7 +57,8 @@ use crate::camera::Calibration;
 use crate::error::{Result, SynthError};
 
 pub use codec::{
-    EncodedImage, ImageFormat, MAX_IDS_PER_FRAME, decode, encode_rgb, encode_rgb_par, encoded_dimensions,
+    EncodedImage, ImageFormat, MAX_IDS_PER_FRAME, decode, decode_frame, encode_rgb, encode_rgb_par,
+    encoded_dimensions,
 };
 
 /// Largest timestamp a dataset can hold, seconds (`u64` nanoseconds, with margin).
@@ -247,13 +248,6 @@ pub enum DatasetFormat {
     Mcap,
     /// One folder (see the layout above).
     Folder,
-}
-
-/// [`decode`] of frame `index` of the dataset at `path`: an error names the dataset and the
-/// frame (a truncated or corrupt image is found only when it is decoded, after the reader
-/// has moved on).
-pub fn decode_frame(path: &Path, index: u64, image: &EncodedImage) -> Result<Vec<u8>> {
-    decode(image).map_err(|e| SynthError::dataset(path, format!("frame {index}: {e}")))
 }
 
 /// Whether a finished dataset exists at `path` (writers only create the final name on
