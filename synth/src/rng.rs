@@ -6,7 +6,8 @@
 //! reproduced alone.
 
 use rand::SeedableRng;
-pub use rand_chacha::ChaCha8Rng;
+use rand_chacha::rand_core::block::BlockRngCore;
+pub use rand_chacha::{ChaCha8Core, ChaCha8Rng};
 
 /// SplitMix64 finaliser: a fast, well-mixed 64-bit bijection.
 #[inline]
@@ -43,6 +44,22 @@ pub fn derive_seed(seed: u64, stream: &str, indices: &[u64]) -> u64 {
 /// A ChaCha8 generator for the named sub-stream.
 pub fn stream_rng(seed: u64, stream: &str, indices: &[u64]) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(derive_seed(seed, stream, indices))
+}
+
+/// The block generator behind [`stream_rng`] for the named sub-stream, for bulk draws: a
+/// different stream from [`stream_rng`]'s of the same name.
+pub fn stream_core(seed: u64, stream: &str, indices: &[u64]) -> ChaCha8Core {
+    ChaCha8Core::seed_from_u64(derive_seed(seed, stream, indices))
+}
+
+/// Fills `out` with the core's next 32-bit outputs, a 64-word batch at a time (the last batch
+/// is cut to fit): straight block copies, without a buffered generator's per-word steps.
+pub fn fill_words(core: &mut ChaCha8Core, out: &mut [u32]) {
+    let mut batch = <ChaCha8Core as BlockRngCore>::Results::default();
+    for chunk in out.chunks_mut(64) {
+        core.generate(&mut batch);
+        chunk.copy_from_slice(&batch.as_ref()[..chunk.len()]);
+    }
 }
 
 /// Uniform value in [0, 1) from a hash, for counter-based noise where a generator is too heavy.

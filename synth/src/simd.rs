@@ -14,6 +14,7 @@
 
 use std::sync::OnceLock;
 
+use crate::camera::Adc;
 use crate::floor::{MatrixRun, TexelAffine, ViewGeom};
 
 /// Whether the AVX2 copy runs: the CPU has AVX2 and `KOALA_NATIVE_SIMD` is not `off`.
@@ -89,6 +90,47 @@ pub(crate) fn worley_run(run: &MatrixRun, xs: &[f64], out: &mut [f32]) {
 #[target_feature(enable = "avx2")]
 fn worley_run_avx2(run: &MatrixRun, xs: &[f64], out: &mut [f32]) {
     crate::floor::worley_run(run, xs, out)
+}
+
+/// [`crate::camera::gaussian_pairs`] on the best copy for this CPU: the compiler vectorises the
+/// same safe loop eight f32 lanes wide in the AVX2 copy.
+pub(crate) fn gaussian_pairs(radii: &[u32], angles: &[u32], first: &mut [f32], second: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2() {
+        #[allow(unsafe_code)]
+        // SAFETY: `avx2()` is true only when the running CPU reports AVX2, the only feature the
+        // copy enables; the copy is safe code.
+        unsafe {
+            return gaussian_pairs_avx2(radii, angles, first, second);
+        }
+    }
+    crate::camera::gaussian_pairs(radii, angles, first, second)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn gaussian_pairs_avx2(radii: &[u32], angles: &[u32], first: &mut [f32], second: &mut [f32]) {
+    crate::camera::gaussian_pairs(radii, angles, first, second)
+}
+
+/// [`crate::camera::convert`] on the best copy for this CPU (four f64 lanes in the AVX2 copy).
+pub(crate) fn convert(adc: &Adc, means: &[f32], z_shot: &[f32], z_read: &[f32], out: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2() {
+        #[allow(unsafe_code)]
+        // SAFETY: `avx2()` is true only when the running CPU reports AVX2, the only feature the
+        // copy enables; the copy is safe code.
+        unsafe {
+            return convert_avx2(adc, means, z_shot, z_read, out);
+        }
+    }
+    crate::camera::convert(adc, means, z_shot, z_read, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn convert_avx2(adc: &Adc, means: &[f32], z_shot: &[f32], z_read: &[f32], out: &mut [f32]) {
+    crate::camera::convert(adc, means, z_shot, z_read, out)
 }
 
 /// Asks the CPU to start loading the texels that [`add_samples`] will read for these rays
@@ -300,5 +342,23 @@ mod tests {
                 isa()
             );
         }
+    }
+
+    /// The AVX2 copy of the noise's Box–Muller transform gives the baseline loop's bits.
+    #[test]
+    fn the_dispatched_gaussians_give_the_baseline_bits() {
+        let mut rng = stream_rng(6, "simd-test", &[]);
+        let n = 4099;
+        let (mut radii, mut angles) = (vec![0_u32; n], vec![0_u32; n]);
+        rng.fill(&mut radii[..]);
+        rng.fill(&mut angles[..]);
+        radii[..4].copy_from_slice(&[0, u32::MAX, 255, 256]);
+        angles[..4].copy_from_slice(&[0, u32::MAX, 1 << 30, 3 << 30]);
+        let (mut a0, mut b0, mut a1, mut b1) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        crate::camera::gaussian_pairs(&radii, &angles, &mut a0, &mut b0);
+        gaussian_pairs(&radii, &angles, &mut a1, &mut b1);
+        let same = |x: &[f32], y: &[f32]| x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits());
+        assert!(same(&a0, &a1) && same(&b0, &b1), "on {}", isa());
+        assert!(a0.iter().chain(&b0).all(|z| z.is_finite() && z.abs() < 5.8));
     }
 }

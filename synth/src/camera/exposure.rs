@@ -3,21 +3,14 @@
 
 use std::time::Instant;
 
-use rand::Rng;
-use rand_distr::StandardNormal;
-
+use super::noise::digitise;
 use super::optics;
 use super::pipeline::{Homography, Tables, apply, homography};
 use super::sampler::{Sampler, Texels, ViewSampler, bayer_row_channels};
 use super::{CameraConfig, FrameRequest, RawFrame, StageTimes};
 use crate::floor::{RowRays, TexelAffine, TileCache};
 use crate::pose::Motion;
-use crate::rng::{ChaCha8Rng, stream_rng};
 
-/// Below this mean (electrons) shot noise is drawn exactly from the Poisson law (inverse
-/// transform); above it, from the normal approximation N(λ, λ), whose error in the variance is
-/// nil and in the skewness below 1/√30.
-const POISSON_EXACT_MAX_MEAN: f64 = 30.0;
 /// Defocus radii below this many pixels are not sampled.
 const DEFOCUS_MIN_RADIUS_PX: f64 = 0.05;
 /// Most defocus samples per photosite.
@@ -319,105 +312,4 @@ fn integrate<S: Sampler>(
 fn fold_offset(hm: &Homography, off: [f64; 2]) -> Homography {
     let last = hm[2];
     [[0, 1, 2].map(|k| hm[0][k] + off[0] * last[k]), [0, 1, 2].map(|k| hm[1][k] + off[1] * last[k]), last]
-}
-
-/// One Poisson draw: exact inverse transform for small means, N(λ, λ) above
-/// [`POISSON_EXACT_MAX_MEAN`].
-fn poisson(rng: &mut ChaCha8Rng, mean: f64) -> f64 {
-    if mean <= 0.0 {
-        return 0.0;
-    }
-    if mean > POISSON_EXACT_MAX_MEAN {
-        let z: f64 = rng.sample(StandardNormal);
-        return (mean + mean.sqrt() * z).max(0.0);
-    }
-    let u: f64 = rng.random();
-    let mut p = (-mean).exp();
-    let mut cdf = p;
-    let mut k = 0.0;
-    while u > cdf && p > 0.0 {
-        k += 1.0;
-        p *= mean / k;
-        cdf += p;
-    }
-    k
-}
-
-/// `x.round()` (half away from zero), bit for bit, without the libm call the baseline x86-64
-/// target makes for it: below 2⁵² the truncation is exact and so is `x - t`.
-#[inline(always)]
-fn round_half_away(x: f64) -> f64 {
-    const EXACT: f64 = 4_503_599_627_370_496.0; // 2⁵²: from here on every f64 is an integer
-    if x.is_nan() || x.abs() >= EXACT {
-        return x;
-    }
-    let t = x as i64 as f64;
-    let d = x - t;
-    // Branch-free: the fractions are close to uniform, so a branch would mispredict half the time.
-    // The sign of a zero result follows x, as with `round`.
-    (t + f64::from(u8::from(d >= 0.5)) - f64::from(u8::from(d <= -0.5))).copysign(x)
-}
-
-/// Electrons to digital numbers: shot noise, full well, read noise, analog gain, ADC.
-fn digitise(config: &CameraConfig, signal: &[f32], noise_seed: u64) -> Vec<f32> {
-    let s = &config.sensor;
-    let e = &config.effects;
-    let a = s.analog_gain / s.e_per_dn;
-    let mut shot_rng = stream_rng(noise_seed, "camera-shot-noise", &[]);
-    let mut read_rng = stream_rng(noise_seed, "camera-read-noise", &[]);
-    signal
-        .iter()
-        .map(|&mean| {
-            let mut electrons =
-                if e.shot_noise { poisson(&mut shot_rng, f64::from(mean)) } else { f64::from(mean) };
-            if e.saturation {
-                electrons = electrons.min(s.full_well_e);
-            }
-            if e.read_noise {
-                let z: f64 = read_rng.sample(StandardNormal);
-                electrons += s.read_noise_e * z;
-            }
-            let mut dn = electrons * a + s.black_level_dn;
-            if e.quantisation {
-                dn = round_half_away(dn);
-            }
-            if e.saturation {
-                dn = dn.clamp(0.0, s.white_level_dn);
-            }
-            dn as f32
-        })
-        .collect()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn round_half_away_is_f64_round() {
-        let mut rng = stream_rng(9, "test", &[]);
-        let special =
-            [0.5, -0.5, 1.5, -1.5, 2.5, 0.49999999999999994, -0.49999999999999994, 0.0, -0.0, 1e300];
-        let random = (0..100_000).map(|_| (rng.random::<f64>() - 0.3) * 2500.0);
-        for x in special.into_iter().chain(random).chain([f64::NAN, f64::INFINITY, 4503599627370497.0]) {
-            let (got, want) = (round_half_away(x), x.round());
-            assert!(
-                got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()),
-                "{x}: {got} vs {want}"
-            );
-        }
-    }
-
-    #[test]
-    fn poisson_small_means_have_poisson_moments() {
-        let mut rng = stream_rng(3, "test", &[]);
-        for &mean in &[0.5, 4.0, 25.0, 200.0] {
-            let n = 40_000;
-            let xs: Vec<f64> = (0..n).map(|_| poisson(&mut rng, mean)).collect();
-            let m = xs.iter().sum::<f64>() / n as f64;
-            let v = xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1) as f64;
-            assert!((m - mean).abs() < 0.05 * mean + 0.02, "mean {m} vs {mean}");
-            assert!((v / mean - 1.0).abs() < 0.06, "var {v} vs {mean}");
-        }
-    }
 }

@@ -32,6 +32,7 @@
 mod config;
 mod develop;
 mod exposure;
+mod noise;
 mod optics;
 mod pipeline;
 mod sampler;
@@ -45,6 +46,7 @@ pub use self::config::{
     Effects, GeometryConfig, IspConfig, LedRingConfig, MAX_ANALOG_GAIN, OpticsConfig, SensorConfig,
     TimingConfig,
 };
+pub(crate) use self::noise::{Adc, convert, gaussian_pairs};
 use self::pipeline::Tables;
 use crate::error::Result;
 use crate::floor::{Floor, TileCache};
