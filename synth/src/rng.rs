@@ -1,6 +1,7 @@
 //! Seeded, portable random streams.
 //!
-//! Every random number in koala comes from a [`ChaCha8Rng`] whose seed is derived from the
+//! Every random number in koala comes from a [`ChaCha8Rng`] (or, for bulk draws, its block
+//! generator [`ChaCha8Core`]) whose seed is derived from the
 //! scenario seed, a stream name and a list of indices (cell coordinates, frame index, …) by
 //! [`derive_seed`]. Adding a new stream never shifts the others, and any cell or frame can be
 //! reproduced alone.

@@ -71,67 +71,52 @@ pub(crate) fn add_samples(
     crate::floor::add_samples(rays, acc, map, span, g, bases, plane)
 }
 
-/// [`crate::floor::worley_run`] on the best copy for this CPU: the compiler vectorises the
-/// same safe loop four f64 lanes wide in the AVX2 copy.
-pub(crate) fn worley_run(run: &MatrixRun, xs: &[f64], out: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if avx2() {
-        #[allow(unsafe_code)]
-        // SAFETY: `avx2()` is true only when the running CPU reports AVX2, the only feature the
-        // copy enables; the copy is safe code.
-        unsafe {
-            return worley_run_avx2(run, xs, out);
+/// Defines `$name`, which runs the safe `$kernel` on its AVX2 copy `$avx2` (the same code,
+/// compiled with AVX2 enabled, which the compiler vectorises wider) when [`avx2`] says so, else
+/// on the baseline one. The same macro as koala-localize's `simd.rs` (the crates share no code).
+macro_rules! dispatched {
+    ($(#[$doc:meta])* $name:ident, $avx2:ident, $kernel:path, ($($arg:ident: $ty:ty),*)) => {
+        $(#[$doc])*
+        pub(crate) fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            if avx2() {
+                #[allow(unsafe_code)]
+                // SAFETY: `avx2()` is true only when the running CPU reports AVX2, the only
+                // feature the AVX2 copy enables; the copy is safe code.
+                unsafe {
+                    return $avx2($($arg),*);
+                }
+            }
+            $kernel($($arg),*)
         }
-    }
-    crate::floor::worley_run(run, xs, out)
-}
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn worley_run_avx2(run: &MatrixRun, xs: &[f64], out: &mut [f32]) {
-    crate::floor::worley_run(run, xs, out)
-}
-
-/// [`crate::camera::gaussian_pairs`] on the best copy for this CPU: the compiler vectorises the
-/// same safe loop eight f32 lanes wide in the AVX2 copy.
-pub(crate) fn gaussian_pairs(radii: &[u32], angles: &[u32], first: &mut [f32], second: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if avx2() {
-        #[allow(unsafe_code)]
-        // SAFETY: `avx2()` is true only when the running CPU reports AVX2, the only feature the
-        // copy enables; the copy is safe code.
-        unsafe {
-            return gaussian_pairs_avx2(radii, angles, first, second);
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        fn $avx2($($arg: $ty),*) {
+            $kernel($($arg),*)
         }
-    }
-    crate::camera::gaussian_pairs(radii, angles, first, second)
+    };
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn gaussian_pairs_avx2(radii: &[u32], angles: &[u32], first: &mut [f32], second: &mut [f32]) {
-    crate::camera::gaussian_pairs(radii, angles, first, second)
-}
+dispatched!(
+    /// [`crate::floor::worley_run`] on the best copy for this CPU (four f64 lanes in the AVX2
+    /// copy).
+    worley_run, worley_run_avx2, crate::floor::worley_run,
+    (run: &MatrixRun, xs: &[f64], out: &mut [f32])
+);
 
-/// [`crate::camera::convert`] on the best copy for this CPU (four f64 lanes in the AVX2 copy).
-pub(crate) fn convert(adc: &Adc, means: &[f32], z_shot: &[f32], z_read: &[f32], out: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if avx2() {
-        #[allow(unsafe_code)]
-        // SAFETY: `avx2()` is true only when the running CPU reports AVX2, the only feature the
-        // copy enables; the copy is safe code.
-        unsafe {
-            return convert_avx2(adc, means, z_shot, z_read, out);
-        }
-    }
-    crate::camera::convert(adc, means, z_shot, z_read, out)
-}
+dispatched!(
+    /// [`crate::camera::gaussian_pairs`] on the best copy for this CPU (eight f32 lanes in the
+    /// AVX2 copy).
+    gaussian_pairs, gaussian_pairs_avx2, crate::camera::gaussian_pairs,
+    (radii: &[u32], angles: &[u32], first: &mut [f32], second: &mut [f32])
+);
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn convert_avx2(adc: &Adc, means: &[f32], z_shot: &[f32], z_read: &[f32], out: &mut [f32]) {
-    crate::camera::convert(adc, means, z_shot, z_read, out)
-}
+dispatched!(
+    /// [`crate::camera::convert`] on the best copy for this CPU (four f64 lanes in the AVX2 copy).
+    convert, convert_avx2, crate::camera::convert,
+    (adc: &Adc, means: &[f32], z_shot: &[f32], z_read: &[f32], out: &mut [f32])
+);
 
 /// Asks the CPU to start loading the texels that [`add_samples`] will read for these rays
 /// (the lower-left neighbour's line and the one below it). A hint only: it changes no result,
@@ -360,5 +345,32 @@ mod tests {
         let same = |x: &[f32], y: &[f32]| x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits());
         assert!(same(&a0, &a1) && same(&b0, &b1), "on {}", isa());
         assert!(a0.iter().chain(&b0).all(|z| z.is_finite() && z.abs() < 5.8));
+    }
+
+    /// The AVX2 copy of the ADC loop gives the baseline loop's bits, for every switch of the
+    /// effects it folds in, on means from 0 to past the full well.
+    #[test]
+    fn the_dispatched_adc_gives_the_baseline_bits() {
+        let mut rng = stream_rng(7, "simd-test", &[]);
+        let n = 2053;
+        let means: Vec<f32> =
+            (0..n).map(|k| if k % 9 == 0 { 0.0 } else { rng.random::<f32>() * 6000.0 }).collect();
+        let z_shot: Vec<f32> = (0..n).map(|_| (rng.random::<f32>() - 0.5) * 11.0).collect();
+        let z_read: Vec<f32> = (0..n).map(|_| (rng.random::<f32>() - 0.5) * 11.0).collect();
+        for bits in 0..16_u32 {
+            let mut config = crate::camera::CameraConfig::default();
+            let e = &mut config.effects;
+            (e.shot_noise, e.read_noise, e.saturation, e.quantisation) =
+                (bits & 1 != 0, bits & 2 != 0, bits & 4 != 0, bits & 8 != 0);
+            let adc = Adc::new(&config);
+            let (mut base, mut best) = (vec![0.0; n], vec![0.0; n]);
+            crate::camera::convert(&adc, &means, &z_shot, &z_read, &mut base);
+            convert(&adc, &means, &z_shot, &z_read, &mut best);
+            assert!(
+                base.iter().zip(&best).all(|(a, b)| a.to_bits() == b.to_bits()),
+                "effects {bits:04b} on {}",
+                isa()
+            );
+        }
     }
 }

@@ -1,5 +1,6 @@
 //! Stages 1–6 of a frame: the floor under the footprint, light, optics, the exposure
-//! integral with rolling shutter and motion blur, Bayer sampling, electrons, noise and ADC.
+//! integral with rolling shutter and motion blur, Bayer sampling, electrons; noise and ADC
+//! through [`super::noise`].
 
 use std::time::Instant;
 

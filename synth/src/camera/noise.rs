@@ -7,8 +7,9 @@
 //! noise and one for read noise. The transform is plain slice code that the compiler
 //! vectorises (eight lanes in [`crate::simd`]'s AVX2 copy, four on the baseline), with the same
 //! IEEE operations in the same order on every CPU, so a frame's bytes do not depend on the
-//! machine. Shot noise below [`POISSON_EXACT_MAX_MEAN`] electrons is drawn exactly (inverse
-//! transform) from a second stream.
+//! machine. Shot noise below [`POISSON_EXACT_MAX_MEAN`] electrons is drawn exactly, from a
+//! second stream, as Poisson(n) + Poisson(f) of the mean's whole part n (a tabulated CDF) and
+//! its fraction f (inverse transform).
 
 use std::sync::LazyLock;
 
@@ -20,7 +21,7 @@ use crate::rng::{ChaCha8Rng, fill_words, stream_core, stream_rng};
 /// Below this mean (electrons) shot noise is drawn exactly from the Poisson law (inverse
 /// transform); above it, from the normal approximation N(λ, λ), whose error in the variance is
 /// nil and in the skewness below 1/√30.
-pub(crate) const POISSON_EXACT_MAX_MEAN: f64 = 30.0;
+const POISSON_EXACT_MAX_MEAN: f64 = 30.0;
 /// Photosites whose normals come from one fill of the generator.
 const NOISE_BLOCK: usize = 1024;
 /// 2⁻²⁴: a 24-bit integer to a uniform in [0, 1).
@@ -196,7 +197,8 @@ pub(crate) struct Adc {
 }
 
 impl Adc {
-    fn new(config: &CameraConfig) -> Self {
+    /// The ADC of this camera.
+    pub(crate) fn new(config: &CameraConfig) -> Self {
         let (s, e) = (&config.sensor, &config.effects);
         Self {
             shot: e.shot_noise,
