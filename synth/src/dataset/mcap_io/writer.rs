@@ -141,22 +141,10 @@ impl McapRunWriter {
             )?;
         }
         if let Some(png) = labels.class_png {
-            let msg = CompressedImage {
-                timestamp: ts,
-                frame_id: CAMERA_FRAME_ID.into(),
-                data: png,
-                format: "png".into(),
-            };
-            self.put(ch[SLOT_CLASS_MASK], seq, ns, &msg.encode_to_vec())?;
+            self.put(ch[SLOT_CLASS_MASK], seq, ns, &mask_message(ts, png).encode_to_vec())?;
         }
         if let Some((png, table)) = labels.id {
-            let msg = CompressedImage {
-                timestamp: ts,
-                frame_id: CAMERA_FRAME_ID.into(),
-                data: png,
-                format: "png".into(),
-            };
-            self.put(ch[SLOT_ID_MASK], seq, ns, &msg.encode_to_vec())?;
+            self.put(ch[SLOT_ID_MASK], seq, ns, &mask_message(ts, png).encode_to_vec())?;
             let json =
                 serde_json::to_vec(&table).map_err(|e| SynthError::invalid("id_table", e.to_string()))?;
             self.put(ch[SLOT_ID_TABLE], seq, ns, &json)?;
@@ -206,4 +194,9 @@ impl Drop for McapRunWriter {
             let _ = std::fs::remove_file(&self.partial);
         }
     }
+}
+
+/// A label mask's message: its PNG in the camera frame.
+fn mask_message(timestamp: Option<Timestamp>, png: Vec<u8>) -> CompressedImage {
+    CompressedImage { timestamp, frame_id: CAMERA_FRAME_ID.into(), data: png, format: "png".into() }
 }
