@@ -128,7 +128,7 @@ pub enum IndexArg {
     Auto,
     /// Always exact search.
     Exact,
-    /// Always IVF-Flat, with `--nlist` and `--nprobe`.
+    /// Always IVF, with `--nlist` and `--nprobe` (IVF-Flat, or IVF-SQ8 with `--codes i8`).
     Ivf,
 }
 

@@ -404,20 +404,29 @@ fn an_error_says_its_cause_once() {
     let dir = tempfile::tempdir().unwrap();
     let missing = dir.path().join("missing.mcap");
     let map = dir.path().join("m.koalamap");
-    for args in [
-        vec![
-            "map",
-            "--method",
-            "sift-sift",
-            "--dataset",
-            missing.to_str().unwrap(),
-            "--out",
-            map.to_str().unwrap(),
-        ],
-        vec!["eval", "--predictions", map.to_str().unwrap(), "--dataset", missing.to_str().unwrap()],
+    // The operating system's own words for a missing file.
+    let not_found = std::fs::metadata(&missing).unwrap_err().to_string();
+    let not_found = not_found.split(" (os error").next().unwrap();
+    for (args, named) in [
+        (
+            vec![
+                "map",
+                "--method",
+                "sift-sift",
+                "--dataset",
+                missing.to_str().unwrap(),
+                "--out",
+                map.to_str().unwrap(),
+            ],
+            "missing.mcap",
+        ),
+        (
+            vec!["eval", "--predictions", map.to_str().unwrap(), "--dataset", missing.to_str().unwrap()],
+            "m.koalamap",
+        ),
     ] {
         let err = koala_err(&args);
-        assert_eq!(err.matches("No such file or directory").count(), 1, "{err}");
-        assert!(err.contains("missing.mcap") || err.contains("m.koalamap"), "{err}");
+        assert_eq!(err.matches(not_found).count(), 1, "{err}");
+        assert!(err.contains(named), "{err}");
     }
 }

@@ -197,7 +197,8 @@ fn killed_synth_and_map_resume_to_the_uninterrupted_bytes() {
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
         koala_ok(&args);
     };
-    let kill_after = |args: &[String], after: Duration| {
+    // Whether the kill landed while the command still ran.
+    let kill_after = |args: &[String], after: Duration| -> bool {
         let mut child = Command::new(env!("CARGO_BIN_EXE_koala"))
             .args(args)
             .stdout(Stdio::null())
@@ -205,9 +206,11 @@ fn killed_synth_and_map_resume_to_the_uninterrupted_bytes() {
             .spawn()
             .unwrap();
         std::thread::sleep(after);
+        let running = child.try_wait().unwrap().is_none();
         // SIGKILL on Unix; an error only if it already exited, which is a valid point too.
         let _ = child.kill();
         child.wait().unwrap();
+        running
     };
     let no_temporaries = |d: &Path| {
         let left: Vec<_> = std::fs::read_dir(d)
@@ -219,26 +222,37 @@ fn killed_synth_and_map_resume_to_the_uninterrupted_bytes() {
     };
 
     let clean = dir.path().join("clean");
+    let clock = std::time::Instant::now();
     run(&synth_args(&clean));
+    let synth_time = clock.elapsed();
     let want = tree_digest(&clean);
     let clean_map = dir.path().join("clean.koalamap");
+    let clock = std::time::Instant::now();
     run(&map_args(&clean, &clean_map));
+    let map_time = clock.elapsed();
     let want_map = std::fs::read(&clean_map).unwrap();
 
-    for (i, ms) in [150u64, 600, 1500, 3000].into_iter().enumerate() {
+    // Kill points spread over each command's own run time, so that they land mid-run on a
+    // fast machine as on a slow one.
+    let (mut synth_hits, mut map_hits) = (0, 0);
+    for (i, fraction) in [0.1, 0.35, 0.65, 0.9].into_iter().enumerate() {
         let out = dir.path().join(format!("killed-{i}"));
-        kill_after(&synth_args(&out), Duration::from_millis(ms));
+        let after = synth_time.mul_f64(fraction);
+        synth_hits += usize::from(kill_after(&synth_args(&out), after));
         run(&synth_args(&out));
-        assert_eq!(tree_digest(&out), want, "synth killed after {ms} ms, then resumed");
+        assert_eq!(tree_digest(&out), want, "synth killed after {after:?}, then resumed");
         no_temporaries(&out);
 
         let map = dir.path().join(format!("killed-{i}.koalamap"));
-        kill_after(&map_args(&clean, &map), Duration::from_millis(ms / 2));
+        let after = map_time.mul_f64(fraction);
+        map_hits += usize::from(kill_after(&map_args(&clean, &map), after));
         if map.exists() {
             assert_eq!(std::fs::read(&map).unwrap(), want_map, "a map file exists only complete");
         }
         run(&map_args(&clean, &map));
-        assert_eq!(std::fs::read(&map).unwrap(), want_map, "map killed after {} ms, then rerun", ms / 2);
+        assert_eq!(std::fs::read(&map).unwrap(), want_map, "map killed after {after:?}, then rerun");
     }
+    // The test killed something: at least one kill of each command landed mid-run.
+    assert!(synth_hits > 0 && map_hits > 0, "kills that landed: synth {synth_hits}, map {map_hits}");
     no_temporaries(dir.path());
 }

@@ -3,7 +3,8 @@
 //! `unsafe`.
 //!
 //! The loops (in `model/native/kernels.rs` and `geometry/knn.rs`) are plain safe Rust. Each is
-//! compiled here twice: for the baseline target (SSE2 on x86-64), and inside a function with
+//! compiled here twice (the IVF-SQ8 kernel is the exception: it is written with AVX2
+//! intrinsics, and its loads also rely on the slice lengths checked on entry, see below): for the baseline target (SSE2 on x86-64), and inside a function with
 //! AVX2 enabled, where the compiler vectorises the same loops eight lanes wide (`dispatched!`).
 //! The AVX2 copy is called only after the CPU has been seen to support AVX2, which is the one
 //! condition that makes calling a `#[target_feature]` function sound. FMA is deliberately not enabled: Rust never fuses a

@@ -136,7 +136,7 @@ pub fn read_predictions(path: &Path) -> Result<Vec<PredictionRow>> {
     for record in records {
         let record = record.map_err(|e| {
             let line = e.position().map_or(0, |p| p.line());
-            bad(line, &format!("not CSV: {e}"))
+            bad(line, &format!("not CSV text: {e}"))
         })?;
         let n = record.position().map_or(0, |p| p.line());
         let f: Vec<&str> = record.iter().collect();
@@ -231,7 +231,8 @@ mod tests {
                 "{PREDICTIONS_HEADER}\neval-a,0,0.000000000,1,1.000000000,2.000000000,0.500000000,5,4,3,,1.000,0.100,0.100\n"
             )
         );
-        // A quote left open is an error naming the line, not a panic.
+        // A quote left open swallows the rest of the file into one field: a row of the wrong
+        // width, an error naming the line, not a panic.
         std::fs::write(&path, format!("{PREDICTIONS_HEADER}\n\"eval,0\n")).unwrap();
         let e = read_predictions(&path).unwrap_err().to_string();
         assert!(e.contains("p.csv") && e.contains("line"), "{e}");

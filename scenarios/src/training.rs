@@ -180,26 +180,21 @@ pub fn export_seg(datasets: &[PathBuf], out_dir: &Path, options: &SegExportOptio
 }
 
 /// A fresh staging folder next to `out_dir`, this process's own
-/// (`.NAME.<pid>.<random>.partial`), removed when dropped: an export that fails or is
-/// interrupted by an error leaves nothing behind, and two exports never share one. The
-/// single `.NAME.partial` of older versions is removed.
+/// (`.NAME.<pid>.<random>.partial`, [`koala_synth::dataset::create_partial_tempdir`]),
+/// removed when dropped: an export that fails or is interrupted by an error leaves nothing
+/// behind, and two exports never share one. The single `.NAME.partial` of older versions and
+/// the staging folders of killed exports are removed.
 fn staging_dir(out_dir: &Path) -> Result<tempfile::TempDir> {
-    let name =
-        out_dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "export".into());
-    let parent = match out_dir.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    std::fs::create_dir_all(&parent).map_err(|e| SynthError::io(&parent, e))?;
-    let legacy = out_dir.with_file_name(format!(".{name}.partial"));
-    if legacy.is_dir() {
-        std::fs::remove_dir_all(&legacy).map_err(|e| SynthError::io(&legacy, e))?;
+    if out_dir.file_name().is_none() {
+        return Err(ScenarioError::Output {
+            path: out_dir.to_path_buf(),
+            reason: "has no folder name; an export writes a folder: choose another --out".into(),
+        });
     }
-    tempfile::Builder::new()
-        .prefix(&format!(".{name}.{}.", std::process::id()))
-        .suffix(".partial")
-        .tempdir_in(&parent)
-        .map_err(|e| SynthError::io(&parent, e).into())
+    if let Some(parent) = out_dir.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|e| SynthError::io(parent, e))?;
+    }
+    Ok(koala_synth::dataset::create_partial_tempdir(out_dir)?)
 }
 
 /// The kinds an export writes into its `meta.json`.
@@ -667,5 +662,28 @@ mod tests {
         assert_eq!(std::fs::read(precious.join("thesis.tex")).unwrap(), b"years of work");
         // The refused export left no staging folder behind.
         assert!(!staged.exists());
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_killed_exports_staging_folder_is_removed_by_the_next_export() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("sim-export");
+        // A process id above the kernel's pid_max (never running), one that always runs (init),
+        // and the legacy single name.
+        let dead = dir.path().join(".sim-export.4194305.AbCdEf.partial");
+        let running = dir.path().join(".sim-export.1.AbCdEf.partial");
+        let legacy = dir.path().join(".sim-export.partial");
+        for d in [&dead, &running, &legacy] {
+            std::fs::create_dir(d).unwrap();
+            std::fs::write(d.join("patches.npy"), b"half an export").unwrap();
+        }
+        let tmp = staging_dir(&out).unwrap();
+        assert!(!dead.exists() && !legacy.exists() && running.is_dir() && tmp.path().is_dir());
+        let name = tmp.path().file_name().unwrap().to_string_lossy().into_owned();
+        assert!(
+            name.starts_with(&format!(".sim-export.{}.", std::process::id())) && name.ends_with(".partial"),
+            "{name}"
+        );
     }
 }

@@ -8,12 +8,13 @@
 //! (initialised with distinct random sample rows, at most [`KMEANS_ITERATIONS`] Lloyd
 //! iterations, stopping early when no assignment changes); every row then joins the list of its
 //! nearest centroid (highest dot product, ties to the lower centroid). Search: each query scans
-//! the rows of its `nprobe` nearest lists exactly and keeps the top k by the same score and tie
+//! the rows of its `nprobe` nearest lists (exactly with f32 rows; with i8 codes approximately,
+//! then re-ranks the best candidates exactly) and keeps the top k by the same score and tie
 //! rule as [`BruteForceIndex`](super::BruteForceIndex).
 //!
 //! Scores come from the same kernel as the exact index (the sequential sum over dimensions of
-//! the same normalised values), so with `nprobe = nlist` the results equal the exact index's
-//! bit for bit. Parallel work (assignments, queries) is split per row or per query and every
+//! the same normalised values), so with f32 rows and `nprobe = nlist` the results equal the
+//! exact index's bit for bit; with i8 codes every returned distance is still the exact one. Parallel work (assignments, queries) is split per row or per query and every
 //! reduction runs in a fixed order, so the index and the results do not depend on the thread
 //! count.
 
@@ -100,7 +101,8 @@ impl IvfParams {
     }
 }
 
-/// An IVF-Flat index over L2-normalised rows (see the module docs).
+/// An IVF index (IVF-Flat, or IVF-SQ8 with i8 codes) over L2-normalised rows (see the module
+/// docs).
 #[derive(Clone, Debug)]
 pub struct IvfIndex {
     dim: usize,
@@ -513,17 +515,19 @@ mod tests {
     fn identical_for_any_thread_count() {
         let data = clustered(20_000, 30, 50, 0.1, 21);
         let queries = random_rows(70, 30, 22);
-        let run = |threads: usize| {
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-            pool.install(|| {
-                let ivf = IvfIndex::new(&data, 30, IvfParams::new(150, 8)).unwrap();
-                let r = ivf.search(&queries, 20).unwrap();
-                (ivf.lists(), ivf.centroids().iter().map(|v| v.to_bits()).collect::<Vec<_>>(), bits(&r))
-            })
-        };
-        let one = run(1);
-        assert_eq!(one, run(2));
-        assert_eq!(one, run(3));
+        for codes in [Codes::F32, Codes::I8] {
+            let run = |threads: usize| {
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+                pool.install(|| {
+                    let ivf = IvfIndex::new(&data, 30, IvfParams::new(150, 8).with_codes(codes)).unwrap();
+                    let r = ivf.search(&queries, 20).unwrap();
+                    (ivf.lists(), ivf.centroids().iter().map(|v| v.to_bits()).collect::<Vec<_>>(), bits(&r))
+                })
+            };
+            let one = run(1);
+            assert_eq!(one, run(2), "{codes:?}");
+            assert_eq!(one, run(3), "{codes:?}");
+        }
     }
 
     #[test]
@@ -535,11 +539,13 @@ mod tests {
         let nlist = 346;
         let all = IvfIndex::new(&data, dim, IvfParams::new(nlist, nlist).with_codes(Codes::I8)).unwrap();
         let got = all.search(&queries, 20).unwrap();
-        // Every neighbour returned carries its exact distance, bit for bit.
-        let exact_all = BruteForceIndex::new(&data, dim).unwrap().search(&queries, n).unwrap();
-        for (g, e) in got.iter().zip(&exact_all) {
-            for (id, d) in g {
-                let want = e.iter().find(|(i, _)| i == id).unwrap().1;
+        // Every neighbour returned carries its exact distance, bit for bit: the exact index over
+        // that row alone scores it with the same kernel.
+        for (g, q) in got.iter().zip(queries.chunks_exact(dim)) {
+            for &(id, d) in g {
+                let i = id as usize;
+                let row = BruteForceIndex::new(&data[i * dim..(i + 1) * dim], dim).unwrap();
+                let want = row.search(q, 1).unwrap()[0][0].1;
                 assert_eq!(d.to_bits(), want.to_bits(), "row {id}");
             }
         }
@@ -550,22 +556,7 @@ mod tests {
         let r_flat = recall(&flat.search(&queries, 20).unwrap(), &exact);
         assert!(r >= r_flat - 0.02, "i8 {r} vs f32 {r_flat} at 24 lists");
         // The same lists as the f32 index: the codes change the scan only.
-        assert_eq!(all.lists(), IvfIndex::new(&data, dim, IvfParams::new(nlist, 1)).unwrap().lists());
-    }
-
-    #[test]
-    fn i8_codes_are_identical_for_any_thread_count() {
-        let data = clustered(12_000, 30, 40, 0.1, 41);
-        let queries = random_rows(50, 30, 42);
-        let run = |threads: usize| {
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-            pool.install(|| {
-                let ivf = IvfIndex::new(&data, 30, IvfParams::new(100, 6).with_codes(Codes::I8)).unwrap();
-                bits(&ivf.search(&queries, 20).unwrap())
-            })
-        };
-        assert_eq!(run(1), run(2));
-        assert_eq!(run(1), run(3));
+        assert_eq!(all.lists(), flat.lists());
     }
 
     #[test]

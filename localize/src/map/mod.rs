@@ -586,15 +586,17 @@ mod tests {
     fn a_killed_writers_temporary_is_removed_by_the_next_save() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("a.koalamap");
-        // A process id that does not run (above the kernel's pid_max) and this one's.
+        // A process id that does not run (above the kernel's pid_max), one that always runs
+        // (init: a live writer's temporary is kept), and this one's (renamed by the save).
         let dead = dir.path().join(".a.koalamap.tmp-4194305");
-        let live = dir.path().join(format!(".a.koalamap.tmp-{}", std::process::id()));
+        let running = dir.path().join(".a.koalamap.tmp-1");
+        let own = dir.path().join(format!(".a.koalamap.tmp-{}", std::process::id()));
         let other = dir.path().join(".b.koalamap.tmp-4194305");
-        for p in [&dead, &other] {
+        for p in [&dead, &running, &other] {
             std::fs::write(p, b"half a map").unwrap();
         }
         random_map(10, 2).save(&path).unwrap();
-        assert!(!dead.exists() && other.exists() && !live.exists() && path.is_file());
+        assert!(!dead.exists() && running.exists() && other.exists() && !own.exists() && path.is_file());
     }
 
     #[test]

@@ -398,7 +398,18 @@ fn bench_set(
         top1: 1.0,
     };
     let loc = |e| ScenarioError::Localize { context: format!("bench knn: {}", set.name), source: e };
-    let searches = 1 + options.nprobe.len() * options.codes.len();
+    // The index keeps at most one list a row; every setting is measured once.
+    let nlist = options.nlist.unwrap_or(auto.nlist).min(n);
+    let mut probes: Vec<usize> = options.nprobe.iter().map(|&p| p.clamp(1, nlist.max(1))).collect();
+    probes.sort_unstable();
+    probes.dedup();
+    let mut codes_list: Vec<Codes> = Vec::with_capacity(options.codes.len());
+    for &codes in &options.codes {
+        if !codes_list.contains(&codes) {
+            codes_list.push(codes);
+        }
+    }
+    let searches = 1 + probes.len() * codes_list.len();
     progress.start(&format!("{} {n}×{dim}", set.name), (nq * searches) as u64);
     let t = Instant::now();
     let exact = BruteForceIndex::new(&set.rows, dim).map_err(loc)?;
@@ -415,15 +426,11 @@ fn bench_set(
         batch_us,
         ..base("exact", n <= AUTO_EXACT_MAX_ROWS)
     }];
-    let nlist = options.nlist.unwrap_or(auto.nlist);
-    for &codes in &options.codes {
+    for &codes in &codes_list {
         let t = Instant::now();
         let ivf = IvfIndex::new(&set.rows, dim, IvfParams::new(nlist, 1).with_codes(codes)).map_err(loc)?;
         let build_s = t.elapsed().as_secs_f64();
-        let mut probes: Vec<usize> = options.nprobe.iter().map(|&p| p.min(ivf.nlist())).collect();
-        probes.sort_unstable();
-        probes.dedup();
-        for nprobe in probes {
+        for &nprobe in &probes {
             let (got, lat) =
                 timed_queries(single, &set.queries, dim, progress, |q| ivf.search_nprobe(q, k, nprobe))
                     .map_err(loc)?;

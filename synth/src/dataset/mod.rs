@@ -51,7 +51,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 pub(crate) use self::partial::{create_partial_dir, create_partial_file};
-pub use self::partial::{output_file_permissions, partial_path};
+pub use self::partial::{create_partial_tempdir, output_file_permissions, partial_path};
 
 use crate::camera::Calibration;
 use crate::error::{Result, SynthError};

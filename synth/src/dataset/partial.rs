@@ -49,11 +49,18 @@ pub(crate) fn create_partial_file(path: &Path) -> Result<(PathBuf, File)> {
 
 /// [`create_partial_file`] for a folder dataset: a temporary directory.
 pub(crate) fn create_partial_dir(path: &Path) -> Result<PathBuf> {
+    Ok(create_partial_tempdir(path)?.keep())
+}
+
+/// [`create_partial_dir`] as a [`tempfile::TempDir`], removed when dropped (an error on the
+/// way leaves nothing behind) unless renamed into place and kept; for any folder output, such
+/// as a training export. The temporaries of writers that no longer run are removed first, as
+/// for datasets, so a killed writer's folder does not stay forever.
+pub fn create_partial_tempdir(path: &Path) -> Result<tempfile::TempDir> {
     let (parent, name) = split_dataset_path(path)?;
     remove_stale_partials(path, &parent, name)?;
     let prefix = partial_prefix(name);
-    let dir = partial_builder(&prefix).tempdir_in(&parent).map_err(|e| SynthError::io(&parent, e))?;
-    Ok(dir.keep())
+    partial_builder(&prefix).tempdir_in(&parent).map_err(|e| SynthError::io(&parent, e))
 }
 
 /// The mode of a new output file made through `tempfile`: read-write for everyone less the
