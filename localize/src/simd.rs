@@ -17,6 +17,9 @@ use std::sync::OnceLock;
 
 use crate::geometry::knn;
 use crate::model::native::kernels::{self, ConvGeom};
+use crate::seg::patch::PatchFrame;
+use crate::sift::describe::DESCR_LEN;
+use crate::sift::pyramid::Plane;
 
 /// Whether the AVX2 copies run: the CPU has AVX2 and `KOALA_NATIVE_SIMD` is not `off`.
 pub(crate) fn avx2() -> bool {
@@ -91,6 +94,26 @@ dispatched!(
     /// [`kernels::dense`] on the best copy for this CPU.
     dense, dense_avx2, kernels::dense,
     (x: &[f32], w: &[f32], bias: &[f32], out: &mut [f32])
+);
+
+dispatched!(
+    /// [`crate::sift::describe::descriptor`] on the best copy for this CPU (the AVX2 copy floors
+    /// with `vroundss` where the baseline calls libm's `floorf`; same bits).
+    sift_descriptor, sift_descriptor_avx2, crate::sift::describe::descriptor,
+    (img: &Plane, x: f32, y: f32, ori_deg: f32, scl: f32, dst: &mut [f32; DESCR_LEN])
+);
+
+dispatched!(
+    /// [`crate::seg::patch::cut_mask_patch`] on the best copy for this CPU (as
+    /// [`sift_descriptor`], for the bilinear sampler's floors).
+    cut_mask_patch, cut_mask_patch_avx2, crate::seg::patch::cut_mask_patch,
+    (frame: &PatchFrame, columns: &[(usize, usize)], channels: usize, out: &mut [f32], classes: &[u8], size: (usize, usize))
+);
+
+dispatched!(
+    /// [`crate::seg::patch::cut_rgb_patch`] on the best copy for this CPU (as [`cut_mask_patch`]).
+    cut_rgb_patch, cut_rgb_patch_avx2, crate::seg::patch::cut_rgb_patch,
+    (frame: &PatchFrame, columns: &[(usize, usize)], channels: usize, out: &mut [f32], rgb: &[u8], size: (usize, usize))
 );
 
 dispatched!(

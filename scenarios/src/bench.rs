@@ -222,7 +222,10 @@ pub fn run_bench(options: &BenchOptions) -> Result<BenchReport> {
             notes.push(format!("OpenCV {v:.0}.x, one thread (cv2.setNumThreads(1))"));
         }
     }
-    notes.push(format!("keypoints per frame: {}", keypoints.join(", ")));
+    notes.push(format!(
+        "keypoints per frame: {} (OpenCV's StarDetector runs with censure-sift's settings)",
+        keypoints.join(", ")
+    ));
     match &opencv {
         Some(Err(e)) => notes.push(format!("OpenCV not measured: {e}")),
         Some(Ok(_)) => {}
@@ -382,6 +385,8 @@ fn opencv_times(
     frames: &[Frame],
 ) -> std::result::Result<std::collections::HashMap<String, f64>, String> {
     let Some(first) = frames.first() else { return Err("no frames".to_owned()) };
+    // censure-sift's detector (Method::CensureSift uses the paper's settings).
+    let star = koala_localize::censure::Censure::paper().config().clone();
     let dir = std::env::temp_dir().join(format!("koala-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let path = dir.join("frames.rgb");
@@ -394,6 +399,11 @@ fn opencv_times(
             &path.to_string_lossy(),
             &first.width.to_string(),
             &first.height.to_string(),
+            &star.max_size.to_string(),
+            &star.response_threshold.to_string(),
+            &star.line_threshold_projected.to_string(),
+            &star.line_threshold_binarized.to_string(),
+            &star.suppress_nonmax_size.to_string(),
         ])
         .output();
     let _ = std::fs::remove_dir_all(&dir);
@@ -406,15 +416,18 @@ fn opencv_times(
 }
 
 /// Times OpenCV on the frames: SIFT as sift-sift configures it (70 features, contrast 0.03) on
-/// the grey frame, and StarDetector + SIFT descriptors, one thread.
+/// the grey frame, and StarDetector (with censure-sift's settings, passed after the frame size,
+/// so both find the same keypoints) + SIFT descriptors, one thread.
 const OPENCV_SCRIPT: &str = r#"
 import json, sys, time
 import cv2, numpy as np
 cv2.setNumThreads(1)
 path, w, h = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+max_size, response, projected, binarized, nonmax = map(int, sys.argv[4:9])
 frames = np.fromfile(path, dtype=np.uint8).reshape(-1, h, w, 3)
 sift = cv2.SIFT_create(nfeatures=70, contrastThreshold=0.03)
-star = cv2.xfeatures2d.StarDetector_create()
+star = cv2.xfeatures2d.StarDetector_create(maxSize=max_size, responseThreshold=response,
+    lineThresholdProjected=projected, lineThresholdBinarized=binarized, suppressNonmaxSize=nonmax)
 desc = cv2.SIFT_create()
 def median(f):
     times, found = [], 0

@@ -71,7 +71,7 @@
 mod class_map;
 mod components;
 mod detect;
-mod patch;
+pub(crate) mod patch;
 #[cfg(test)]
 mod tests;
 

@@ -267,7 +267,7 @@ impl PatchFrame {
 }
 
 /// Bilinear weights and the clamped top-left neighbour of a sample position.
-#[inline]
+#[inline(always)]
 fn bilinear(x: f32, y: f32, w: usize, h: usize) -> (i64, i64, [f32; 4]) {
     // Clamp far-away positions: everything beyond one pixel outside reads zeros anyway.
     let xf = x.floor().clamp(-2.0, w as f32 + 1.0);
@@ -279,7 +279,7 @@ fn bilinear(x: f32, y: f32, w: usize, h: usize) -> (i64, i64, [f32; 4]) {
 
 /// The four bilinear neighbours of `(x, y)` as (pixel index, weight), with `None` for those
 /// outside a `w × h` image.
-#[inline]
+#[inline(always)]
 fn neighbours(x: f32, y: f32, w: usize, h: usize) -> [(Option<usize>, f32); 4] {
     let (x0, y0, wt) = bilinear(x, y, w, h);
     if x0 >= 0 && y0 >= 0 && (x0 as usize) + 1 < w && (y0 as usize) + 1 < h {
@@ -295,7 +295,7 @@ fn neighbours(x: f32, y: f32, w: usize, h: usize) -> [(Option<usize>, f32); 4] {
 
 /// The top-left neighbour and the bilinear weights of `(x, y)` when all four neighbours lie
 /// inside a `w × h` image.
-#[inline]
+#[inline(always)]
 fn inside(x: f32, y: f32, w: usize, h: usize) -> Option<(usize, [f32; 4])> {
     let (xf, yf) = (x.floor(), y.floor());
     if !(xf >= 0.0 && yf >= 0.0 && xf + 1.0 < w as f32 && yf + 1.0 < h as f32) {
@@ -307,7 +307,7 @@ fn inside(x: f32, y: f32, w: usize, h: usize) -> Option<(usize, [f32; 4])> {
 }
 
 /// One sample of the one-hot red, green, blue, white planes; out-of-image neighbours read 0.
-#[inline]
+#[inline(always)]
 fn sample_mask(classes: &[u8], w: usize, h: usize, x: f32, y: f32) -> [f32; 4] {
     // Indexed by class (black's slot 0 is dropped); classes are < 5, so `& 7` never wraps
     // and spares the bounds check.
@@ -332,7 +332,7 @@ fn sample_mask(classes: &[u8], w: usize, h: usize, x: f32, y: f32) -> [f32; 4] {
 }
 
 /// One sample of the RGB planes / 255; out-of-image neighbours read 0.
-#[inline]
+#[inline(always)]
 fn sample_rgb(rgb: &[u8], w: usize, h: usize, x: f32, y: f32) -> [f32; 4] {
     const INV_255: f32 = 1.0 / 255.0;
     let mut sum = [0f32; 3];
@@ -372,14 +372,75 @@ fn disc_columns(size: usize) -> Vec<(usize, usize)> {
         .collect()
 }
 
-/// Fills one patch (`channels · P · P` values, already zero) from `sample`; `columns` is
+/// [`cut_one`] from a class map (one-hot red, green, blue, white planes): the baseline copy of
+/// [`crate::simd::cut_mask_patch`].
+#[inline(always)]
+pub(crate) fn cut_mask_patch(
+    frame: &PatchFrame,
+    columns: &[(usize, usize)],
+    channels: usize,
+    out: &mut [f32],
+    classes: &[u8],
+    size: (usize, usize),
+) {
+    cut_one(frame, columns, channels, out, &MaskSource { classes, size })
+}
+
+/// [`cut_one`] from an RGB frame: the baseline copy of [`crate::simd::cut_rgb_patch`].
+#[inline(always)]
+pub(crate) fn cut_rgb_patch(
+    frame: &PatchFrame,
+    columns: &[(usize, usize)],
+    channels: usize,
+    out: &mut [f32],
+    rgb: &[u8],
+    size: (usize, usize),
+) {
+    cut_one(frame, columns, channels, out, &RgbSource { rgb, size })
+}
+
+/// Where [`cut_one`] reads its samples: a trait rather than a closure so that the sampler is
+/// inlined into the AVX2 copies (a closure stays a separate baseline function).
+trait Source {
+    /// The four planes' values at frame position (x, y).
+    fn sample(&self, x: f32, y: f32) -> [f32; 4];
+}
+
+/// A class map of `size` (width, height), sampled by [`sample_mask`].
+struct MaskSource<'a> {
+    classes: &'a [u8],
+    size: (usize, usize),
+}
+
+impl Source for MaskSource<'_> {
+    #[inline(always)]
+    fn sample(&self, x: f32, y: f32) -> [f32; 4] {
+        sample_mask(self.classes, self.size.0, self.size.1, x, y)
+    }
+}
+
+/// An RGB frame of `size` (width, height), sampled by [`sample_rgb`].
+struct RgbSource<'a> {
+    rgb: &'a [u8],
+    size: (usize, usize),
+}
+
+impl Source for RgbSource<'_> {
+    #[inline(always)]
+    fn sample(&self, x: f32, y: f32) -> [f32; 4] {
+        sample_rgb(self.rgb, self.size.0, self.size.1, x, y)
+    }
+}
+
+/// Fills one patch (`channels · P · P` values, already zero) from `source`; `columns` is
 /// [`disc_columns`] of P.
+#[inline(always)]
 fn cut_one(
     frame: &PatchFrame,
     columns: &[(usize, usize)],
     channels: usize,
     out: &mut [f32],
-    sample: impl Fn(f32, f32) -> [f32; 4],
+    source: &impl Source,
 ) {
     let p = frame.size;
     let plane = p * p;
@@ -395,7 +456,7 @@ fn cut_one(
         let (rx, ry) = ((o[0] + a as f64 * er[0]) as f32, (o[1] + a as f64 * er[1]) as f32);
         let row = &mut out[a * p..];
         for b in lo..hi {
-            let v = sample(rx + b as f32 * ecx, ry + b as f32 * ecy);
+            let v = source.sample(rx + b as f32 * ecx, ry + b as f32 * ecy);
             for (c, &v) in v[..channels].iter().enumerate() {
                 row[c * plane + b] = v;
             }
@@ -459,10 +520,10 @@ pub fn cut_patches(
     for (frame, out) in frames.iter().zip(data.chunks_exact_mut(per_patch.max(1))) {
         match source {
             PatchSource::Mask(map) => {
-                cut_one(frame, &columns, channels, out, |x, y| sample_mask(map.classes(), w, h, x, y))
+                crate::simd::cut_mask_patch(frame, &columns, channels, out, map.classes(), (w, h))
             }
             PatchSource::Rgb(view) => {
-                cut_one(frame, &columns, channels, out, |x, y| sample_rgb(view.data, w, h, x, y))
+                crate::simd::cut_rgb_patch(frame, &columns, channels, out, view.data, (w, h))
             }
         }
     }
@@ -556,6 +617,44 @@ mod tests {
         assert_eq!((f.right_m, f.down_m), ([1.0, 0.0], [0.0, 1.0]));
         // The disc: corners out, the middle in.
         assert!(!f.in_disc(0, 0) && f.in_disc(0, 3) && f.in_disc(4, 4) && !f.in_disc(8, 4));
+    }
+
+    /// The dispatched (AVX2 where the CPU has it) patch cutters give the baseline copies' bits,
+    /// for rotated and unrotated patches, inside, across and outside the frame's border.
+    #[test]
+    fn the_dispatched_patch_cutters_give_the_baseline_bits() {
+        let (w, h) = (160u32, 120u32);
+        let mut s = 3u64;
+        let mut next = move || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 33) as u32
+        };
+        let classes: Vec<u8> = (0..w * h).map(|_| (next() % 5) as u8).collect();
+        let rgb: Vec<u8> = (0..w * h * 3).map(|_| next() as u8).collect();
+        let c = cal(w, h, 7e-5, 5e-5);
+        for (input, channels) in [(PatchInput::Mask, 4), (PatchInput::Rgb, 3)] {
+            let spec = PatchSpec { input, size: 24, radius_px: 14.0, rotate: true };
+            let columns = disc_columns(spec.size);
+            for k in 0..40 {
+                let (x, y) = ((k * 37 % 200) as f32 - 20.0 + 0.37, (k * 53 % 150) as f32 - 15.0 + 0.61);
+                let angle = if k % 5 == 0 { -1.0 } else { k as f32 * 9.7 };
+                let frame = PatchFrame::new(&kp(x, y, angle), &c, &spec).unwrap();
+                let n = channels * spec.size * spec.size;
+                let (mut base, mut best) = (vec![0f32; n], vec![0f32; n]);
+                let size = (w as usize, h as usize);
+                if input == PatchInput::Mask {
+                    cut_mask_patch(&frame, &columns, channels, &mut base, &classes, size);
+                    crate::simd::cut_mask_patch(&frame, &columns, channels, &mut best, &classes, size);
+                } else {
+                    cut_rgb_patch(&frame, &columns, channels, &mut base, &rgb, size);
+                    crate::simd::cut_rgb_patch(&frame, &columns, channels, &mut best, &rgb, size);
+                }
+                assert!(
+                    base.iter().zip(&best).all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "{input:?} keypoint {k}"
+                );
+            }
+        }
     }
 
     #[test]

@@ -29,6 +29,11 @@ const HIST_GUARD: usize = 1;
 
 /// Writes the descriptor of the keypoint at `(x, y)` (octave-image pixels) with orientation
 /// `ori_deg` (OpenCV's `360 − angle`) and scale `scl` (half the octave-image size) into `dst`.
+///
+/// The baseline copy; [`crate::simd::sift_descriptor`] runs it compiled for AVX2 where the CPU
+/// has it, which gives the same bits (its three floors per sample become one instruction each
+/// instead of a libm call).
+#[inline(always)]
 pub(crate) fn descriptor(img: &Plane, x: f32, y: f32, ori_deg: f32, scl: f32, dst: &mut [f32; DESCR_LEN]) {
     const D: usize = DESCR_WIDTH;
     const N: usize = DESCR_HIST_BINS;
@@ -153,6 +158,22 @@ mod tests {
             })
             .collect();
         Plane { width: w, height: h, data }
+    }
+
+    /// The dispatched copy (AVX2 where the CPU has it) gives the baseline's bits, at keypoints
+    /// inside and across the border, of several scales, and with OpenCV's 361° orientation.
+    #[test]
+    fn the_dispatched_descriptor_gives_the_baseline_bits() {
+        let img = noise_plane(97, 83, 11);
+        for k in 0..60 {
+            let (x, y) = ((k * 29 % 110) as f32 - 6.0 + 0.3, (k * 41 % 95) as f32 - 6.0 + 0.7);
+            let ori = if k % 9 == 0 { 361.0 } else { k as f32 * 6.1 };
+            let scl = 1.0 + (k % 7) as f32 * 1.3;
+            let (mut a, mut b) = ([0f32; DESCR_LEN], [0f32; DESCR_LEN]);
+            descriptor(&img, x, y, ori, scl, &mut a);
+            crate::simd::sift_descriptor(&img, x, y, ori, scl, &mut b);
+            assert!(a.iter().zip(&b).all(|(p, q)| p.to_bits() == q.to_bits()), "keypoint {k}");
+        }
     }
 
     #[test]

@@ -44,9 +44,9 @@
 //! assert!(!kps.is_empty());
 //! ```
 
-mod describe;
+pub(crate) mod describe;
 mod detect;
-mod pyramid;
+pub(crate) mod pyramid;
 #[cfg(test)]
 mod reference_tests;
 
@@ -256,7 +256,7 @@ impl Sift {
                 angle = 0.0;
             }
             let size = k.size_px * scale;
-            describe::descriptor(img, k.x_px * scale, k.y_px * scale, angle, size * 0.5, &mut desc);
+            crate::simd::sift_descriptor(img, k.x_px * scale, k.y_px * scale, angle, size * 0.5, &mut desc);
             kept.push(*k);
             data.extend_from_slice(&desc);
         }
