@@ -197,14 +197,23 @@ fn labels(
             homography(config, &motion.pose_at(t))
         })
         .collect();
+    // A planar pose's homography has the last row (0, 0, 1), so `apply`'s divisor is exactly 1
+    // for finite rays and the division can go: the same bits, without two f64 divisions per
+    // pixel (the other is the ray's x, the same for every row).
+    let affine: Vec<bool> = mids.iter().map(|hm| hm[2] == [0.0, 0.0, 1.0]).collect();
+    let xns: Vec<f64> = (0..w).map(|u| (u as f64 + 0.5 - tables.cx) / tables.fx).collect();
     let mut class = Vec::with_capacity(w * h);
     let mut ids = Vec::with_capacity(w * h);
     for v in 0..h {
         let yn = (v as f64 + 0.5 - tables.cy) / tables.fy;
-        for u in 0..w {
-            let xn = (u as f64 + 0.5 - tables.cx) / tables.fx;
+        for (u, &xn) in xns.iter().enumerate() {
             let row = tables.label_row[v * w + u] as usize;
-            let p = apply(&mids[row], [xn, yn]);
+            let hm = &mids[row];
+            let p = if affine[row] {
+                [hm[0][0] * xn + hm[0][1] * yn + hm[0][2], hm[1][0] * xn + hm[1][1] * yn + hm[1][2]]
+            } else {
+                apply(hm, [xn, yn])
+            };
             let (c, id) = cache.sample_label(p);
             class.push(c as u8);
             ids.push(id);
