@@ -52,41 +52,55 @@ pub(crate) fn descriptor(img: &Plane, x: f32, y: f32, ori_deg: f32, scl: f32, ds
     let half = (D / 2) as f32 - 0.5;
     let w = img.width;
     let mut hist = [0f32; HIST_GUARD + HIST_LEN];
+    // A row of the window at a time, in four passes: gather the samples inside the grid (in
+    // column order), their Gaussian weights (libm's expf, one call each), the per-sample
+    // arithmetic (independent lanes, so it vectorises), then the histogram adds in sample order.
+    // Every sample does OpenCV's operations in OpenCV's order, so the bins get the bits the
+    // one-pass loop gave.
+    let mut row = RowSamples::with_capacity((2 * radius + 1).max(0) as usize);
     for i in -radius..=radius {
         let r = py + i;
-        let row_ok = r > 0 && r < rows - 1;
+        if !(r > 0 && r < rows - 1) {
+            continue;
+        }
+        row.clear();
+        let ru = r as usize;
         for j in -radius..=radius {
             let c_rot = j as f32 * cos_t - i as f32 * sin_t;
             let r_rot = j as f32 * sin_t + i as f32 * cos_t;
             let rbin = r_rot + half;
             let cbin = c_rot + half;
             let c = px + j;
-            if !(rbin > -1.0
-                && rbin < D as f32
-                && cbin > -1.0
-                && cbin < D as f32
-                && row_ok
-                && c > 0
-                && c < cols - 1)
-            {
+            if !(rbin > -1.0 && rbin < D as f32 && cbin > -1.0 && cbin < D as f32 && c > 0 && c < cols - 1) {
                 continue;
             }
-            let (ru, cu) = (r as usize, c as usize);
-            let dx = img.data[ru * w + cu + 1] - img.data[ru * w + cu - 1];
-            let dy = img.data[(ru - 1) * w + cu] - img.data[(ru + 1) * w + cu];
-            let weight = ((c_rot * c_rot + r_rot * r_rot) * exp_scale).exp();
+            let cu = c as usize;
+            row.rbin.push(rbin);
+            row.cbin.push(cbin);
+            row.dx.push(img.data[ru * w + cu + 1] - img.data[ru * w + cu - 1]);
+            row.dy.push(img.data[(ru - 1) * w + cu] - img.data[(ru + 1) * w + cu]);
+            row.weight.push((c_rot * c_rot + r_rot * r_rot) * exp_scale);
+        }
+        for v in &mut row.weight {
+            *v = v.exp();
+        }
+        let n = row.rbin.len();
+        row.values.resize(n, [0.0; 8]);
+        row.index.resize(n, 0);
+        let lanes = row.rbin.iter().zip(&row.cbin).zip(&row.dx).zip(&row.dy).zip(&row.weight);
+        for ((((((&rbin, &cbin), &dx), &dy), &weight), out), index) in
+            lanes.zip(row.values.iter_mut()).zip(row.index.iter_mut())
+        {
             let ori = fast_atan2_deg(dy, dx);
             let mag = (dx * dx + dy * dy).sqrt() * weight;
             let obin = (ori - ori_deg) * bins_per_deg;
             let (r0, c0, o0) = (rbin.floor(), cbin.floor(), obin.floor());
             let (rf, cf, of) = (rbin - r0, cbin - c0, obin - o0);
-            let mut o0 = o0 as i32;
-            if o0 < 0 {
-                o0 += N as i32;
-            }
-            if o0 >= N as i32 {
-                o0 -= N as i32;
-            }
+            // The bins are small whole numbers (r0, c0 in [−1, 3], o0 in [−9, 8]: the window
+            // test and the orientation ranges), so the index arithmetic is exact in f32 and one
+            // conversion at the end gives the integer sums.
+            let o0 = if o0 < 0.0 { o0 + N as f32 } else { o0 };
+            let o0 = if o0 >= N as f32 { o0 - N as f32 } else { o0 };
             let v_r1 = mag * rf;
             let v_r0 = mag - v_r1;
             let v_rc11 = v_r1 * cf;
@@ -94,27 +108,35 @@ pub(crate) fn descriptor(img: &Plane, x: f32, y: f32, ori_deg: f32, scl: f32, ds
             let v_rc01 = v_r0 * cf;
             let v_rc00 = v_r0 - v_rc01;
             let v_rco111 = v_rc11 * of;
-            let v_rco110 = v_rc11 - v_rco111;
             let v_rco101 = v_rc10 * of;
-            let v_rco100 = v_rc10 - v_rco101;
             let v_rco011 = v_rc01 * of;
-            let v_rco010 = v_rc01 - v_rco011;
             let v_rco001 = v_rc00 * of;
-            let v_rco000 = v_rc00 - v_rco001;
+            *out = [
+                v_rc00 - v_rco001,
+                v_rco001,
+                v_rc01 - v_rco011,
+                v_rco011,
+                v_rc10 - v_rco101,
+                v_rco101,
+                v_rc11 - v_rco111,
+                v_rco111,
+            ];
             // With an orientation above 360° (keypoints without one have angle −1, so
             // ori = 361°) a single wrap leaves o0 = −1, and OpenCV then adds into the previous
             // cell's spare bin; the signed index and a guard slot reproduce that.
-            let idx = (((r0 as i32 + 1) * (D as i32 + 2) + c0 as i32 + 1) * (N as i32 + 2)
-                + o0
-                + HIST_GUARD as i32) as usize;
-            hist[idx] += v_rco000;
-            hist[idx + 1] += v_rco001;
-            hist[idx + HIST_STRIDE_O] += v_rco010;
-            hist[idx + HIST_STRIDE_O + 1] += v_rco011;
-            hist[idx + HIST_STRIDE_C] += v_rco100;
-            hist[idx + HIST_STRIDE_C + 1] += v_rco101;
-            hist[idx + HIST_STRIDE_C + HIST_STRIDE_O] += v_rco110;
-            hist[idx + HIST_STRIDE_C + HIST_STRIDE_O + 1] += v_rco111;
+            let cell = (r0 + 1.0) * (D as f32 + 2.0) + c0 + 1.0;
+            *index = (cell * (N as f32 + 2.0) + o0 + HIST_GUARD as f32) as i32;
+        }
+        for (v, &idx) in row.values.iter().zip(&row.index) {
+            let idx = idx as usize;
+            hist[idx] += v[0];
+            hist[idx + 1] += v[1];
+            hist[idx + HIST_STRIDE_O] += v[2];
+            hist[idx + HIST_STRIDE_O + 1] += v[3];
+            hist[idx + HIST_STRIDE_C] += v[4];
+            hist[idx + HIST_STRIDE_C + 1] += v[5];
+            hist[idx + HIST_STRIDE_C + HIST_STRIDE_O] += v[6];
+            hist[idx + HIST_STRIDE_C + HIST_STRIDE_O + 1] += v[7];
         }
     }
     // Wrap the circular orientation bins and copy the inner 4×4 cells.
@@ -142,6 +164,43 @@ pub(crate) fn descriptor(img: &Plane, x: f32, y: f32, ori_deg: f32, scl: f32, ds
     let scale = DESCR_INT_FACTOR / nrm2.sqrt().max(f32::EPSILON);
     for v in dst.iter_mut() {
         *v = (*v * scale).round_ties_even().clamp(0.0, 255.0);
+    }
+}
+
+/// One window row's samples inside the descriptor grid, as parallel columns.
+struct RowSamples {
+    rbin: Vec<f32>,
+    cbin: Vec<f32>,
+    dx: Vec<f32>,
+    dy: Vec<f32>,
+    /// The Gaussian's exponent, then (after the expf pass) the weight.
+    weight: Vec<f32>,
+    /// The eight trilinear shares, in the order of the histogram adds.
+    values: Vec<[f32; 8]>,
+    /// Histogram index of each sample's lowest bin (signed: see the guard slot).
+    index: Vec<i32>,
+}
+
+impl RowSamples {
+    fn with_capacity(n: usize) -> Self {
+        let v = || Vec::with_capacity(n);
+        Self {
+            rbin: v(),
+            cbin: v(),
+            dx: v(),
+            dy: v(),
+            weight: v(),
+            values: Vec::with_capacity(n),
+            index: Vec::with_capacity(n),
+        }
+    }
+
+    fn clear(&mut self) {
+        for v in [&mut self.rbin, &mut self.cbin, &mut self.dx, &mut self.dy, &mut self.weight] {
+            v.clear();
+        }
+        self.values.clear();
+        self.index.clear();
     }
 }
 

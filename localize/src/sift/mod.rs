@@ -136,7 +136,7 @@ impl Default for Sift {
 }
 
 /// OpenCV's `fastAtan2` (degrees in [0, 360]): a 7th-order polynomial, about 0.01° off.
-#[inline]
+#[inline(always)]
 pub(crate) fn fast_atan2_deg(y: f32, x: f32) -> f32 {
     const DEG: f32 = (180.0 / std::f64::consts::PI) as f32;
     const P1: f32 = (0.999_787_841_279_480_7_f64 as f32) * DEG;
@@ -144,23 +144,17 @@ pub(crate) fn fast_atan2_deg(y: f32, x: f32) -> f32 {
     const P5: f32 = (0.155_578_651_846_328_1_f64 as f32) * DEG;
     const P7: f32 = (-0.044_326_555_547_921_28_f64 as f32) * DEG;
     const EPS: f32 = f64::EPSILON as f32;
+    // Branch-free (selects only), so that a loop over it vectorises; each path does the same
+    // operations as OpenCV's branches.
     let (ax, ay) = (x.abs(), y.abs());
-    let mut a = if ax >= ay {
-        let c = ay / (ax + EPS);
-        let c2 = c * c;
-        (((P7 * c2 + P5) * c2 + P3) * c2 + P1) * c
-    } else {
-        let c = ax / (ay + EPS);
-        let c2 = c * c;
-        90.0 - (((P7 * c2 + P5) * c2 + P3) * c2 + P1) * c
-    };
-    if x < 0.0 {
-        a = 180.0 - a;
-    }
-    if y < 0.0 {
-        a = 360.0 - a;
-    }
-    a
+    let flat = ax >= ay;
+    let (num, den) = if flat { (ay, ax) } else { (ax, ay) };
+    let c = num / (den + EPS);
+    let c2 = c * c;
+    let p = (((P7 * c2 + P5) * c2 + P3) * c2 + P1) * c;
+    let a = if flat { p } else { 90.0 - p };
+    let a = if x < 0.0 { 180.0 - a } else { a };
+    if y < 0.0 { 360.0 - a } else { a }
 }
 
 /// OpenCV's `unpackOctave`: (octave, layer, scale from base-image to octave pixels).
