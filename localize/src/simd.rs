@@ -15,11 +15,13 @@
 
 use std::sync::OnceLock;
 
+use crate::Keypoint;
 use crate::geometry::knn;
 use crate::model::native::kernels::{self, ConvGeom};
 use crate::seg::patch::PatchFrame;
 use crate::sift::describe::DESCR_LEN;
-use crate::sift::pyramid::Plane;
+use crate::sift::detect::DetectParams;
+use crate::sift::pyramid::{BlurScratch, GaussianPyramid, Plane};
 
 /// Whether the AVX2 copies run: the CPU has AVX2 and `KOALA_NATIVE_SIMD` is not `off`.
 pub(crate) fn avx2() -> bool {
@@ -49,9 +51,9 @@ pub fn isa() -> &'static str {
 /// Defines `$name`, which runs `$kernel` on its AVX2 copy `$avx2` when [`avx2`] says so, else
 /// on the baseline one.
 macro_rules! dispatched {
-    ($(#[$doc:meta])* $name:ident, $avx2:ident, $kernel:path, ($($arg:ident: $ty:ty),*)) => {
+    ($(#[$doc:meta])* $name:ident, $avx2:ident, $kernel:path, ($($arg:ident: $ty:ty),*) $(-> $ret:ty)?) => {
         $(#[$doc])*
-        pub(crate) fn $name($($arg: $ty),*) {
+        pub(crate) fn $name($($arg: $ty),*) $(-> $ret)? {
             #[cfg(target_arch = "x86_64")]
             if avx2() {
                 #[allow(unsafe_code)]
@@ -66,7 +68,7 @@ macro_rules! dispatched {
 
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx2")]
-        fn $avx2($($arg: $ty),*) {
+        fn $avx2($($arg: $ty),*) $(-> $ret)? {
             $kernel($($arg),*)
         }
     };
@@ -101,6 +103,19 @@ dispatched!(
     /// with `vroundss` where the baseline calls libm's `floorf`; same bits).
     sift_descriptor, sift_descriptor_avx2, crate::sift::describe::descriptor,
     (img: &Plane, x: f32, y: f32, ori_deg: f32, scl: f32, dst: &mut [f32; DESCR_LEN])
+);
+
+dispatched!(
+    /// [`crate::sift::pyramid::blur`] on the best copy for this CPU (eight lanes where the
+    /// baseline compiles to four).
+    sift_blur, sift_blur_avx2, crate::sift::pyramid::blur,
+    (src: &Plane, kernel: &[f32], scratch: &mut BlurScratch) -> Plane
+);
+
+dispatched!(
+    /// [`crate::sift::detect::find_keypoints`] on the best copy for this CPU.
+    sift_find_keypoints, sift_find_keypoints_avx2, crate::sift::detect::find_keypoints,
+    (pyr: &GaussianPyramid, p: &DetectParams, out: &mut Vec<Keypoint>)
 );
 
 dispatched!(

@@ -30,7 +30,9 @@ pub(crate) struct DetectParams {
 
 /// Finds all oriented keypoints of the pyramid. Coordinates, sizes and `octave` are those of
 /// OpenCV before its final rescaling: pixels of the pyramid's base image, and `octave` packs
-/// the octave index from 0 (base image) plus layer and sub-layer offset.
+/// the octave index from 0 (base image) plus layer and sub-layer offset. The baseline copy of
+/// [`crate::simd::sift_find_keypoints`].
+#[inline(always)]
 pub(crate) fn find_keypoints(pyr: &GaussianPyramid, p: &DetectParams, out: &mut Vec<Keypoint>) {
     let n_layers = p.n_layers;
     // cvFloor(0.5 · contrastThreshold / nOctaveLayers · 255).
@@ -107,7 +109,9 @@ struct ScanScratch {
 /// Gaussian `l + 1` minus Gaussian `l`, formed on the fly. First a branch-free pass keeps the
 /// extrema of the 3×3 block in the middle layer (a value is ≥ its neighbours exactly when it is
 /// ≥ the block's maximum, itself included); the few left are checked against the 18 neighbours
-/// in the layers below and above.
+/// in the layers below and above. Inlined, so that it runs on the AVX2 copy of
+/// [`find_keypoints`] where the CPU has it.
+#[inline(always)]
 fn row_candidates(
     layers: [&Vec<f32>; 4],
     w: usize,

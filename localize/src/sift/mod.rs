@@ -45,7 +45,7 @@
 //! ```
 
 pub(crate) mod describe;
-mod detect;
+pub(crate) mod detect;
 pub(crate) mod pyramid;
 #[cfg(test)]
 mod reference_tests;
@@ -217,7 +217,7 @@ impl Sift {
             sigma: c.sigma as f32,
         };
         let mut kps = Vec::new();
-        detect::find_keypoints(pyr, &params, &mut kps);
+        crate::simd::sift_find_keypoints(pyr, &params, &mut kps);
         filter_keypoints(&mut kps, c.n_features);
         // Back to input-image pixels and OpenCV's octave numbering.
         if pyr.first_octave < 0 {

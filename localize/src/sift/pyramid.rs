@@ -214,7 +214,9 @@ pub(crate) struct BlurScratch {
 
 /// Separable Gaussian blur with `BORDER_REFLECT_101`, horizontal pass first. The horizontal
 /// pass sums taps left to right, the vertical pass sums the centre tap and then symmetric
-/// pairs, as OpenCV's float row and symmetric column filters do.
+/// pairs, as OpenCV's float row and symmetric column filters do. The baseline copy of
+/// [`crate::simd::sift_blur`].
+#[inline(always)]
 pub(crate) fn blur(src: &Plane, kernel: &[f32], scratch: &mut BlurScratch) -> Plane {
     let (w, h) = (src.width, src.height);
     let n = kernel.len();
@@ -281,6 +283,7 @@ pub(crate) fn blur(src: &Plane, kernel: &[f32], scratch: &mut BlurScratch) -> Pl
 
 /// `out[x] = Σₖ kernel[k]·pad[x + k]`, summed left to right; four taps per pass over `out`
 /// (the additions stay in the same order as one tap per pass).
+#[inline(always)]
 fn horizontal_taps(out: &mut [f32], pad: &[f32], kernel: &[f32]) {
     let w = out.len();
     let n = kernel.len();
@@ -333,11 +336,11 @@ impl GaussianPyramid {
         let base = if double_size {
             let init = INPUT_SIGMA * INPUT_SIGMA * 4.0;
             let sig_diff = (sigma_f * sigma_f - init).max(MIN_INITIAL_VARIANCE).sqrt();
-            blur(&upsample_2x(gray), &gaussian_kernel(f64::from(sig_diff)), &mut scratch)
+            crate::simd::sift_blur(&upsample_2x(gray), &gaussian_kernel(f64::from(sig_diff)), &mut scratch)
         } else {
             let init = INPUT_SIGMA * INPUT_SIGMA;
             let sig_diff = (sigma_f * sigma_f - init).max(MIN_INITIAL_VARIANCE).sqrt();
-            blur(gray, &gaussian_kernel(f64::from(sig_diff)), &mut scratch)
+            crate::simd::sift_blur(gray, &gaussian_kernel(f64::from(sig_diff)), &mut scratch)
         };
         let first_octave = if double_size { -1 } else { 0 };
         let n_octaves = n_octaves.unwrap_or_else(|| detection_octaves(base.width, base.height, first_octave));
@@ -360,7 +363,7 @@ impl GaussianPyramid {
             let mut layers = Vec::with_capacity(n_layers + 3);
             layers.push(b);
             for kernel in &kernels {
-                let img = blur(&layers[layers.len() - 1], kernel, &mut scratch);
+                let img = crate::simd::sift_blur(&layers[layers.len() - 1], kernel, &mut scratch);
                 layers.push(img);
             }
             next_base = Some(downsample_nearest(&layers[n_layers]));
@@ -423,6 +426,26 @@ mod tests {
         assert_eq!(d.height, 2);
         assert_eq!(d.row(0), &[0.0, 1.0, 3.0, 5.0, 7.0, 8.0]);
         assert_eq!(d.row(1), d.row(0));
+    }
+
+    /// The dispatched blur (AVX2 where the CPU has it) gives the baseline's bits, for kernels
+    /// of several widths on a plane narrower than some of them.
+    #[test]
+    fn the_dispatched_blur_gives_the_baseline_bits() {
+        let mut seed = 9u64;
+        let data = (0..61 * 37)
+            .map(|_| {
+                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((seed >> 40) % 256) as f32
+            })
+            .collect();
+        let src = Plane { width: 61, height: 37, data };
+        for sigma in [0.7, 1.6, 2.3, 3.2, 6.0] {
+            let k = gaussian_kernel(sigma);
+            let (mut s1, mut s2) = (BlurScratch::default(), BlurScratch::default());
+            let (a, b) = (blur(&src, &k, &mut s1), crate::simd::sift_blur(&src, &k, &mut s2));
+            assert!(a.data.iter().zip(&b.data).all(|(p, q)| p.to_bits() == q.to_bits()), "sigma {sigma}");
+        }
     }
 
     #[test]
