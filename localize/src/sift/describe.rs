@@ -64,21 +64,31 @@ pub(crate) fn descriptor(img: &Plane, x: f32, y: f32, ori_deg: f32, scl: f32, ds
             continue;
         }
         row.clear();
-        let ru = r as usize;
-        for j in -radius..=radius {
+        // rbin and cbin are monotone in j (each an f32 product by a fixed factor plus fixed
+        // terms, and rounding is monotone), so the columns inside the grid and the image are
+        // one interval: find its ends, then fill it without a test per sample.
+        let inside = |j: i32| {
             let c_rot = j as f32 * cos_t - i as f32 * sin_t;
             let r_rot = j as f32 * sin_t + i as f32 * cos_t;
-            let rbin = r_rot + half;
-            let cbin = c_rot + half;
-            let c = px + j;
-            if !(rbin > -1.0 && rbin < D as f32 && cbin > -1.0 && cbin < D as f32 && c > 0 && c < cols - 1) {
-                continue;
-            }
-            let cu = c as usize;
-            row.rbin.push(rbin);
-            row.cbin.push(cbin);
-            row.dx.push(img.data[ru * w + cu + 1] - img.data[ru * w + cu - 1]);
-            row.dy.push(img.data[(ru - 1) * w + cu] - img.data[(ru + 1) * w + cu]);
+            let (rbin, cbin, c) = (r_rot + half, c_rot + half, px + j);
+            rbin > -1.0 && rbin < D as f32 && cbin > -1.0 && cbin < D as f32 && c > 0 && c < cols - 1
+        };
+        let Some(j_lo) = (-radius..=radius).find(|&j| inside(j)) else { continue };
+        let j_hi = (j_lo..=radius).rev().find(|&j| inside(j)).unwrap_or(j_lo);
+        let n = (j_hi - j_lo + 1) as usize;
+        let (ru, c_lo) = (r as usize, (px + j_lo) as usize);
+        let at = |y: usize, dc: isize| {
+            let start = (y * w + c_lo).wrapping_add_signed(dc);
+            &img.data[start..start + n]
+        };
+        let (left, right, up, down) = (at(ru, -1), at(ru, 1), at(ru - 1, 0), at(ru + 1, 0));
+        row.dx.extend(right.iter().zip(left).map(|(&a, &b)| a - b));
+        row.dy.extend(up.iter().zip(down).map(|(&a, &b)| a - b));
+        for j in j_lo..=j_hi {
+            let c_rot = j as f32 * cos_t - i as f32 * sin_t;
+            let r_rot = j as f32 * sin_t + i as f32 * cos_t;
+            row.rbin.push(r_rot + half);
+            row.cbin.push(c_rot + half);
             row.weight.push((c_rot * c_rot + r_rot * r_rot) * exp_scale);
         }
         for v in &mut row.weight {
@@ -217,6 +227,136 @@ mod tests {
             })
             .collect();
         Plane { width: w, height: h, data }
+    }
+
+    /// OpenCV's one-pass `calcSIFTDescriptor` loop, as koala ran it before the row passes: the
+    /// reference the four-pass [`descriptor`] must equal bit for bit.
+    fn one_pass_descriptor(img: &Plane, x: f32, y: f32, ori_deg: f32, scl: f32, dst: &mut [f32; DESCR_LEN]) {
+        const D: usize = DESCR_WIDTH;
+        const N: usize = DESCR_HIST_BINS;
+        let (px, py) = (round_ties_even_i32(x), round_ties_even_i32(y));
+        let rad = ori_deg * (std::f64::consts::PI / 180.0) as f32;
+        let (mut cos_t, mut sin_t) = (rad.cos(), rad.sin());
+        let bins_per_deg = N as f32 / 360.0;
+        let exp_scale = -1.0 / (D as f32 * D as f32 * 0.5);
+        let hist_width = DESCR_SCALE_FACTOR * scl;
+        let mut radius = round_ties_even_i32(hist_width * std::f32::consts::SQRT_2 * (D as f32 + 1.0) * 0.5);
+        let (cols, rows) = (img.width as i32, img.height as i32);
+        let diag = (f64::from(cols) * f64::from(cols) + f64::from(rows) * f64::from(rows)).sqrt() as i32;
+        radius = radius.min(diag);
+        cos_t /= hist_width;
+        sin_t /= hist_width;
+        let half = (D / 2) as f32 - 0.5;
+        let w = img.width;
+        let mut hist = [0f32; HIST_GUARD + HIST_LEN];
+        for i in -radius..=radius {
+            let r = py + i;
+            let row_ok = r > 0 && r < rows - 1;
+            for j in -radius..=radius {
+                let c_rot = j as f32 * cos_t - i as f32 * sin_t;
+                let r_rot = j as f32 * sin_t + i as f32 * cos_t;
+                let rbin = r_rot + half;
+                let cbin = c_rot + half;
+                let c = px + j;
+                if !(rbin > -1.0
+                    && rbin < D as f32
+                    && cbin > -1.0
+                    && cbin < D as f32
+                    && row_ok
+                    && c > 0
+                    && c < cols - 1)
+                {
+                    continue;
+                }
+                let (ru, cu) = (r as usize, c as usize);
+                let dx = img.data[ru * w + cu + 1] - img.data[ru * w + cu - 1];
+                let dy = img.data[(ru - 1) * w + cu] - img.data[(ru + 1) * w + cu];
+                let weight = ((c_rot * c_rot + r_rot * r_rot) * exp_scale).exp();
+                let ori = fast_atan2_deg(dy, dx);
+                let mag = (dx * dx + dy * dy).sqrt() * weight;
+                let obin = (ori - ori_deg) * bins_per_deg;
+                let (r0, c0, o0) = (rbin.floor(), cbin.floor(), obin.floor());
+                let (rf, cf, of) = (rbin - r0, cbin - c0, obin - o0);
+                let mut o0 = o0 as i32;
+                if o0 < 0 {
+                    o0 += N as i32;
+                }
+                if o0 >= N as i32 {
+                    o0 -= N as i32;
+                }
+                let v_r1 = mag * rf;
+                let v_r0 = mag - v_r1;
+                let v_rc11 = v_r1 * cf;
+                let v_rc10 = v_r1 - v_rc11;
+                let v_rc01 = v_r0 * cf;
+                let v_rc00 = v_r0 - v_rc01;
+                let v_rco111 = v_rc11 * of;
+                let v_rco110 = v_rc11 - v_rco111;
+                let v_rco101 = v_rc10 * of;
+                let v_rco100 = v_rc10 - v_rco101;
+                let v_rco011 = v_rc01 * of;
+                let v_rco010 = v_rc01 - v_rco011;
+                let v_rco001 = v_rc00 * of;
+                let v_rco000 = v_rc00 - v_rco001;
+                // With an orientation above 360° (keypoints without one have angle −1, so
+                // ori = 361°) a single wrap leaves o0 = −1, and OpenCV then adds into the previous
+                // cell's spare bin; the signed index and a guard slot reproduce that.
+                let idx = (((r0 as i32 + 1) * (D as i32 + 2) + c0 as i32 + 1) * (N as i32 + 2)
+                    + o0
+                    + HIST_GUARD as i32) as usize;
+                hist[idx] += v_rco000;
+                hist[idx + 1] += v_rco001;
+                hist[idx + HIST_STRIDE_O] += v_rco010;
+                hist[idx + HIST_STRIDE_O + 1] += v_rco011;
+                hist[idx + HIST_STRIDE_C] += v_rco100;
+                hist[idx + HIST_STRIDE_C + 1] += v_rco101;
+                hist[idx + HIST_STRIDE_C + HIST_STRIDE_O] += v_rco110;
+                hist[idx + HIST_STRIDE_C + HIST_STRIDE_O + 1] += v_rco111;
+            }
+        }
+        // Wrap the circular orientation bins and copy the inner 4×4 cells.
+        for i in 0..D {
+            for j in 0..D {
+                let idx = HIST_GUARD + ((i + 1) * (D + 2) + (j + 1)) * (N + 2);
+                hist[idx] += hist[idx + N];
+                hist[idx + 1] += hist[idx + N + 1];
+                dst[(i * D + j) * N..(i * D + j + 1) * N].copy_from_slice(&hist[idx..idx + N]);
+            }
+        }
+        let mut lanes = [0f32; NORM_LANES];
+        for chunk in dst.chunks_exact(NORM_LANES) {
+            for (l, &v) in lanes.iter_mut().zip(chunk) {
+                *l += v * v;
+            }
+        }
+        let nrm2: f32 = lanes.iter().sum();
+        let thr = nrm2.sqrt() * DESCR_MAG_THRESHOLD;
+        let mut nrm2 = 0f32;
+        for v in dst.iter_mut() {
+            *v = v.min(thr);
+            nrm2 += *v * *v;
+        }
+        let scale = DESCR_INT_FACTOR / nrm2.sqrt().max(f32::EPSILON);
+        for v in dst.iter_mut() {
+            *v = (*v * scale).round_ties_even().clamp(0.0, 255.0);
+        }
+    }
+
+    /// The row passes (one interval of columns a row, then lanes) give the one-pass loop's
+    /// bits: rotated and unrotated, small and large scales, across the image border, and at
+    /// OpenCV's 361° orientation.
+    #[test]
+    fn the_row_passes_give_the_one_pass_bits() {
+        let img = noise_plane(131, 97, 5);
+        for k in 0..120 {
+            let (x, y) = ((k * 37 % 150) as f32 - 10.0 + 0.41, (k * 23 % 115) as f32 - 9.0 + 0.77);
+            let ori = if k % 11 == 0 { 361.0 } else { k as f32 * 3.07 };
+            let scl = 0.8 + (k % 13) as f32 * 1.9;
+            let (mut a, mut b) = ([0f32; DESCR_LEN], [0f32; DESCR_LEN]);
+            one_pass_descriptor(&img, x, y, ori, scl, &mut a);
+            descriptor(&img, x, y, ori, scl, &mut b);
+            assert!(a.iter().zip(&b).all(|(p, q)| p.to_bits() == q.to_bits()), "keypoint {k}");
+        }
     }
 
     /// The dispatched copy (AVX2 where the CPU has it) gives the baseline's bits, at keypoints
