@@ -14,7 +14,7 @@
 
 use std::sync::OnceLock;
 
-use crate::camera::Adc;
+use crate::camera::{Adc, Tap};
 use crate::floor::{MatrixRun, TexelAffine, ViewGeom};
 
 /// Whether the AVX2 copy runs: the CPU has AVX2 and `KOALA_NATIVE_SIMD` is not `off`.
@@ -110,6 +110,12 @@ dispatched!(
     /// AVX2 copy).
     gaussian_pairs, gaussian_pairs_avx2, crate::camera::gaussian_pairs,
     (radii: &[u32], angles: &[u32], first: &mut [f32], second: &mut [f32])
+);
+
+dispatched!(
+    /// [`crate::camera::remap_into`] (the undistortion remap) on the best copy for this CPU.
+    remap, remap_avx2, crate::camera::remap_into,
+    (taps: &[Tap], w: usize, rgb_raw: &[u8], out: &mut [u8])
 );
 
 dispatched!(
@@ -345,6 +351,26 @@ mod tests {
         let same = |x: &[f32], y: &[f32]| x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits());
         assert!(same(&a0, &a1) && same(&b0, &b1), "on {}", isa());
         assert!(a0.iter().chain(&b0).all(|z| z.is_finite() && z.abs() < 5.8));
+    }
+
+    /// The AVX2 copy of the undistortion remap gives the baseline loop's bits.
+    #[test]
+    fn the_dispatched_remap_gives_the_baseline_bits() {
+        let mut rng = stream_rng(8, "simd-test", &[]);
+        let (w, h) = (40_usize, 30_usize);
+        let raw: Vec<u8> = (0..w * h * 3).map(|_| rng.random::<u8>()).collect();
+        let taps: Vec<Tap> = (0..997)
+            .map(|k| Tap {
+                index: ((rng.random::<u32>() as usize % (h - 1)) * w + rng.random::<u32>() as usize % (w - 1))
+                    as u32,
+                wx: if k % 7 == 0 { 0.0 } else { rng.random::<f32>() },
+                wy: if k % 5 == 0 { 1.0 } else { rng.random::<f32>() },
+            })
+            .collect();
+        let (mut base, mut best) = (vec![0_u8; taps.len() * 3], vec![0_u8; taps.len() * 3]);
+        crate::camera::remap_into(&taps, w, &raw, &mut base);
+        remap(&taps, w, &raw, &mut best);
+        assert_eq!(base, best, "on {}", isa());
     }
 
     /// The AVX2 copy of the ADC loop gives the baseline loop's bits, for every switch of the

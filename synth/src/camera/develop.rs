@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use super::pipeline::{GAMMA_LUT_SIZE, Homography, Tables, apply, homography, world_from_camera};
+use super::pipeline::{GAMMA_LUT_SIZE, Homography, Tables, Tap, apply, homography, world_from_camera};
 use super::{CameraConfig, Frame, FrameRequest, RawFrame, StageTimes};
 use crate::floor::TileCache;
 use crate::pose::Motion;
@@ -161,11 +161,19 @@ fn bayer_channel(x: usize, y: usize) -> usize {
     }
 }
 
-/// Bilinear undistortion remap from the raw grid to the output.
+/// Bilinear undistortion remap from the raw grid to the output (on the best copy of
+/// [`remap_into`] for this CPU).
 fn remap(tables: &Tables, rgb_raw: &[u8]) -> Vec<u8> {
-    let w = tables.raw_w;
     let mut out = vec![0_u8; tables.remap.len() * 3];
-    for (tap, o) in tables.remap.iter().zip(out.chunks_exact_mut(3)) {
+    crate::simd::remap(&tables.remap, tables.raw_w, rgb_raw, &mut out);
+    out
+}
+
+/// The undistortion remap's loop: each output pixel the bilinear mix of its tap's four raw
+/// pixels, rounded half up (`out` holds three bytes per tap).
+#[inline(always)]
+pub(crate) fn remap_into(taps: &[Tap], w: usize, rgb_raw: &[u8], out: &mut [u8]) {
+    for (tap, o) in taps.iter().zip(out.chunks_exact_mut(3)) {
         let i = tap.index as usize * 3;
         let (wx, wy) = (tap.wx, tap.wy);
         let (w00, w10, w01, w11) = ((1.0 - wx) * (1.0 - wy), wx * (1.0 - wy), (1.0 - wx) * wy, wx * wy);
@@ -178,7 +186,6 @@ fn remap(tables: &Tables, rgb_raw: &[u8]) -> Vec<u8> {
             o[c] = (v + 0.5).min(255.0) as u8;
         }
     }
-    out
 }
 
 /// Class and granule-id masks aligned with the output: each output pixel centre through the

@@ -16,13 +16,13 @@ pub(super) type Homography = [[f64; 3]; 3];
 
 /// One output pixel's bilinear tap into the raw grid.
 #[derive(Clone, Copy)]
-pub(super) struct Tap {
+pub(crate) struct Tap {
     /// Raw index of the top-left sample.
-    pub(super) index: u32,
+    pub(crate) index: u32,
     /// Horizontal weight of the right samples, in [0, 1].
-    pub(super) wx: f32,
+    pub(crate) wx: f32,
     /// Vertical weight of the lower samples, in [0, 1].
-    pub(super) wy: f32,
+    pub(crate) wy: f32,
 }
 
 /// Everything that depends only on the configuration.
