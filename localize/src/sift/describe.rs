@@ -73,8 +73,17 @@ pub(crate) fn descriptor(img: &Plane, x: f32, y: f32, ori_deg: f32, scl: f32, ds
             let (rbin, cbin, c) = (r_rot + half, c_rot + half, px + j);
             rbin > -1.0 && rbin < D as f32 && cbin > -1.0 && cbin < D as f32 && c > 0 && c < cols - 1
         };
-        let Some(j_lo) = (-radius..=radius).find(|&j| inside(j)) else { continue };
-        let j_hi = (j_lo..=radius).rev().find(|&j| inside(j)).unwrap_or(j_lo);
+        let mut j_lo = -radius;
+        while j_lo <= radius && !inside(j_lo) {
+            j_lo += 1;
+        }
+        if j_lo > radius {
+            continue;
+        }
+        let mut j_hi = radius;
+        while j_hi > j_lo && !inside(j_hi) {
+            j_hi -= 1;
+        }
         let n = (j_hi - j_lo + 1) as usize;
         let (ru, c_lo) = (r as usize, (px + j_lo) as usize);
         let at = |y: usize, dc: isize| {
@@ -84,12 +93,16 @@ pub(crate) fn descriptor(img: &Plane, x: f32, y: f32, ori_deg: f32, scl: f32, ds
         let (left, right, up, down) = (at(ru, -1), at(ru, 1), at(ru - 1, 0), at(ru + 1, 0));
         row.dx.extend(right.iter().zip(left).map(|(&a, &b)| a - b));
         row.dy.extend(up.iter().zip(down).map(|(&a, &b)| a - b));
-        for j in j_lo..=j_hi {
+        row.rbin.resize(n, 0.0);
+        row.cbin.resize(n, 0.0);
+        row.weight.resize(n, 0.0);
+        let fill = row.rbin.iter_mut().zip(row.cbin.iter_mut()).zip(row.weight.iter_mut());
+        for (j, ((rbin, cbin), weight)) in (j_lo..=j_hi).zip(fill) {
             let c_rot = j as f32 * cos_t - i as f32 * sin_t;
             let r_rot = j as f32 * sin_t + i as f32 * cos_t;
-            row.rbin.push(r_rot + half);
-            row.cbin.push(c_rot + half);
-            row.weight.push((c_rot * c_rot + r_rot * r_rot) * exp_scale);
+            *rbin = r_rot + half;
+            *cbin = c_rot + half;
+            *weight = (c_rot * c_rot + r_rot * r_rot) * exp_scale;
         }
         for v in &mut row.weight {
             *v = v.exp();
