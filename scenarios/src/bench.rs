@@ -5,7 +5,8 @@
 //! consecutive frames of a scenario's first evaluation run (so the camera's tile cache works
 //! as in `koala synth`). The ONNX stages run on every backend available here. OpenCV's SIFT
 //! and StarDetector + SIFT are timed on the same frames, in the same run, when a Python with
-//! `cv2` is given (a peer reference only; koala never needs it).
+//! `cv2` is given (a peer reference only; koala never needs it): before and after koala's SIFT
+//! and CenSure, which run twice in ABBA order, so that the ratios survive a drifting machine.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -179,29 +180,52 @@ pub fn run_bench(options: &BenchOptions) -> Result<BenchReport> {
         }
     }
 
-    // SIFT and CenSure, against OpenCV on the same frames.
-    let opencv = options.python.as_deref().map(|py| opencv_times(py, &frames));
-    let mut keypoints = Vec::new();
-    for (method, stage, cv_key) in [
+    // SIFT and CenSure, against OpenCV on the same frames. OpenCV is timed before and after
+    // koala, and koala twice, its methods in order and then reversed (ABBA): each figure is the
+    // mean of its two medians, so a steady drift of the machine's speed through the section
+    // cancels in the ratios.
+    let methods = [
         (Method::SiftSift, "sift-sift extraction (SIFT, 70 keypoints)", "sift"),
         (Method::CensureSift, "censure-sift extraction (CenSure + SIFT)", "star_sift"),
-    ] {
-        let extractor = method.extractor(&cal).map_err(loc("bench"))?;
-        let mut found = 0;
-        let times: Vec<f64> = one.install(|| {
-            frames
-                .iter()
-                .map(|f| {
-                    let t = Instant::now();
-                    found += extractor.extract(f.view()).map_or(0, |(k, _)| k.len());
-                    ms(t.elapsed())
-                })
-                .collect()
-        });
-        keypoints.push(format!("{method} {:.0}", found as f64 / frames.len().max(1) as f64));
-        let mut r = row(stage, "-", median(times));
+    ];
+    let extractors = methods
+        .iter()
+        .map(|(m, _, _)| m.extractor(&cal).map_err(loc("bench")))
+        .collect::<Result<Vec<_>>>()?;
+    let before = options.python.as_deref().map(|py| opencv_times(py, &frames));
+    let mut medians = [[0.0; 2]; 2];
+    let mut found = [0_usize; 2];
+    for (pass, order) in [[0, 1], [1, 0]].iter().enumerate() {
+        for &m in order {
+            let times: Vec<f64> = one.install(|| {
+                frames
+                    .iter()
+                    .map(|f| {
+                        let t = Instant::now();
+                        let n = extractors[m].extract(f.view()).map_or(0, |(k, _)| k.len());
+                        let elapsed = ms(t.elapsed());
+                        if pass == 0 {
+                            found[m] += n;
+                        }
+                        elapsed
+                    })
+                    .collect()
+            });
+            medians[m][pass] = median(times);
+        }
+    }
+    let after = options.python.as_deref().map(|py| opencv_times(py, &frames));
+    let opencv = match (before, after) {
+        (Some(Ok(a)), Some(Ok(b))) => Some(Ok(mean_times(&a, &b))),
+        (Some(Err(e)), _) | (_, Some(Err(e))) => Some(Err(e)),
+        _ => None,
+    };
+    let mut keypoints = Vec::new();
+    for (m, (method, stage, cv_key)) in methods.iter().enumerate() {
+        keypoints.push(format!("{method} {:.0}", found[m] as f64 / frames.len().max(1) as f64));
+        let mut r = row(stage, "-", 0.5 * (medians[m][0] + medians[m][1]));
         if let Some(Ok(cv)) = &opencv
-            && let Some(&t) = cv.get(cv_key)
+            && let Some(&t) = cv.get(*cv_key)
         {
             r.opencv_ratio = Some(r.ms_per_frame / t);
         }
@@ -219,7 +243,10 @@ pub fn run_bench(options: &BenchOptions) -> Result<BenchReport> {
             }
         }
         if let Some(&v) = cv.get("version") {
-            notes.push(format!("OpenCV {v:.0}.x, one thread (cv2.setNumThreads(1))"));
+            notes.push(format!(
+                "OpenCV {v:.0}.x, one thread (cv2.setNumThreads(1)), timed before and after koala's \
+                 SIFT and CenSure (each of the four figures the mean of two medians)"
+            ));
         }
     }
     notes.push(format!(
@@ -376,6 +403,14 @@ fn random_map(n: usize, cal: &PixelCalibration, models: Vec<ModelStamp>) -> Map 
         config: MapConfig::default(),
         models,
     }
+}
+
+/// The mean of two OpenCV measurements, key by key (keys missing from either are dropped).
+fn mean_times(
+    a: &std::collections::HashMap<String, f64>,
+    b: &std::collections::HashMap<String, f64>,
+) -> std::collections::HashMap<String, f64> {
+    a.iter().filter_map(|(k, &x)| b.get(k).map(|&y| (k.clone(), 0.5 * (x + y)))).collect()
 }
 
 /// OpenCV's median milliseconds per frame (`sift`, `star_sift`) on the same frames, one
