@@ -16,6 +16,7 @@
 use std::sync::OnceLock;
 
 use crate::Keypoint;
+use crate::censure::response::{FilterPlan, ResponseMaps};
 use crate::geometry::knn;
 use crate::model::native::kernels::{self, ConvGeom};
 use crate::seg::patch::PatchFrame;
@@ -116,6 +117,13 @@ dispatched!(
     /// [`crate::sift::detect::find_keypoints`] on the best copy for this CPU.
     sift_find_keypoints, sift_find_keypoints_avx2, crate::sift::detect::find_keypoints,
     (pyr: &GaussianPyramid, p: &DetectParams, out: &mut Vec<Keypoint>)
+);
+
+dispatched!(
+    /// [`ResponseMaps::new`] (CenSure's star filters over the integral images) on the best
+    /// copy for this CPU.
+    censure_response, censure_response_avx2, ResponseMaps::new,
+    (plan: &FilterPlan, width: usize, height: usize, gray: &[u8]) -> ResponseMaps
 );
 
 dispatched!(

@@ -131,6 +131,7 @@ impl Integrals {
 
     /// Star sums `square(u) + diamond(t)` for the pixels `(y, x0..x0 + out.len())`, written to
     /// `out`. Every star must lie inside the image.
+    #[inline(always)]
     pub(crate) fn star_row(&self, y: usize, x0: usize, u: usize, t: usize, out: &mut [u32]) {
         let n = out.len();
         let w = self.width;

@@ -37,14 +37,14 @@
 //! assert_eq!((keypoints[0].x_px, keypoints[0].y_px), (316.0, 240.0));
 //! ```
 
-mod integral;
-mod response;
+pub(crate) mod integral;
+pub(crate) mod response;
 mod suppress;
 
 use serde::{Deserialize, Serialize};
 
 use crate::{Detector, Keypoint, RgbImageView};
-use response::{FilterPlan, MAX_SIZE_LIMIT, MAX_SIZE_MIN, ResponseMaps};
+use response::{FilterPlan, MAX_SIZE_LIMIT, MAX_SIZE_MIN};
 use suppress::SuppressParams;
 
 /// The largest threshold accepted by [`CensureConfig::validate`]: thresholds are converted to
@@ -142,7 +142,7 @@ impl Censure {
         let Some(plan) = FilterPlan::new(self.config.max_size, w, h) else {
             return Some(Vec::new());
         };
-        let maps = ResponseMaps::new(&plan, w, h, gray);
+        let maps = crate::simd::censure_response(&plan, w, h, gray);
         let params = SuppressParams {
             response_threshold: self.config.response_threshold,
             line_threshold_projected: self.config.line_threshold_projected,

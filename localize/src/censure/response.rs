@@ -124,7 +124,9 @@ pub(crate) struct ResponseMaps {
 }
 
 impl ResponseMaps {
-    /// Computes the maps of a grayscale image with `plan`.
+    /// Computes the maps of a grayscale image with `plan`. The baseline copy of
+    /// [`crate::simd::censure_response`].
+    #[inline(always)]
     pub(crate) fn new(plan: &FilterPlan, width: usize, height: usize, gray: &[u8]) -> Self {
         let mut response = vec![0f32; width * height];
         let mut size = vec![0i16; width * height];
