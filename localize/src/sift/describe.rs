@@ -107,7 +107,6 @@ pub(crate) fn descriptor(img: &Plane, x: f32, y: f32, ori_deg: f32, scl: f32, ds
         for v in &mut row.weight {
             *v = v.exp();
         }
-        let n = row.rbin.len();
         row.values.resize(n, [0.0; 8]);
         row.index.resize(n, 0);
         let lanes = row.rbin.iter().zip(&row.cbin).zip(&row.dx).zip(&row.dy).zip(&row.weight);
