@@ -32,6 +32,5 @@ pub mod training;
 pub use error::{Result, ScenarioError};
 pub use registry::{BUILTINS, Builtin, builtin, load};
 pub use scenario::{
-    DETECTOR_BORDER_PX, DatasetOptions, EvaluationRun, ImageKind, MAX_SEED, MappingGroup, RunPath, RunPlan,
-    Scenario,
+    DatasetOptions, EvaluationRun, ImageKind, MAX_SEED, MappingGroup, RunPath, RunPlan, Scenario,
 };

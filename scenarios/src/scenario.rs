@@ -3,6 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use koala_localize::EstimateConfig;
+use koala_localize::seg::PAPER_BORDER_MARGIN_PX;
 use koala_synth::camera::CameraConfig;
 use koala_synth::dataset::{DatasetFormat, ImageFormat, RunKind};
 use koala_synth::mocap::MocapConfig;
@@ -12,10 +13,6 @@ use koala_synth::{FloorRecipe, SynthError, WearRecipe};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, ScenarioError};
-
-/// Border the paper's detectors keep free on every side of a frame, pixels. The default lane
-/// spacing puts every floor point inside it in at least one lane.
-pub const DETECTOR_BORDER_PX: f64 = 64.0;
 
 /// Largest seed a scenario may use (TOML integers are signed 64-bit).
 pub const MAX_SEED: u64 = i64::MAX as u64;
@@ -210,7 +207,9 @@ impl Scenario {
     fn resolve(&mut self) {
         let geometry = &self.camera.geometry;
         let across_m = geometry.footprint_height_m;
-        let border_m = DETECTOR_BORDER_PX * geometry.m_per_px_y();
+        // The default lane spacing puts every floor point inside the SEG detector's border-free
+        // region in at least one lane.
+        let border_m = PAPER_BORDER_MARGIN_PX * geometry.m_per_px_y();
         for group in &mut self.mapping {
             if group.auto_lane_spacing {
                 group.path.lane_spacing_m = default_lane_spacing_m(across_m, border_m);
@@ -420,6 +419,20 @@ mod tests {
         let text = s.to_toml().unwrap();
         let wider = Scenario::from_toml_str(&text, Path::new("x.toml")).unwrap();
         assert!((wider.mapping[0].path.lane_spacing_m / paper - 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn synth_default_lane_spacing_uses_the_seg_detector_border() {
+        // synth cannot depend on the localizer, so it mirrors the border; this ties the two.
+        use koala_synth::trajectory::{
+            PAPER_DETECTOR_BORDER_PX, PAPER_FOOTPRINT_ACROSS_M, PAPER_IMAGE_HEIGHT_PX,
+        };
+        assert_eq!(f64::from(PAPER_DETECTOR_BORDER_PX), PAPER_BORDER_MARGIN_PX);
+        let border_m = PAPER_BORDER_MARGIN_PX * PAPER_FOOTPRINT_ACROSS_M / f64::from(PAPER_IMAGE_HEIGHT_PX);
+        let paper = default_lane_spacing_m(PAPER_FOOTPRINT_ACROSS_M, border_m);
+        assert_eq!(MappingSpec::default().lane_spacing_m, paper);
+        // A scenario with the paper's camera resolves to the same spacing.
+        assert_eq!(tiny().mapping[0].path.lane_spacing_m, paper);
     }
 
     #[test]
