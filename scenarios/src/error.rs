@@ -49,6 +49,15 @@ pub enum ScenarioError {
         /// Why it is refused, and the way out.
         reason: String,
     },
+    /// A run's frames cannot be used as asked: `origin` is the dataset, or the scenario and
+    /// run rendered in memory.
+    #[error("{}: {reason}", origin.display())]
+    Run {
+        /// The dataset path, or `scenario `NAME`, run `RUN``.
+        origin: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
     /// `--runs` or `--shard` asks for something the scenario does not have.
     #[error("{0}")]
     Selection(String),

@@ -7,7 +7,7 @@ use std::path::Path;
 use image::{Rgb, RgbImage};
 
 use crate::error::Result;
-use crate::localization::write_atomic;
+use crate::outputs::write_atomic;
 
 /// Plot size, pixels.
 const SIZE_PX: u32 = 900;

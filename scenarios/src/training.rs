@@ -247,7 +247,7 @@ fn commit_dir(tmp: tempfile::TempDir, out_dir: &Path) -> Result<()> {
 fn write_json(path: &Path, value: &serde_json::Value) -> Result<()> {
     let text = serde_json::to_string_pretty(value)
         .map_err(|e| ScenarioError::Selection(format!("{}: {e}", path.display())))?;
-    crate::localization::write_atomic(path, format!("{text}\n").as_bytes())
+    crate::outputs::write_atomic(path, format!("{text}\n").as_bytes())
 }
 
 /// The descriptor whose clusters label SIM training patches.

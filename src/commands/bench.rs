@@ -8,7 +8,7 @@ use anyhow::{Context, bail};
 use koala_localize::ExtractorOptions;
 use koala_localize::geometry::Codes;
 use koala_scenarios::knn_bench::{KnnBenchOptions, Progress, ScenarioSet, SceneDescriptor};
-use koala_scenarios::localization::write_atomic;
+use koala_scenarios::outputs::write_atomic;
 
 use super::progress::Bar;
 use crate::cli::{BenchArgs, BenchCommand, BenchKnnArgs, BenchPipelineArgs};

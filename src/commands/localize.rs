@@ -8,8 +8,9 @@ use koala_localize::model::{native_refusal, runtime_notice};
 use koala_localize::{EstimateConfig, ExtractorOptions, Localizer, Map, Method};
 use koala_scenarios::localization::{
     FrameSource, MapOptions, MapSummary, Report, build_map_from_datasets, evaluate, localize_datasets,
-    plot_run, read_predictions, run_scenario_many, truth_from_datasets, write_atomic, write_predictions,
+    plot_run, read_predictions, run_scenario_many, truth_from_datasets, write_predictions,
 };
+use koala_scenarios::outputs::write_atomic;
 use koala_scenarios::outputs::{OutputLock, check_distinct, check_output};
 
 use super::progress::StageBar;

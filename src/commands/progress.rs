@@ -140,6 +140,13 @@ impl StageBar {
     }
 
     pub fn update(&self, stage: Stage<'_>) {
+        if let Stage::Unposed { run, frames } = stage {
+            // A warning, printed with --json too: the map lacks these frames.
+            eprintln!(
+                "warning: mapping run `{run}`: {frames} frames have no recorded pose and are left out of the map"
+            );
+            return;
+        }
         if self.quiet {
             return;
         }
@@ -156,6 +163,7 @@ impl StageBar {
                     b.set_position(done);
                 }
             }
+            Stage::Unposed { .. } => {}
             Stage::Clustering => {
                 if let Some(b) = bar.take() {
                     b.finish();

@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::{Context, bail};
-use koala_scenarios::localization::write_atomic;
+use koala_scenarios::outputs::write_atomic;
 use koala_synth::camera::{Camera, FrameRequest};
 use koala_synth::rng::{derive_seed, mix64};
 use koala_synth::{ConstantVelocity, Floor, RobotPose};

@@ -359,6 +359,13 @@ impl Camera {
         exposure::expose(&self.config, &self.tables, cache, motion, request, &mut times)
     }
 
+    /// The exact planar `world_from_camera` [x_m, y_m, yaw_rad] of frame `index` on `motion`:
+    /// the pose at [`Camera::frame_time_s`], as [`Frame::world_from_camera`] holds it, without
+    /// rendering the frame.
+    pub fn world_from_camera_at(&self, motion: &dyn Motion, index: u64) -> [f64; 3] {
+        pipeline::world_from_camera(&self.config, &motion.pose_at(self.frame_time_s(index)))
+    }
+
     /// Mid-exposure time of the centre row of frame `index`, seconds: the frame's timestamp.
     pub fn frame_time_s(&self, index: u64) -> f64 {
         self.tables.centre_time_s(&self.config, index)

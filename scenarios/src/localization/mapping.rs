@@ -1,0 +1,242 @@
+//! Building maps: the one loop over mapping runs, whatever their [`RunSource`], with the
+//! paper's outlier removal on the recorded poses and every method's map built in one pass.
+
+use std::path::{Path, PathBuf};
+
+use koala_localize::geometry::{OutlierConfig, remove_outliers};
+use koala_localize::{
+    DescriptorSet, Extractor, ExtractorOptions, Features, Keypoint, Map, MapBuilder, MapConfig, MapFrame,
+    Method, PixelCalibration, Pose2, RgbImageView,
+};
+use koala_synth::SynthError;
+use koala_synth::dataset::DatasetReader;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::source::{DatasetRun, RunSource};
+use super::{Stage, localize_err, run_error};
+use crate::error::{Result, ScenarioError};
+use crate::synth::pose3;
+
+/// Map-building options.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MapOptions {
+    /// Clustering and merging.
+    pub map: MapConfig,
+    /// Outlier removal on the recorded mapping poses (the paper's sliding window, α = 0.8).
+    pub outliers: OutlierConfig,
+    /// Use every n-th mapping frame (after the scenario's own stride). Default 1.
+    pub frame_step: usize,
+    /// Where the learned methods' models are and how they run (not part of a scenario file);
+    /// `None`: [`ExtractorOptions::from_env`].
+    #[serde(skip)]
+    pub extractor: Option<ExtractorOptions>,
+}
+
+impl Default for MapOptions {
+    fn default() -> Self {
+        Self { map: MapConfig::default(), outliers: OutlierConfig::default(), frame_step: 1, extractor: None }
+    }
+}
+
+impl MapOptions {
+    /// The method's extractor, its models loaded once, for frames of `cal`.
+    pub fn extractor(&self, method: Method, cal: &PixelCalibration) -> Result<Extractor> {
+        let options = match &self.extractor {
+            Some(o) => o.clone(),
+            None => ExtractorOptions::from_env().map_err(|e| localize_err("models", e))?,
+        };
+        method.extractor_with(cal, &options).map_err(|e| localize_err(method.name(), e))
+    }
+}
+
+/// Frame ids in a map: the run's position in the high bits, the frame index in the low ones.
+fn frame_id(run: usize, index: u64) -> u64 {
+    ((run as u64) << 40) | (index & ((1 << 40) - 1))
+}
+
+/// The recorded pose of every frame of a mapping dataset (`pose3` of
+/// `world_from_camera_recorded`), and which survive the paper's outlier removal. A frame
+/// without a recorded pose is an error naming the dataset: `needs` says who needs poses;
+/// `context` prefixes an outlier-removal error. (The SIM training export uses it; maps leave
+/// such frames out instead, see [`build_maps`].)
+pub(crate) fn recorded_poses(
+    reader: &DatasetReader,
+    path: &Path,
+    outliers: &OutlierConfig,
+    needs: &str,
+    context: &str,
+) -> Result<(Vec<Pose2>, Vec<bool>)> {
+    let mut poses = Vec::new();
+    for frame in reader.poses() {
+        let recorded = frame.world_from_camera_recorded.ok_or_else(|| {
+            SynthError::dataset(
+                path,
+                format!("frame {} has no recorded pose: {needs} needs poses", frame.index),
+            )
+        })?;
+        poses.push(pose3(recorded));
+    }
+    let keep = remove_outliers(&poses, outliers).map_err(|e| localize_err(context, e))?;
+    Ok((poses, keep))
+}
+
+/// Builds a map from mapping datasets on disk. Frames without a recorded pose are left out
+/// (and reported through `progress`); outliers among the rest are removed per run before any
+/// image is decoded.
+pub fn build_map_from_datasets(
+    paths: &[PathBuf],
+    method: Method,
+    options: &MapOptions,
+    progress: &(dyn Fn(Stage<'_>) + Sync),
+) -> Result<Map> {
+    let mut maps = build_maps_from_datasets(paths, &[method], options, progress)?;
+    maps.pop().ok_or_else(|| ScenarioError::Selection("no map was built".into()))
+}
+
+/// [`build_map_from_datasets`] for several methods at once, in their order: every frame is
+/// decoded once, and methods that run the same SEG model share its output. Each map equals
+/// the one built for its method alone.
+pub fn build_maps_from_datasets(
+    paths: &[PathBuf],
+    methods: &[Method],
+    options: &MapOptions,
+    progress: &(dyn Fn(Stage<'_>) + Sync),
+) -> Result<Vec<Map>> {
+    let sources = paths.iter().map(|p| Ok(Box::new(DatasetRun::open(p)?) as Box<dyn RunSource>));
+    Ok(build_maps(sources, methods, options, progress)?.into_iter().map(|(m, _)| m).collect())
+}
+
+/// The one map-building loop: every mapping run of `sources` in order, each method's map built
+/// in the same pass. Hands back each method's extractor (its models loaded) for the localizer.
+///
+/// Per run: frames without a recorded pose cannot be placed and are left out (a
+/// [`Stage::Unposed`] says how many; a run with no posed frame at all is an error), the paper's
+/// outlier removal runs on the recorded track, then every `frame_step`-th kept frame is
+/// extracted and placed.
+pub(crate) fn build_maps<'a>(
+    sources: impl Iterator<Item = Result<Box<dyn RunSource + 'a>>>,
+    methods: &[Method],
+    options: &MapOptions,
+    progress: &(dyn Fn(Stage<'_>) + Sync),
+) -> Result<Vec<(Map, Extractor)>> {
+    if methods.is_empty() {
+        return Err(ScenarioError::Selection("no method to build a map for".into()));
+    }
+    let step = options.frame_step.max(1);
+    let mut state: Option<(Vec<MapBuilder>, Vec<Extractor>, PixelCalibration)> = None;
+    for (run_no, source) in sources.enumerate() {
+        let source = source?;
+        let cal = source.calibration();
+        let (builders, extractors, first) = match &mut state {
+            Some(state) => state,
+            None => {
+                let (builders, extractors) = new_builders(methods, options, cal)?;
+                state.insert((builders, extractors, cal.clone()))
+            }
+        };
+        if first != cal {
+            return Err(run_error(source.origin(), "its calibration differs from the first mapping run's"));
+        }
+        let frames = source.frames();
+        let posed: Vec<(usize, Pose2)> =
+            frames.iter().enumerate().filter_map(|(i, f)| f.recorded.map(|p| (i, p))).collect();
+        if posed.is_empty() && !frames.is_empty() {
+            return Err(run_error(source.origin(), "no frame has a recorded pose: a map needs poses"));
+        }
+        if posed.len() < frames.len() {
+            progress(Stage::Unposed { run: source.name(), frames: (frames.len() - posed.len()) as u64 });
+        }
+        let track: Vec<Pose2> = posed.iter().map(|(_, p)| *p).collect();
+        let keep = remove_outliers(&track, &options.outliers).map_err(|e| localize_err("map.outliers", e))?;
+        let kept: Vec<(usize, Pose2)> =
+            posed.into_iter().zip(keep).filter_map(|(f, k)| k.then_some(f)).step_by(step).collect();
+        let positions: Vec<usize> = kept.iter().map(|(i, _)| *i).collect();
+        progress(Stage::Started { what: "map", run: source.name(), total: positions.len() as u64 });
+        let mut done = 0u64;
+        source.for_each_batch(&positions, &mut |(batch, rgb)| {
+            // Batches come in order, so this one is the next stretch of `kept`.
+            let poses = &kept[done as usize..done as usize + batch.len()];
+            let pending: Vec<PendingFrame> = poses
+                .iter()
+                .zip(rgb)
+                .map(|(&(p, world_from_camera), rgb)| PendingFrame {
+                    rgb,
+                    world_from_camera,
+                    frame_id: frame_id(run_no, frames[p].index),
+                })
+                .collect();
+            add_batch(builders, extractors, first, &pending, source.origin())?;
+            done += pending.len() as u64;
+            progress(Stage::Advanced { done });
+            Ok(())
+        })?;
+    }
+    let (builders, extractors, _) =
+        state.ok_or_else(|| ScenarioError::Selection("a map needs at least one mapping run".into()))?;
+    progress(Stage::Clustering);
+    builders
+        .into_iter()
+        .zip(extractors)
+        .map(|(b, e)| Ok((b.finish().map_err(|e| localize_err("map", e))?, e)))
+        .collect()
+}
+
+/// One builder and one extractor (models loaded once) per method.
+fn new_builders(
+    methods: &[Method],
+    options: &MapOptions,
+    cal: &PixelCalibration,
+) -> Result<(Vec<MapBuilder>, Vec<Extractor>)> {
+    let extractors = methods.iter().map(|m| options.extractor(*m, cal)).collect::<Result<Vec<_>>>()?;
+    let builders = extractors
+        .iter()
+        .map(|e| {
+            MapBuilder::with_extractor(e.clone(), cal.clone(), options.map.clone())
+                .map_err(|e| localize_err("map", e))
+        })
+        .collect::<Result<_>>()?;
+    Ok((builders, extractors))
+}
+
+/// One mapping frame waiting to be added.
+struct PendingFrame {
+    rgb: Vec<u8>,
+    world_from_camera: Pose2,
+    frame_id: u64,
+}
+
+/// Extracts a batch of mapping frames once for every builder's method (SEG shared, see
+/// [`Extractor::extract_many`]) and adds each method's features to its builder.
+fn add_batch(
+    builders: &mut [MapBuilder],
+    extractors: &[Extractor],
+    cal: &PixelCalibration,
+    batch: &[PendingFrame],
+    origin: &Path,
+) -> Result<()> {
+    let views: Vec<MapFrame<'_>> = batch
+        .iter()
+        .map(|f| {
+            let image = RgbImageView::new(cal.width_px, cal.height_px, &f.rgb)
+                .ok_or_else(|| run_error(origin, "a frame's size does not match the calibration"))?;
+            Ok(MapFrame { image, world_from_camera: f.world_from_camera, frame_id: f.frame_id })
+        })
+        .collect::<Result<_>>()?;
+    let extracted: Vec<Vec<Features>> = views
+        .par_iter()
+        .map(|v| Extractor::extract_many(extractors, v.image).map_err(|e| localize_err("map", e)))
+        .collect::<Result<_>>()?;
+    let mut per_method: Vec<Vec<(Vec<Keypoint>, DescriptorSet)>> =
+        (0..extractors.len()).map(|_| Vec::with_capacity(views.len())).collect();
+    for frame in extracted {
+        for (m, f) in frame.into_iter().enumerate() {
+            per_method[m].push((f.keypoints, f.descriptors));
+        }
+    }
+    for (b, features) in builders.iter_mut().zip(per_method) {
+        b.add_extracted(&views, features).map_err(|e| localize_err("map", e))?;
+    }
+    Ok(())
+}

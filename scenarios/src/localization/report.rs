@@ -1,0 +1,234 @@
+//! The evaluation report: predictions joined with the ground truth, the paper's metrics per
+//! run, per area group and overall, and its markdown tables.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::fmt::Write as _;
+
+use koala_localize::Pose2;
+use koala_localize::geometry::{Metrics, MetricsConfig};
+use serde::{Deserialize, Serialize};
+
+use super::localize_err;
+use super::localizing::TruthRow;
+use crate::error::{Result, ScenarioError};
+use crate::predictions::PredictionRow;
+use crate::synth::pose3;
+
+/// Metrics of one run or group, with mean stage times.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MetricsRow {
+    /// Run or group name.
+    pub name: String,
+    /// The paper's metrics and percentiles.
+    pub metrics: Metrics,
+    /// Mean detection + description time, ms.
+    pub extract_ms: f64,
+    /// Mean kNN time, ms.
+    pub knn_ms: f64,
+    /// Mean mode + RANSAC time, ms.
+    pub ransac_ms: f64,
+}
+
+/// Map statistics in a report.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MapSummary {
+    /// Method.
+    pub method: String,
+    /// Mapping frames used.
+    pub frames: u64,
+    /// Keypoints detected before clustering.
+    pub keypoints: u64,
+    /// Map keypoints (clusters).
+    pub clusters: u64,
+    /// Bytes of map data.
+    pub bytes: usize,
+}
+
+/// An evaluation report: per run, per area group, and overall.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    /// Scenario name (or "datasets").
+    pub scenario: String,
+    /// Method.
+    pub method: String,
+    /// The map.
+    pub map: Option<MapSummary>,
+    /// Per run.
+    pub runs: Vec<MetricsRow>,
+    /// Per area group.
+    pub groups: Vec<MetricsRow>,
+    /// All frames pooled.
+    pub overall: MetricsRow,
+}
+
+fn metrics_row(name: &str, pairs: &[(Option<Pose2>, Pose2)], rows: &[&PredictionRow]) -> Result<MetricsRow> {
+    let metrics = Metrics::from_results(pairs, &MetricsConfig::default())
+        .map_err(|e| localize_err("eval.metrics", e))?;
+    let n = rows.len().max(1) as f64;
+    Ok(MetricsRow {
+        name: name.to_owned(),
+        metrics,
+        extract_ms: rows.iter().map(|r| r.extract_ms).sum::<f64>() / n,
+        knn_ms: rows.iter().map(|r| r.knn_ms).sum::<f64>() / n,
+        ransac_ms: rows.iter().map(|r| r.ransac_ms).sum::<f64>() / n,
+    })
+}
+
+/// (prediction, truth) pairs of some frames, and their prediction rows.
+type Joined<'a> = (Vec<(Option<Pose2>, Pose2)>, Vec<&'a PredictionRow>);
+
+/// Joins predictions with ground truth and computes the paper's metrics per run, per group and
+/// overall. Every truth frame must have a prediction row (with or without a pose).
+pub fn evaluate(
+    scenario: &str,
+    method: &str,
+    map: Option<MapSummary>,
+    predictions: &[PredictionRow],
+    truth: &[TruthRow],
+) -> Result<Report> {
+    let by_key: BTreeMap<(&str, u64), &PredictionRow> =
+        predictions.iter().map(|r| ((r.run.as_str(), r.index), r)).collect();
+    // A prediction no dataset has a truth for would silently drop out of the metrics.
+    let known: BTreeSet<(&str, u64)> = truth.iter().map(|t| (t.run.as_str(), t.index)).collect();
+    let unknown: Vec<&PredictionRow> =
+        predictions.iter().filter(|r| !known.contains(&(r.run.as_str(), r.index))).collect();
+    if let Some(first) = unknown.first() {
+        return Err(ScenarioError::Selection(format!(
+            "{} predictions have no frame in the datasets, the first for run `{}` frame {}: pass every \
+             dataset the predictions were made on",
+            unknown.len(),
+            first.run,
+            first.index
+        )));
+    }
+    let mut runs: BTreeMap<&str, Joined<'_>> = BTreeMap::new();
+    let mut groups: BTreeMap<&str, Joined<'_>> = BTreeMap::new();
+    let mut all = (Vec::new(), Vec::new());
+    let mut order: Vec<&str> = Vec::new();
+    for t in truth {
+        let row = by_key.get(&(t.run.as_str(), t.index)).ok_or_else(|| {
+            ScenarioError::Selection(format!("no prediction for run `{}` frame {}", t.run, t.index))
+        })?;
+        let pair = (row.predicted.map(pose3), t.truth);
+        if !runs.contains_key(t.run.as_str()) {
+            order.push(&t.run);
+        }
+        let r = runs.entry(&t.run).or_default();
+        r.0.push(pair);
+        r.1.push(row);
+        if !t.group.is_empty() {
+            let g = groups.entry(&t.group).or_default();
+            g.0.push(pair);
+            g.1.push(row);
+        }
+        all.0.push(pair);
+        all.1.push(*row);
+    }
+    let runs =
+        order.iter().map(|name| metrics_row(name, &runs[name].0, &runs[name].1)).collect::<Result<_>>()?;
+    let groups = groups.iter().map(|(name, (p, r))| metrics_row(name, p, r)).collect::<Result<_>>()?;
+    Ok(Report {
+        scenario: scenario.to_owned(),
+        method: method.to_owned(),
+        map,
+        runs,
+        groups,
+        overall: metrics_row("all", &all.0, &all.1)?,
+    })
+}
+
+impl Report {
+    /// The metric table as markdown, like the paper's Table 1 plus percentiles and timing.
+    pub fn to_markdown(&self) -> String {
+        let mut s = format!("# {} — {}\n\n", self.scenario, self.method);
+        if let Some(m) = &self.map {
+            let _ = writeln!(
+                s,
+                "Map: {} frames, {} keypoints, {} clusters, {:.1} MB.\n",
+                m.frames,
+                m.keypoints,
+                m.clusters,
+                m.bytes as f64 / 1e6
+            );
+        }
+        s.push_str("| | frames | TSR | PSR | position error | angle error | p90 position | extract | kNN | RANSAC |\n");
+        s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+        let rows = self.runs.iter().chain(self.groups.iter()).chain(std::iter::once(&self.overall));
+        for (k, r) in rows.enumerate() {
+            let label = if k < self.runs.len() {
+                format!("run `{}`", r.name)
+            } else if r.name == "all" {
+                "**all**".to_owned()
+            } else {
+                format!("area {}", r.name)
+            };
+            let m = &r.metrics;
+            let opt = |v: Option<f64>, f: &dyn Fn(f64) -> String| v.map(f).unwrap_or_else(|| "—".into());
+            let _ = writeln!(
+                s,
+                "| {label} | {} | {:.1} % | {:.1} % | {} | {} | {} | {:.1} ms | {:.1} ms | {:.2} ms |",
+                m.frames,
+                100.0 * m.tsr,
+                100.0 * m.psr,
+                opt(m.mean_position_error_m, &|v| format!("{:.1} mm", 1e3 * v)),
+                opt(m.mean_angle_error_deg, &|v| format!("{:.2}°", v)),
+                opt(m.position_error_percentiles_m.map(|p| p.p90), &|v| format!("{:.1} mm", 1e3 * v)),
+                r.extract_ms,
+                r.knn_ms,
+                r.ransac_ms
+            );
+        }
+        s
+    }
+
+    /// One markdown table comparing several methods' reports of one scenario: a row per
+    /// method with the pooled metrics and the map size, then each area group's TSR.
+    pub fn comparison_markdown(reports: &[Report]) -> String {
+        let scenario = reports.first().map(|r| r.scenario.as_str()).unwrap_or("");
+        // Every report's area groups, in the order they first appear.
+        let mut groups: Vec<&str> = Vec::new();
+        for g in reports.iter().flat_map(|r| &r.groups) {
+            if !groups.contains(&g.name.as_str()) {
+                groups.push(&g.name);
+            }
+        }
+        let mut s = format!("# {scenario}: {} methods\n\n", reports.len());
+        s.push_str("| method | frames | TSR | PSR | position error | angle error | map clusters | extract |");
+        for g in &groups {
+            let _ = write!(s, " TSR {g} |");
+        }
+        s.push_str("\n|---|---:|---:|---:|---:|---:|---:|---:|");
+        s.push_str(&"---:|".repeat(groups.len()));
+        s.push('\n');
+        for r in reports {
+            let m = &r.overall.metrics;
+            let opt = |v: Option<f64>, f: &dyn Fn(f64) -> String| v.map(f).unwrap_or_else(|| "—".into());
+            let _ = write!(
+                s,
+                "| {} | {} | {:.1} % | {:.1} % | {} | {} | {} | {:.1} ms |",
+                r.method,
+                m.frames,
+                100.0 * m.tsr,
+                100.0 * m.psr,
+                opt(m.mean_position_error_m, &|v| format!("{:.1} mm", 1e3 * v)),
+                opt(m.mean_angle_error_deg, &|v| format!("{:.2}°", v)),
+                r.map.as_ref().map(|m| m.clusters.to_string()).unwrap_or_else(|| "—".into()),
+                r.overall.extract_ms,
+            );
+            for g in &groups {
+                match r.groups.iter().find(|x| x.name == *g) {
+                    Some(x) => {
+                        let _ = write!(s, " {:.1} % |", 100.0 * x.metrics.tsr);
+                    }
+                    None => s.push_str(" — |"),
+                }
+            }
+            s.push('\n');
+        }
+        s.push_str(
+            "\nOne pass over the frames for all methods: SEG runs once per frame, and its time is \
+             charged to the first method that uses it.\n",
+        );
+        s
+    }
+}

@@ -1,0 +1,251 @@
+//! Where the runner's frames come from: a dataset on disk ([`DatasetRun`]) or a scenario's run
+//! rendered in memory ([`RenderedRun`]). Both are a [`RunSource`], so building maps
+//! (`mapping.rs`) and localizing (`localizing.rs`) each have one loop, and the two front ends
+//! cannot differ: the same frames, poses, seeds and batches reach the localizer either way.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use koala_localize::{PixelCalibration, Pose2};
+use koala_synth::dataset::{DatasetReader, decode_frame};
+use rayon::prelude::*;
+
+use super::{BATCH_FRAMES, pixel_calibration};
+use crate::error::Result;
+use crate::scenario::{RunPlan, Scenario};
+use crate::synth::{PreparedRun, World, pose3};
+
+/// One frame's time and poses, known before its image is read or rendered.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct FrameInfo {
+    /// Frame index in its run.
+    pub index: u64,
+    /// Timestamp, seconds from the start of the run.
+    pub t_s: f64,
+    /// The recorded `world_from_camera` (motion capture), when the frame has one.
+    pub recorded: Option<Pose2>,
+    /// The exact `world_from_camera`, when known (simulated runs).
+    pub exact: Option<Pose2>,
+}
+
+/// The images of a batch of frames: their positions in [`RunSource::frames`] and their 8-bit
+/// RGB pixels, in the same order.
+pub(crate) type Batch<'a> = (&'a [usize], Vec<Vec<u8>>);
+
+/// A run's frames, from wherever they come.
+pub(crate) trait RunSource {
+    /// The run's name.
+    fn name(&self) -> &str;
+    /// The run's seed (RANSAC's per-frame seeds derive from it).
+    fn seed(&self) -> u64;
+    /// The run's area group, empty when unknown.
+    fn group(&self) -> &str;
+    /// The localizer's calibration of the run's images.
+    fn calibration(&self) -> &PixelCalibration;
+    /// What an error about this run names: the dataset, or the scenario and run.
+    fn origin(&self) -> &Path;
+    /// Every frame, in order.
+    fn frames(&self) -> &[FrameInfo];
+    /// Hands `sink` the images of the frames at `positions` (indices into
+    /// [`RunSource::frames`], increasing), [`BATCH_FRAMES`] at a time and in order; each batch
+    /// is decoded or rendered in parallel.
+    fn for_each_batch(
+        &self,
+        positions: &[usize],
+        sink: &mut dyn FnMut(Batch<'_>) -> Result<()>,
+    ) -> Result<()>;
+}
+
+/// A run on disk: an MCAP or folder dataset, koala's or imported.
+pub(crate) struct DatasetRun {
+    path: PathBuf,
+    reader: DatasetReader,
+    calibration: PixelCalibration,
+    group: String,
+    frames: Vec<FrameInfo>,
+}
+
+impl DatasetRun {
+    /// Opens a dataset; its poses are read here, its images only by
+    /// [`RunSource::for_each_batch`].
+    pub(crate) fn open(path: &Path) -> Result<Self> {
+        let reader = DatasetReader::open(path)?;
+        let meta = reader.meta();
+        let calibration = pixel_calibration(&meta.calibration);
+        let group = group_of(&meta.scenario_toml, &meta.run_name);
+        let frames = reader
+            .poses()
+            .iter()
+            .map(|p| FrameInfo {
+                index: p.index,
+                t_s: p.t_s,
+                recorded: p.world_from_camera_recorded.map(pose3),
+                exact: p
+                    .world_from_camera_exact
+                    .iter()
+                    .all(|v| v.is_finite())
+                    .then(|| pose3(p.world_from_camera_exact)),
+            })
+            .collect();
+        Ok(Self { path: path.to_owned(), reader, calibration, group, frames })
+    }
+}
+
+impl RunSource for DatasetRun {
+    fn name(&self) -> &str {
+        &self.reader.meta().run_name
+    }
+
+    fn seed(&self) -> u64 {
+        self.reader.meta().seed
+    }
+
+    fn group(&self) -> &str {
+        &self.group
+    }
+
+    fn calibration(&self) -> &PixelCalibration {
+        &self.calibration
+    }
+
+    fn origin(&self) -> &Path {
+        &self.path
+    }
+
+    fn frames(&self) -> &[FrameInfo] {
+        &self.frames
+    }
+
+    fn for_each_batch(
+        &self,
+        positions: &[usize],
+        sink: &mut dyn FnMut(Batch<'_>) -> Result<()>,
+    ) -> Result<()> {
+        let mut flush = |start: usize, pending: &mut Vec<koala_synth::dataset::FrameRecord>| -> Result<()> {
+            let rgb = pending
+                .par_iter()
+                .map(|f| Ok(decode_frame(&self.path, f.index, &f.image)?))
+                .collect::<Result<Vec<_>>>()?;
+            let n = pending.len();
+            pending.clear();
+            sink((&positions[start..start + n], rgb))
+        };
+        let mut pending = Vec::with_capacity(BATCH_FRAMES);
+        let mut next = 0usize;
+        // Every frame is read (and so checked), the wanted ones kept.
+        for (i, frame) in self.reader.frames().enumerate() {
+            let frame = frame?;
+            if positions.get(next) != Some(&i) {
+                continue;
+            }
+            next += 1;
+            pending.push(frame);
+            if pending.len() == BATCH_FRAMES {
+                flush(next - BATCH_FRAMES, &mut pending)?;
+            }
+        }
+        if !pending.is_empty() {
+            flush(next - pending.len(), &mut pending)?;
+        }
+        Ok(())
+    }
+}
+
+/// The group of a run (an evaluation run's area, a mapping cell's mapping group), from the
+/// scenario a dataset carries, as [`RunPlan::group`] gives it; empty when unknown.
+fn group_of(scenario_toml: &str, run: &str) -> String {
+    let Ok(s) = Scenario::from_toml_str(scenario_toml, Path::new("dataset metadata")) else {
+        return String::new();
+    };
+    let plans = s.runs().unwrap_or_default();
+    plans.into_iter().find(|p| p.name == run).map(|p| p.group).unwrap_or_default()
+}
+
+/// A scenario's run rendered in memory, exactly as `koala synth` would write it: the same
+/// images and poses (a dataset stores times in nanoseconds and orientations as quaternions,
+/// so its poses equal these to within rounding).
+pub(crate) struct RenderedRun<'a> {
+    world: &'a World,
+    run: PreparedRun,
+    calibration: PixelCalibration,
+    origin: PathBuf,
+    frames: Vec<FrameInfo>,
+}
+
+impl<'a> RenderedRun<'a> {
+    /// Prepares the run's path and motion capture; nothing is rendered yet.
+    pub(crate) fn new(scenario: &Scenario, world: &'a World, plan: &RunPlan) -> Result<Self> {
+        let camera = &world.camera;
+        let run = PreparedRun::new(scenario, camera, plan.clone())?;
+        let frames = run
+            .frame_indices
+            .iter()
+            .map(|&index| {
+                let t_s = camera.frame_time_s(index);
+                FrameInfo {
+                    index,
+                    t_s,
+                    recorded: run.recorded_pose(camera, t_s),
+                    exact: Some(pose3(camera.world_from_camera_at(&run.trajectory, index))),
+                }
+            })
+            .collect();
+        let origin = PathBuf::from(format!("scenario `{}`, run `{}`", scenario.name, plan.name));
+        Ok(Self { world, run, calibration: pixel_calibration(&camera.calibration()), origin, frames })
+    }
+}
+
+impl RunSource for RenderedRun<'_> {
+    fn name(&self) -> &str {
+        &self.run.plan.name
+    }
+
+    fn seed(&self) -> u64 {
+        self.run.plan.seed
+    }
+
+    fn group(&self) -> &str {
+        &self.run.plan.group
+    }
+
+    fn calibration(&self) -> &PixelCalibration {
+        &self.calibration
+    }
+
+    fn origin(&self) -> &Path {
+        &self.origin
+    }
+
+    fn frames(&self) -> &[FrameInfo] {
+        &self.frames
+    }
+
+    fn for_each_batch(
+        &self,
+        positions: &[usize],
+        sink: &mut dyn FnMut(Batch<'_>) -> Result<()>,
+    ) -> Result<()> {
+        let floor = self.world.floor_for(&self.run.plan);
+        let camera = &self.world.camera;
+        for batch in positions.chunks(BATCH_FRAMES) {
+            // One tile cache per task, so that consecutive frames share their tiles.
+            let chunk = batch.len().div_ceil(rayon::current_num_threads().max(1)).max(1);
+            let rgb: Vec<Vec<u8>> = batch
+                .par_chunks(chunk)
+                .map(|task| {
+                    let mut cache = camera.tile_cache(Arc::clone(floor));
+                    task.iter()
+                        .map(|&p| {
+                            self.run.render_frame_with(camera, &mut cache, self.frames[p].index, false).rgb
+                        })
+                        .collect::<Vec<_>>()
+                })
+                .collect::<Vec<_>>()
+                .into_iter()
+                .flatten()
+                .collect();
+            sink((batch, rgb))?;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,172 @@
+use super::*;
+use crate::synth::pose3;
+
+fn row(run: &str, predicted: Option<[f64; 3]>) -> PredictionRow {
+    PredictionRow {
+        run: run.into(),
+        index: 0,
+        t_s: 0.0,
+        predicted,
+        keypoints: 5,
+        matches: 4,
+        inliers: 3,
+        failure: if predicted.is_some() { String::new() } else { "too-few-matches".into() },
+        extract_ms: 1.0,
+        knn_ms: 0.1,
+        ransac_ms: 0.1,
+        matched_map_points: Vec::new(),
+    }
+}
+
+fn truth(run: &str, group: &str) -> TruthRow {
+    TruthRow { run: run.into(), group: group.into(), index: 0, truth: pose3([0.0; 3]) }
+}
+
+#[test]
+fn predictions_with_duplicate_non_finite_or_unknown_rows_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("p.csv");
+    let rows = [row("r1", Some([1.0, 2.0, 0.5])), PredictionRow { index: 1, ..row("r1", None) }];
+    write_predictions(&path, &rows).unwrap();
+    assert_eq!(read_predictions(&path).unwrap().len(), 2);
+    let good = std::fs::read_to_string(&path).unwrap();
+    let second = good.lines().nth(1).unwrap().to_owned();
+    let cases = [
+        (format!("{good}{second}\n"), "line 4: a second row for run `r1` frame 0 (the first is line 2)"),
+        (good.replacen(",1.000000000,", ",NaN,", 1), "line 2: field `x_m` is not finite: `NaN`"),
+        (good.replacen(",0.500000000,", ",inf,", 1), "line 2: field `yaw_rad` is not finite: `inf`"),
+    ];
+    for (text, want) in cases {
+        std::fs::write(&path, text).unwrap();
+        let e = read_predictions(&path).unwrap_err().to_string();
+        assert!(e.contains(want) && e.contains("p.csv"), "expected `{want}` in `{e}`");
+    }
+    // A prediction for a frame no dataset has is not dropped silently.
+    let e = evaluate("s", "m", None, &rows, &[truth("r1", "")]).unwrap_err().to_string();
+    assert!(e.contains("1 predictions have no frame in the datasets, the first for run `r1` frame 1"), "{e}");
+}
+
+#[test]
+fn the_comparison_table_has_every_reports_area_groups() {
+    // One method evaluated on area `a` only, the other on `a` and `b`.
+    let only_a = evaluate("s", "one", None, &[row("r1", Some([0.0; 3]))], &[truth("r1", "a")]).unwrap();
+    let both = evaluate(
+        "s",
+        "two",
+        None,
+        &[row("r1", None), row("r2", Some([0.0; 3]))],
+        &[truth("r1", "a"), truth("r2", "b")],
+    )
+    .unwrap();
+    let table = Report::comparison_markdown(&[only_a, both]);
+    let lines: Vec<&str> = table.lines().filter(|l| l.starts_with('|')).collect();
+    assert!(lines[0].ends_with("| TSR a | TSR b |"), "{table}");
+    assert!(lines[2].starts_with("| one |") && lines[2].ends_with("| 100.0 % | — |"), "{table}");
+    assert!(lines[3].starts_with("| two |") && lines[3].ends_with("| 0.0 % | 100.0 % |"), "{table}");
+}
+
+/// The in-memory front end and the dataset front end give the same frames, poses and images,
+/// and so the same maps (byte for byte) and predictions.
+#[test]
+fn rendered_runs_and_their_datasets_give_the_same_maps_and_predictions() {
+    use koala_localize::{EstimateConfig, Method};
+
+    use super::source::{DatasetRun, RenderedRun, RunSource};
+    use crate::synth::{SynthOptions, World, synthesize};
+
+    let text = include_str!("../../../tests/data/tiny-dense.toml");
+    let scenario = crate::Scenario::from_toml_str(text, Path::new("tiny-dense.toml")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let options = SynthOptions {
+        out_dir: dir.path().to_owned(),
+        format: None,
+        runs: Vec::new(),
+        shard: None,
+        jobs: None,
+        overwrite: false,
+    };
+    let written = synthesize(&scenario, &options, &|_| {}).unwrap();
+
+    // Run by run: the same frame list, and the same images for a stretch of frames.
+    let world = World::new(&scenario).unwrap();
+    for (plan, summary) in scenario.runs().unwrap().iter().zip(&written) {
+        let rendered = RenderedRun::new(&scenario, &world, plan).unwrap();
+        let stored = DatasetRun::open(&summary.path).unwrap();
+        // A dataset keeps times in nanoseconds and orientations as quaternions, so the stored
+        // poses are the rendered ones to within rounding.
+        assert_eq!(rendered.frames().len(), stored.frames().len(), "{}", plan.name);
+        for (r, s) in rendered.frames().iter().zip(stored.frames()) {
+            assert_eq!(r.index, s.index);
+            assert!((r.t_s - s.t_s).abs() <= 1e-9, "{r:?} {s:?}");
+            for (a, b) in [(r.recorded, s.recorded), (r.exact, s.exact)] {
+                let (a, b) = (a.unwrap(), b.unwrap());
+                assert!((a.translation.vector - b.translation.vector).norm() < 1e-12, "{r:?} {s:?}");
+                assert!((a.rotation.angle() - b.rotation.angle()).abs() < 1e-12, "{r:?} {s:?}");
+            }
+        }
+        assert_eq!(
+            (rendered.name(), rendered.seed(), rendered.group()),
+            (stored.name(), stored.seed(), stored.group())
+        );
+        assert_eq!(rendered.calibration(), stored.calibration());
+        let positions: Vec<usize> = (0..rendered.frames().len()).step_by(7).collect();
+        let images = |source: &dyn RunSource| {
+            let mut all = Vec::new();
+            source
+                .for_each_batch(&positions, &mut |(batch, rgb)| {
+                    all.extend(batch.iter().copied().zip(rgb));
+                    Ok(())
+                })
+                .unwrap();
+            all
+        };
+        let (a, b) = (images(&rendered), images(&stored));
+        assert_eq!(a.len(), positions.len());
+        assert!(a == b, "{}: the rendered images differ from the stored ones", plan.name);
+    }
+
+    // The whole experiment through both front ends.
+    let estimate = EstimateConfig { k: 1, ..EstimateConfig::default() };
+    let run = |source| {
+        run_scenario_many(&scenario, &[Method::SiftSift], &MapOptions::default(), &estimate, source, &|_| {})
+            .unwrap()
+            .pop()
+            .unwrap()
+    };
+    let (memory, disk) = (run(FrameSource::Synthesize), run(FrameSource::Datasets(dir.path())));
+    // The same clusters and descriptors; positions to within the stored poses' rounding.
+    let (a, b) = (memory.localizer.map(), disk.localizer.map());
+    assert_eq!(
+        (a.stats.frames, a.stats.keypoints, a.stats.clusters),
+        (b.stats.frames, b.stats.keypoints, b.stats.clusters)
+    );
+    assert_eq!(a.descriptors, b.descriptors);
+    for (p, q) in a.keypoints.iter().zip(&b.keypoints) {
+        assert_eq!(p.member_count, q.member_count);
+        assert!((p.position_in_world_m[0] - q.position_in_world_m[0]).abs() < 1e-12);
+        assert!((p.position_in_world_m[1] - q.position_in_world_m[1]).abs() < 1e-12);
+    }
+    assert_eq!(memory.predictions.len(), disk.predictions.len());
+    for (p, q) in memory.predictions.iter().zip(&disk.predictions) {
+        assert_eq!(
+            (&p.run, p.index, &p.failure, p.keypoints, p.matches, p.inliers),
+            (&q.run, q.index, &q.failure, q.keypoints, q.matches, q.inliers)
+        );
+        assert_eq!(p.matched_map_points.len(), q.matched_map_points.len());
+        for (u, v) in p.matched_map_points.iter().zip(&q.matched_map_points) {
+            assert!((u[0] - v[0]).abs() < 1e-12 && (u[1] - v[1]).abs() < 1e-12, "{u:?} {v:?}");
+        }
+        assert!((p.t_s - q.t_s).abs() <= 1e-9);
+        match (p.predicted, q.predicted) {
+            (Some(x), Some(y)) => assert!(x.iter().zip(y).all(|(u, v)| (u - v).abs() < 1e-9), "{x:?} {y:?}"),
+            (x, y) => assert_eq!(x, y),
+        }
+    }
+    assert!(
+        memory.predictions.iter().any(|r| r.predicted.is_some()),
+        "nothing localized: the comparison is vacuous"
+    );
+    assert_eq!(memory.truth.len(), disk.truth.len());
+    let (m, d) = (&memory.report.overall.metrics, &disk.report.overall.metrics);
+    assert_eq!((m.frames, m.tsr, m.psr), (d.frames, d.tsr, d.psr));
+}
