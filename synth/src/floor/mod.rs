@@ -12,12 +12,14 @@
 //!   windows aligned to the same pixel lattice agree bit for bit, in any order, on any thread.
 //! - Overlapping granules: the highest id is on top, in reflectance and in both masks.
 
+mod distributions;
 mod matrix;
 mod model;
 mod raster;
 mod shape;
 mod tiles;
 mod view;
+mod wear;
 
 use serde::{Deserialize, Serialize};
 
@@ -203,7 +205,7 @@ impl FloorRecipe {
                 ),
             ));
         }
-        let sieve = model::SieveLogNormal::new(
+        let sieve = distributions::SieveLogNormal::new(
             self.granule_median_diameter_m,
             self.granule_diameter_log_sigma,
             self.granule_sieve_min_m,
@@ -446,7 +448,7 @@ impl Floor {
     /// The same floor with a wear layer drawn from its own seed (replacing any earlier one).
     pub fn with_wear(mut self, wear_seed: u64, wear: WearRecipe) -> Result<Self> {
         wear.validate()?;
-        let layer = model::WearModel::new(wear_seed, wear);
+        let layer = wear::WearModel::new(wear_seed, wear);
         self.model.wear = if layer.is_noop() { None } else { Some(layer) };
         Ok(self)
     }

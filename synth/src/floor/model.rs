@@ -1,4 +1,5 @@
-//! The derived floor model: granules per hashed cell, the matrix texture and the wear marks.
+//! The derived floor model: granules per hashed cell and the matrix texture's features (the wear
+//! marks are in `wear.rs`, the distributions they draw from in `distributions.rs`).
 //!
 //! Everything here is a pure function of (seed, recipe, cell / lattice index).
 
@@ -7,23 +8,17 @@ use std::f64::consts::{PI, TAU};
 use rand::Rng;
 use rand_distr::StandardNormal;
 
+use super::distributions::{SieveLogNormal, poisson};
 use super::shape::{self, MAX_VERTICES};
-use super::{FloorClass, FloorRecipe, WearRecipe};
-use crate::rng::{ChaCha8Rng, derive_seed, hash_unit, mix64, stream_rng};
+use super::wear::WearModel;
+use super::{FloorClass, FloorRecipe};
+use crate::rng::{derive_seed, hash_unit, mix64, stream_rng};
 
 /// Side of a granule cell when the density is moderate, metres.
 const GRANULE_CELL_MAX_M: f64 = 5e-3;
 /// Largest mean number of granules per cell: denser floors use smaller cells, so that the
 /// Poisson draw stays exact in f64.
 const MAX_GRANULES_PER_CELL: f64 = 20.0;
-/// Hard cap on a Poisson draw (far beyond any cell mean allowed above).
-const POISSON_MAX_COUNT: u32 = 256;
-/// Side of a dust cell, metres.
-const DUST_CELL_M: f64 = 5e-3;
-/// Side of a scratch cell, metres.
-const SCRATCH_CELL_M: f64 = 20e-3;
-/// Scratch widths vary uniformly in [1 − this, 1 + this] × the recipe's width.
-const SCRATCH_WIDTH_JITTER: f64 = 0.5;
 /// Clip of the per-granule brightness factor, in standard deviations.
 const BRIGHTNESS_CLIP_SIGMA: f64 = 3.0;
 
@@ -49,167 +44,11 @@ impl Grain {
     }
 }
 
-/// A wear mark on the matrix: a dust speck (disc) or a scratch (capsule).
-#[derive(Clone, Copy, Debug)]
-pub(super) enum Mark {
-    /// Disc of centre `c` and radius `r`.
-    Dust { c: [f64; 2], r: f64 },
-    /// Capsule around the segment `a → b` of half width `hw`.
-    Scratch { a: [f64; 2], b: [f64; 2], hw: f64 },
-}
-
-impl Mark {
-    /// Bounding box of the mark.
-    pub fn bounds(&self) -> ([f64; 2], [f64; 2]) {
-        match *self {
-            Mark::Dust { c, r } => ([c[0] - r, c[1] - r], [c[0] + r, c[1] + r]),
-            Mark::Scratch { a, b, hw } => {
-                ([a[0].min(b[0]) - hw, a[1].min(b[1]) - hw], [a[0].max(b[0]) + hw, a[1].max(b[1]) + hw])
-            }
-        }
-    }
-
-    /// Whether the point is covered.
-    #[inline]
-    pub fn covers(&self, p: [f64; 2]) -> bool {
-        match *self {
-            Mark::Dust { c, r } => {
-                let d = [p[0] - c[0], p[1] - c[1]];
-                d[0] * d[0] + d[1] * d[1] <= r * r
-            }
-            Mark::Scratch { a, b, hw } => shape::segment_distance2(p, a, b) <= hw * hw,
-        }
-    }
-}
-
 /// One matrix rubber grain (a Worley feature point and its brightness factor).
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Feature {
     pub p: [f64; 2],
     pub brightness: f32,
-}
-
-/// The derived wear layer.
-#[derive(Clone, Debug)]
-pub(super) struct WearModel {
-    pub seed: u64,
-    pub recipe: WearRecipe,
-    dust_cell_mean: f64,
-    scratch_cell_mean: f64,
-    dust_margin_m: f64,
-    scratch_margin_m: f64,
-}
-
-impl WearModel {
-    pub fn new(seed: u64, recipe: WearRecipe) -> Self {
-        let dust_cell_mean = recipe.dust_density_per_m2 * DUST_CELL_M * DUST_CELL_M;
-        let scratch_cell_mean = recipe.scratch_density_per_m2 * SCRATCH_CELL_M * SCRATCH_CELL_M;
-        let dust_margin_m = recipe.dust_radius_max_m;
-        let scratch_margin_m =
-            0.5 * recipe.scratch_length_max_m + 0.5 * recipe.scratch_width_m * (1.0 + SCRATCH_WIDTH_JITTER);
-        Self { seed, recipe, dust_cell_mean, scratch_cell_mean, dust_margin_m, scratch_margin_m }
-    }
-
-    /// Whether this layer changes anything at all.
-    pub fn is_noop(&self) -> bool {
-        let r = &self.recipe;
-        r.dust_density_per_m2 == 0.0
-            && r.scratch_density_per_m2 == 0.0
-            && r.faded_fraction == 0.0
-            && r.missing_fraction == 0.0
-    }
-
-    /// Whether the matrix marks (dust, scratches) exist.
-    pub fn has_marks(&self) -> bool {
-        self.dust_cell_mean > 0.0 || self.scratch_cell_mean > 0.0
-    }
-
-    /// The two per-granule wear decisions: (missing, faded).
-    fn granule_fate(&self, id: u64) -> (bool, bool) {
-        let h = derive_seed(self.seed, "floor-wear-granules", &[id]);
-        let missing = hash_unit(h) < self.recipe.missing_fraction;
-        let faded = hash_unit(mix64(h ^ 0x5f0e_d000_0000_0001)) < self.recipe.faded_fraction;
-        (missing, faded)
-    }
-
-    /// Applies the wear to a granule: `None` when it is missing.
-    pub fn apply(&self, mut g: Grain) -> Option<Grain> {
-        let (missing, faded) = self.granule_fate(g.id);
-        if missing {
-            return None;
-        }
-        if faded {
-            let r = &self.recipe;
-            let lum = (g.reflectance[0] + g.reflectance[1] + g.reflectance[2]) / 3.0;
-            for c in &mut g.reflectance {
-                *c = ((lum + (*c - lum) * (1.0 - r.fade_saturation_loss)) * (1.0 - r.fade_brightness_loss))
-                    .clamp(0.0, 1.0);
-            }
-        }
-        Some(g)
-    }
-
-    /// Every mark whose bounding box may touch `[min, max]`, in a global order (dust before
-    /// scratches, cells row-major, marks in draw order), so that compositing is order-stable.
-    pub fn marks_in(&self, min: [f64; 2], max: [f64; 2]) -> Vec<Mark> {
-        let mut out = Vec::new();
-        let r = &self.recipe;
-        if self.dust_cell_mean > 0.0 {
-            for_cells(min, max, self.dust_margin_m, DUST_CELL_M, |ix, iy| {
-                let mut rng = stream_rng(self.seed, "floor-wear-dust", &[ix as u64, iy as u64]);
-                let n = poisson(&mut rng, self.dust_cell_mean);
-                for _ in 0..n {
-                    let c = [
-                        (ix as f64 + rng.random::<f64>()) * DUST_CELL_M,
-                        (iy as f64 + rng.random::<f64>()) * DUST_CELL_M,
-                    ];
-                    let radius = r.dust_radius_min_m
-                        + (r.dust_radius_max_m - r.dust_radius_min_m) * rng.random::<f64>();
-                    out.push(Mark::Dust { c, r: radius });
-                }
-            });
-        }
-        if self.scratch_cell_mean > 0.0 {
-            for_cells(min, max, self.scratch_margin_m, SCRATCH_CELL_M, |ix, iy| {
-                let mut rng = stream_rng(self.seed, "floor-wear-scratches", &[ix as u64, iy as u64]);
-                let n = poisson(&mut rng, self.scratch_cell_mean);
-                for _ in 0..n {
-                    let mid = [
-                        (ix as f64 + rng.random::<f64>()) * SCRATCH_CELL_M,
-                        (iy as f64 + rng.random::<f64>()) * SCRATCH_CELL_M,
-                    ];
-                    let len = r.scratch_length_min_m
-                        + (r.scratch_length_max_m - r.scratch_length_min_m) * rng.random::<f64>();
-                    let angle = PI * rng.random::<f64>();
-                    let width =
-                        r.scratch_width_m * (1.0 + SCRATCH_WIDTH_JITTER * (2.0 * rng.random::<f64>() - 1.0));
-                    let h = [0.5 * len * angle.cos(), 0.5 * len * angle.sin()];
-                    out.push(Mark::Scratch {
-                        a: [mid[0] - h[0], mid[1] - h[1]],
-                        b: [mid[0] + h[0], mid[1] + h[1]],
-                        hw: 0.5 * width,
-                    });
-                }
-            });
-        }
-        out.retain(|m| {
-            let (lo, hi) = m.bounds();
-            lo[0] <= max[0] && hi[0] >= min[0] && lo[1] <= max[1] && hi[1] >= min[1]
-        });
-        out
-    }
-
-    /// Composites one mark of coverage `coverage` (0..1) over a matrix value.
-    #[inline]
-    pub fn composite(&self, mark: &Mark, value: [f32; 3], coverage: f32) -> [f32; 3] {
-        let r = &self.recipe;
-        let (grey, opacity) = match mark {
-            Mark::Dust { .. } => (r.dust_reflectance, r.dust_opacity),
-            Mark::Scratch { .. } => (r.scratch_reflectance, r.scratch_opacity),
-        };
-        let a = opacity * coverage;
-        [value[0] * (1.0 - a) + grey * a, value[1] * (1.0 - a) + grey * a, value[2] * (1.0 - a) + grey * a]
-    }
 }
 
 /// Calls `f(ix, iy)` for every cell of side `cell_m` whose seed points can reach
@@ -239,128 +78,6 @@ pub(super) fn for_cells(
             Some(v) => v,
             None => break,
         };
-    }
-}
-
-/// Poisson draw by sequential inversion of one uniform (exact for means ≤ ~700; callers keep
-/// the mean ≤ [`MAX_GRANULES_PER_CELL`]).
-pub(super) fn poisson(rng: &mut ChaCha8Rng, mean: f64) -> u32 {
-    if mean <= 0.0 {
-        return 0;
-    }
-    let u: f64 = rng.random();
-    let mut p = (-mean).exp();
-    let mut cdf = p;
-    let mut k = 0;
-    while u > cdf && k < POISSON_MAX_COUNT {
-        k += 1;
-        p *= mean / k as f64;
-        cdf += p;
-        if p == 0.0 {
-            break;
-        }
-    }
-    k
-}
-
-/// Standard normal CDF (erfc by Chebyshev fit, |relative error| < 1.2e-7).
-pub(super) fn normal_cdf(x: f64) -> f64 {
-    let z = (x / std::f64::consts::SQRT_2).abs();
-    let t = 1.0 / (1.0 + 0.5 * z);
-    let poly = -z * z - 1.265_512_23
-        + t * (1.000_023_68
-            + t * (0.374_091_96
-                + t * (0.096_784_18
-                    + t * (-0.186_288_06
-                        + t * (0.278_868_07
-                            + t * (-1.135_203_98
-                                + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
-    let erfc = t * poly.exp();
-    if x >= 0.0 { 1.0 - 0.5 * erfc } else { 0.5 * erfc }
-}
-
-/// Inverse standard normal CDF (Acklam, |relative error| < 1.2e-9).
-pub(super) fn normal_inv_cdf(p: f64) -> f64 {
-    const A: [f64; 6] = [
-        -3.969_683_028_665_376e1,
-        2.209_460_984_245_205e2,
-        -2.759_285_104_469_687e2,
-        1.383_577_518_672_69e2,
-        -3.066_479_806_614_716e1,
-        2.506_628_277_459_239,
-    ];
-    const B: [f64; 5] = [
-        -5.447_609_879_822_406e1,
-        1.615_858_368_580_409e2,
-        -1.556_989_798_598_866e2,
-        6.680_131_188_771_972e1,
-        -1.328_068_155_288_572e1,
-    ];
-    const C: [f64; 6] = [
-        -7.784_894_002_430_293e-3,
-        -3.223_964_580_411_365e-1,
-        -2.400_758_277_161_838,
-        -2.549_732_539_343_734,
-        4.374_664_141_464_968,
-        2.938_163_982_698_783,
-    ];
-    const D: [f64; 4] =
-        [7.784_695_709_041_462e-3, 3.224_671_290_700_398e-1, 2.445_134_137_142_996, 3.754_408_661_907_416];
-    const P_LOW: f64 = 0.024_25;
-    let p = p.clamp(1e-300, 1.0 - 1e-16);
-    if p < P_LOW {
-        let q = (-2.0 * p.ln()).sqrt();
-        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
-            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
-    } else if p <= 1.0 - P_LOW {
-        let q = p - 0.5;
-        let r = q * q;
-        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
-            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
-    } else {
-        let q = (-2.0 * (1.0 - p).ln()).sqrt();
-        -(((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
-            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
-    }
-}
-
-/// Statistics of the log-normal diameter truncated to the sieve grade.
-#[derive(Clone, Copy, Debug)]
-pub(super) struct SieveLogNormal {
-    pub mu: f64,
-    pub sigma: f64,
-    pub cdf_lo: f64,
-    pub cdf_hi: f64,
-    pub min_m: f64,
-    pub max_m: f64,
-}
-
-impl SieveLogNormal {
-    pub fn new(median_m: f64, sigma: f64, min_m: f64, max_m: f64) -> Self {
-        let mu = median_m.ln();
-        let cdf_lo = normal_cdf((min_m.ln() - mu) / sigma);
-        let cdf_hi = normal_cdf((max_m.ln() - mu) / sigma);
-        Self { mu, sigma, cdf_lo, cdf_hi, min_m, max_m }
-    }
-
-    /// Probability mass of the log-normal inside the sieve grade.
-    pub fn mass(&self) -> f64 {
-        self.cdf_hi - self.cdf_lo
-    }
-
-    /// E[d²] of the truncated distribution, m².
-    pub fn mean_d2(&self) -> f64 {
-        let s2 = self.sigma * self.sigma;
-        let shift = 2.0 * s2;
-        let a = normal_cdf((self.min_m.ln() - self.mu - shift) / self.sigma);
-        let b = normal_cdf((self.max_m.ln() - self.mu - shift) / self.sigma);
-        (2.0 * self.mu + 2.0 * s2).exp() * (b - a) / self.mass()
-    }
-
-    /// Inverse-CDF draw from one uniform in [0, 1).
-    pub fn draw(&self, u: f64) -> f64 {
-        let p = self.cdf_lo + u * (self.cdf_hi - self.cdf_lo);
-        (self.mu + self.sigma * normal_inv_cdf(p)).exp().clamp(self.min_m, self.max_m)
     }
 }
 
@@ -650,40 +367,6 @@ pub(super) fn max_radius_bound(r: &FloorRecipe) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::SeedableRng;
-
-    #[test]
-    fn normal_cdf_and_inverse_agree() {
-        for &x in &[-3.0, -1.2, -0.3, 0.0, 0.4, 1.7, 2.9] {
-            let p = normal_cdf(x);
-            assert!((normal_inv_cdf(p) - x).abs() < 2e-6, "x = {x}");
-        }
-        assert!((normal_cdf(1.0) - 0.841_344_746).abs() < 1e-6);
-    }
-
-    #[test]
-    fn poisson_mean_is_right() {
-        let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let n = 20_000;
-        let sum: u32 = (0..n).map(|_| poisson(&mut rng, 2.5)).sum();
-        let mean = sum as f64 / n as f64;
-        assert!((mean - 2.5).abs() < 0.05, "mean {mean}");
-    }
-
-    #[test]
-    fn truncated_lognormal_stays_in_grade_and_matches_mean_d2() {
-        let s = SieveLogNormal::new(2e-3, 0.35, 1e-3, 3e-3);
-        let n = 20_000;
-        let mut rng = ChaCha8Rng::seed_from_u64(9);
-        let mut acc = 0.0;
-        for _ in 0..n {
-            let d = s.draw(rng.random());
-            assert!((1e-3..=3e-3).contains(&d));
-            acc += d * d;
-        }
-        let measured = acc / n as f64;
-        assert!((measured / s.mean_d2() - 1.0).abs() < 0.01, "{measured} vs {}", s.mean_d2());
-    }
 
     #[test]
     fn radius_bound_holds() {

@@ -7,8 +7,9 @@
 
 use rayon::prelude::*;
 
-use super::model::{Feature, Grain, Mark, Model};
+use super::model::{Feature, Grain, Model};
 use super::shape::{self, MAX_VERTICES};
+use super::wear::Mark;
 use super::{FloorClass, FloorRaster, FloorWindow};
 use super::{MatrixRun, apply_noise};
 
