@@ -45,10 +45,10 @@ pub enum LocalizeError {
     MethodMismatch {
         /// The file.
         path: std::path::PathBuf,
-        /// The method asked for.
-        expected: crate::method::Method,
-        /// The method the map was built with.
-        found: crate::method::Method,
+        /// The method asked for, by name (`Method::name`).
+        expected: String,
+        /// The method the map was built with, by name.
+        found: String,
     },
     /// An ONNX model file cannot be read, is not ONNX, or does not follow the model contract
     /// (docs/onnx-models.md): missing or invalid metadata, input or output names and shapes.

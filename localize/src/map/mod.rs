@@ -389,8 +389,8 @@ impl Map {
         if map.method != method {
             return Err(LocalizeError::MethodMismatch {
                 path: path.to_path_buf(),
-                expected: method,
-                found: map.method,
+                expected: method.name().to_owned(),
+                found: map.method.name().to_owned(),
             });
         }
         Ok(map)
@@ -619,8 +619,8 @@ mod tests {
             err,
             LocalizeError::MethodMismatch {
                 path: path.clone(),
-                expected: Method::SiftSift,
-                found: Method::CensureSift
+                expected: Method::SiftSift.name().to_owned(),
+                found: Method::CensureSift.name().to_owned()
             }
         );
         assert!(matches!(Map::load(&dir.path().join("missing")), Err(LocalizeError::MapFile { .. })));
