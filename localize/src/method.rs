@@ -39,8 +39,11 @@ use crate::types::{Describer, DescriptorKind, DescriptorSet, Detector, Keypoint,
 pub const MODELS_DIR_ENV: &str = "KOALA_MODELS";
 
 /// A detector/descriptor combination.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
+///
+/// It has one name table, [`Method::name`] (`seg-sim-3`): the CLI, reports and files (map
+/// headers, through serde) all use it. Map headers written before this table was the only one
+/// spelled SIM numbers without their hyphen (`seg-sim3`, serde's kebab case); those still read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Method {
     /// SIFT keypoints with SIFT descriptors (OpenCV settings of the paper).
     SiftSift,
@@ -182,6 +185,24 @@ impl Method {
 impl fmt::Display for Method {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.name())
+    }
+}
+
+impl Serialize for Method {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> std::result::Result<S::Ok, S::Error> {
+        serializer.serialize_str(self.name())
+    }
+}
+
+impl<'de> Deserialize<'de> for Method {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> std::result::Result<Self, D::Error> {
+        let name = String::deserialize(deserializer)?;
+        // Older map headers: the same names with `sim-N` spelled `simN`.
+        Method::ALL
+            .iter()
+            .copied()
+            .find(|m| m.name() == name || m.name().replace("sim-", "sim") == name)
+            .ok_or_else(|| serde::de::Error::custom(format!("unknown method `{name}`")))
     }
 }
 
@@ -519,5 +540,26 @@ mod tests {
             }
         }
         assert!("orb-orb".parse::<Method>().is_err());
+    }
+
+    #[test]
+    fn files_spell_methods_by_their_one_name_and_old_spellings_still_read() {
+        for m in Method::ALL {
+            let json = serde_json::to_string(m).unwrap();
+            assert_eq!(json, format!("\"{}\"", m.name()));
+            assert_eq!(serde_json::from_str::<Method>(&json).unwrap(), *m);
+        }
+        // What map headers held before: serde's kebab case of the variant names.
+        let old = [
+            ("seg-sim3", Method::SegSim3),
+            ("seg-sim1", Method::SegSim1),
+            ("sift-sim3", Method::SiftSim3),
+            ("seg-sim3-rgb-learned-rotation", Method::SegSim3RgbLearnedRotation),
+            ("sift-sift", Method::SiftSift),
+        ];
+        for (name, m) in old {
+            assert_eq!(serde_json::from_str::<Method>(&format!("\"{name}\"")).unwrap(), m, "{name}");
+        }
+        assert!(serde_json::from_str::<Method>("\"orb-orb\"").is_err());
     }
 }
