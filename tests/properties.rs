@@ -198,20 +198,31 @@ fn npy_mutations_are_an_error_or_a_matrix() {
 
 #[test]
 fn predictions_csv_mutations_are_an_error_or_rows() {
-    let mut text = format!("{}\n", koala_scenarios::localization::PREDICTIONS_HEADER);
-    for i in 0..6 {
-        let pose = if i % 3 == 2 {
-            "0,,,,".to_owned()
-        } else {
-            format!("1,{:.9},{:.9},{:.9},", 0.1 * i as f64, 0.2, -1.5)
-        };
-        text += &format!(
-            "eval,{i},{:.9},{pose}40,20,{},{},1.250,0.300,0.050\n",
-            i as f64 / 60.0,
-            9 + i,
-            if i % 3 == 2 { "too_few_matches" } else { "" }
-        );
-    }
+    use koala_localize::FailureReason;
+    use koala_scenarios::localization::{PredictionRow, write_predictions};
+    // Written by koala itself: four poses and two failures.
+    let rows: Vec<PredictionRow> = (0..6u64)
+        .map(|i| {
+            let failed = i % 3 == 2;
+            PredictionRow {
+                run: "eval".into(),
+                index: i,
+                t_s: i as f64 / 60.0,
+                predicted: (!failed).then(|| [0.1 * i as f64, 0.2, -1.5]),
+                keypoints: 40,
+                matches: 20,
+                inliers: 9 + i as usize,
+                failure: failed.then_some(FailureReason::TooFewMatches { required: 3, actual: 2 }),
+                extract_ms: 1.25,
+                knn_ms: 0.3,
+                ransac_ms: 0.05,
+                matched_map_points: Vec::new(),
+            }
+        })
+        .collect();
+    let dir = tempfile::tempdir().unwrap();
+    write_predictions(&dir.path().join("p.csv"), &rows).unwrap();
+    let text = std::fs::read_to_string(dir.path().join("p.csv")).unwrap();
     let valid = text.into_bytes();
     with_file("p.csv", &valid, |p| {
         assert_eq!(koala_scenarios::localization::read_predictions(p).unwrap().len(), 6)

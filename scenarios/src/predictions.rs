@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Duration;
 
-use koala_localize::Prediction;
+use koala_localize::{FailureReason, Prediction};
 use koala_synth::SynthError;
 use serde::{Deserialize, Serialize};
 
@@ -29,8 +29,8 @@ pub struct PredictionRow {
     pub matches: usize,
     /// RANSAC inliers.
     pub inliers: usize,
-    /// Why there is no prediction (kebab-case), or empty.
-    pub failure: String,
+    /// Why there is no prediction, if there is none (written as [`FailureReason::code`]).
+    pub failure: Option<FailureReason>,
     /// Detection and description time, milliseconds.
     pub extract_ms: f64,
     /// kNN time, milliseconds.
@@ -54,26 +54,11 @@ impl PredictionRow {
             keypoints: p.keypoints,
             matches: p.matches,
             inliers: p.inliers,
-            failure: p.failure.as_ref().map(failure_name).unwrap_or_default(),
+            failure: p.failure.clone(),
             extract_ms: ms(p.timing.extract),
             knn_ms: ms(p.timing.knn),
             ransac_ms: ms(p.timing.ransac),
             matched_map_points: p.matched_in_world_m.clone(),
-        }
-    }
-}
-
-fn failure_name(f: &koala_localize::FailureReason) -> String {
-    match f {
-        koala_localize::FailureReason::NoKeypoints => "no-keypoints".into(),
-        koala_localize::FailureReason::TooFewMatches { required, actual } => {
-            format!("too-few-matches({actual}<{required})")
-        }
-        koala_localize::FailureReason::RansacFailed => "ransac-failed".into(),
-        // The CSV keeps the kind; the runner stops on such an error with the whole message.
-        koala_localize::FailureReason::ExtractionFailed { .. } => "extraction-failed".into(),
-        koala_localize::FailureReason::TooFewInliers { required, actual } => {
-            format!("too-few-inliers({actual}<{required})")
         }
     }
 }
@@ -104,7 +89,7 @@ pub fn write_predictions(path: &Path, rows: &[PredictionRow]) -> Result<()> {
             r.keypoints.to_string(),
             r.matches.to_string(),
             r.inliers.to_string(),
-            r.failure.clone(),
+            r.failure.as_ref().map(FailureReason::code).unwrap_or_default(),
             format!("{:.3}", r.extract_ms),
             format!("{:.3}", r.knn_ms),
             format!("{:.3}", r.ransac_ms),
@@ -166,6 +151,20 @@ pub fn read_predictions(path: &Path) -> Result<Vec<PredictionRow>> {
             "0" => None,
             other => return Err(bad(n, &format!("field `predicted` must be 0 or 1, found `{other}`")).into()),
         };
+        let failure = match f[10].trim() {
+            "" => None,
+            code => Some(FailureReason::from_code(code).ok_or_else(|| {
+                bad(n, &format!("field `failure`: `{code}` is not a failure reason koala writes"))
+            })?),
+        };
+        if predicted.is_some() == failure.is_some() {
+            let why = if failure.is_some() {
+                "a predicted pose with a failure"
+            } else {
+                "neither a pose nor a failure"
+            };
+            return Err(bad(n, &format!("fields `predicted` and `failure`: {why}")).into());
+        }
         let (run, index) = (f[0].to_owned(), int(1, "index")?);
         if let Some(first) = seen.insert((run.clone(), index), n) {
             return Err(bad(
@@ -182,7 +181,7 @@ pub fn read_predictions(path: &Path) -> Result<Vec<PredictionRow>> {
             keypoints: int(7, "keypoints")? as usize,
             matches: int(8, "matches")? as usize,
             inliers: int(9, "inliers")? as usize,
-            failure: f[10].to_owned(),
+            failure,
             extract_ms: num(11, "extract_ms")?,
             knn_ms: num(12, "knn_ms")?,
             ransac_ms: num(13, "ransac_ms")?,
@@ -205,7 +204,7 @@ mod tests {
             keypoints: 5,
             matches: 4,
             inliers: 3,
-            failure: String::new(),
+            failure: None,
             extract_ms: 1.0,
             knn_ms: 0.1,
             ransac_ms: 0.1,
@@ -236,5 +235,40 @@ mod tests {
         std::fs::write(&path, format!("{PREDICTIONS_HEADER}\n\"eval,0\n")).unwrap();
         let e = read_predictions(&path).unwrap_err().to_string();
         assert!(e.contains("p.csv") && e.contains("line"), "{e}");
+    }
+
+    #[test]
+    fn failures_are_typed_and_must_match_the_predicted_flag() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("p.csv");
+        let failed = |f: FailureReason| PredictionRow { predicted: None, failure: Some(f), ..row("r") };
+        let reasons = [
+            FailureReason::NoKeypoints,
+            FailureReason::TooFewMatches { required: 3, actual: 1 },
+            FailureReason::RansacFailed,
+            FailureReason::TooFewInliers { required: 10, actual: 4 },
+        ];
+        let rows: Vec<PredictionRow> = reasons
+            .iter()
+            .enumerate()
+            .map(|(i, f)| PredictionRow { index: i as u64, ..failed(f.clone()) })
+            .collect();
+        write_predictions(&path, &rows).unwrap();
+        let back = read_predictions(&path).unwrap();
+        assert_eq!(back.iter().map(|r| r.failure.clone().unwrap()).collect::<Vec<_>>(), reasons);
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.contains(",too-few-matches(1<3),"), "{text}");
+        // An unknown reason, a pose with a failure, and neither are refused, naming the line.
+        let line = "r,0,0.000000000,X,1.000000000,2.000000000,0.500000000,5,4,3,F,1.000,0.100,0.100";
+        for (predicted, failure, want) in [
+            ("0", "too-many-cats", "too-many-cats"),
+            ("1", "ransac-failed", "with a failure"),
+            ("0", "", "neither"),
+        ] {
+            let bad = line.replace(",X,", &format!(",{predicted},")).replace(",F,", &format!(",{failure},"));
+            std::fs::write(&path, format!("{PREDICTIONS_HEADER}\n{bad}\n")).unwrap();
+            let e = read_predictions(&path).unwrap_err().to_string();
+            assert!(e.contains("p.csv") && e.contains("line 2") && e.contains(want), "{e}");
+        }
     }
 }

@@ -1,3 +1,5 @@
+use koala_localize::FailureReason;
+
 use super::*;
 use crate::synth::pose3;
 
@@ -10,7 +12,7 @@ fn row(run: &str, predicted: Option<[f64; 3]>) -> PredictionRow {
         keypoints: 5,
         matches: 4,
         inliers: 3,
-        failure: if predicted.is_some() { String::new() } else { "too-few-matches".into() },
+        failure: if predicted.is_some() { None } else { Some(FailureReason::RansacFailed) },
         extract_ms: 1.0,
         knn_ms: 0.1,
         ransac_ms: 0.1,
