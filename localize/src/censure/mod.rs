@@ -169,31 +169,9 @@ impl Detector for Censure {
     }
 }
 
-/// Fixed-point luma weights of OpenCV's 8-bit RGB→gray conversion, scaled by 2^15.
-const GRAY_WEIGHTS_Q15: [u32; 3] = [9798, 19235, 3735];
-/// The fixed-point shift of [`GRAY_WEIGHTS_Q15`].
-const GRAY_SHIFT: u32 = 15;
-
-/// 8-bit luma exactly as `cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)`:
-/// `(9798 R + 19235 G + 3735 B + 2^14) >> 15`. `None` when the data does not match the size.
-pub fn gray_from_rgb(image: RgbImageView<'_>) -> Option<Vec<u8>> {
-    let n = (image.width as usize).checked_mul(image.height as usize)?;
-    if image.data.len() != n.checked_mul(3)? {
-        return None;
-    }
-    let [wr, wg, wb] = GRAY_WEIGHTS_Q15;
-    let round = 1u32 << (GRAY_SHIFT - 1);
-    Some(
-        image
-            .data
-            .chunks_exact(3)
-            .map(|p| {
-                let y = u32::from(p[0]) * wr + u32::from(p[1]) * wg + u32::from(p[2]) * wb + round;
-                (y >> GRAY_SHIFT) as u8
-            })
-            .collect(),
-    )
-}
+/// 8-bit grey exactly as `cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)` (the one definition, which
+/// SIFT shares). `None` when the data does not match the size.
+pub use crate::gray::gray_from_rgb;
 
 #[cfg(test)]
 mod tests {
@@ -316,17 +294,6 @@ mod tests {
         let ours = as_rows(&detect_frame(config, "frame-a"));
         let forward = matched_fraction(&ours, &reference, MATCH_TOL_PX);
         assert!(forward < MIN_MATCHED, "matched {forward:.3}");
-    }
-
-    #[test]
-    fn gray_matches_opencv_fixed_point() {
-        let px = [255u8, 0, 0, 0, 255, 0, 0, 0, 255, 255, 255, 255, 10, 20, 30, 0, 0, 0];
-        let view = RgbImageView::new(6, 1, &px).unwrap();
-        // cv2.cvtColor(np.array([[[255,0,0],[0,255,0],[0,0,255],[255,255,255],[10,20,30],
-        // [0,0,0]]], np.uint8), cv2.COLOR_RGB2GRAY) == [[76, 150, 29, 255, 18, 0]].
-        assert_eq!(gray_from_rgb(view).unwrap(), vec![76, 150, 29, 255, 18, 0]);
-        let bad = RgbImageView { width: 7, height: 1, data: &px };
-        assert!(gray_from_rgb(bad).is_none());
     }
 
     #[test]

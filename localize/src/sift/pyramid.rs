@@ -1,13 +1,7 @@
-//! Grey conversion, the doubled base image and the Gaussian scale space, as OpenCV 4.x builds
+//! Grey conversion, the doubled base image and the Gaussian scale space, as OpenCV builds
 //! them for SIFT: `f32` planes with values on the 0–255 scale.
 
 use crate::RgbImageView;
-
-/// OpenCV's fixed-point `RGB2GRAY` weights (`yuv_shift` = 14): 0.299, 0.587, 0.114.
-const GRAY_R_WEIGHT: u32 = 4899;
-const GRAY_G_WEIGHT: u32 = 9617;
-const GRAY_B_WEIGHT: u32 = 1868;
-const GRAY_SHIFT: u32 = 14;
 
 /// Blur already present in the input image, as OpenCV assumes (`SIFT_INIT_SIGMA`).
 const INPUT_SIGMA: f32 = 0.5;
@@ -94,19 +88,14 @@ impl Plane {
 }
 
 /// Grey levels exactly as `cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)` computes them for 8-bit
-/// input, as floats.
+/// input ([`crate::gray::luma`]), as floats.
 pub(crate) fn gray_from_rgb(image: RgbImageView<'_>) -> Plane {
     let (w, h) = (image.width as usize, image.height as usize);
     let n = (image.data.len() / 3).min(w * h);
     let mut plane = Plane::scratch(w, h);
     plane.data.truncate(n);
     for (o, p) in plane.data.iter_mut().zip(image.data.chunks_exact(3)) {
-        let y = (u32::from(p[0]) * GRAY_R_WEIGHT
-            + u32::from(p[1]) * GRAY_G_WEIGHT
-            + u32::from(p[2]) * GRAY_B_WEIGHT
-            + (1 << (GRAY_SHIFT - 1)))
-            >> GRAY_SHIFT;
-        *o = y as f32;
+        *o = f32::from(crate::gray::luma(p[0], p[1], p[2]));
     }
     plane
 }
