@@ -4,6 +4,9 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use koala_localize::Method;
+use koala_scenarios::synth::Shard;
+use koala_synth::RobotPose;
 
 /// The most worker threads `--jobs` accepts.
 pub const MAX_JOBS: usize = 1024;
@@ -23,6 +26,82 @@ fn job_count(s: &str) -> Result<usize, String> {
         Ok(n) if (1..=MAX_JOBS).contains(&n) => Ok(n),
         Ok(n) => Err(format!("{n} threads: give 1 to {MAX_JOBS}")),
         Err(e) => Err(e.to_string()),
+    }
+}
+
+/// `--method` with one method (see `koala methods`).
+fn one_method(s: &str) -> Result<Method, String> {
+    s.trim().parse::<Method>().map_err(|e| e.to_string())
+}
+
+/// The methods of `koala run --method`, in the order given.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct MethodList(pub Vec<Method>);
+
+/// `--method` of `koala run`: one method, several comma-separated, or `all`; each at most once.
+fn method_list(s: &str) -> Result<MethodList, String> {
+    if s.trim() == "all" {
+        return Ok(MethodList(Method::ALL.to_vec()));
+    }
+    let mut out: Vec<Method> = Vec::new();
+    for name in s.split(',') {
+        let m = one_method(name)?;
+        if out.contains(&m) {
+            return Err(format!("`{m}` is given twice"));
+        }
+        out.push(m);
+    }
+    Ok(MethodList(out))
+}
+
+/// `--shard I/N`.
+fn shard(s: &str) -> Result<Shard, String> {
+    s.parse::<Shard>().map_err(|e| e.to_string())
+}
+
+/// `--pose x,y,yaw` in metres, metres and degrees, at rest on the floor.
+fn pose(text: &str) -> Result<RobotPose, String> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    let [x, y, yaw] = parts.as_slice() else {
+        return Err(format!("`{text}`: expected x,y,yaw (metres, metres, degrees), e.g. 1.0,2.5,30"));
+    };
+    let num = |s: &str, what: &str| -> Result<f64, String> {
+        let v: f64 = s.parse().map_err(|_| format!("{what} `{s}` is not a number"))?;
+        if !v.is_finite() {
+            return Err(format!("{what} `{s}` must be finite"));
+        }
+        if what != "yaw" && v.abs() > koala_synth::MAX_FLOOR_COORD_M {
+            return Err(format!(
+                "{what} `{s}` lies beyond the floor's ±{:.0e} m",
+                koala_synth::MAX_FLOOR_COORD_M
+            ));
+        }
+        Ok(v)
+    };
+    Ok(RobotPose::planar(num(x, "x")?, num(y, "y")?, num(yaw, "yaw")?.to_radians()))
+}
+
+/// The descriptor whose clusters label SIM's training patches (`--from`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SimFrom {
+    /// SIFT descriptors: gives SIM-1.
+    Sift,
+    /// SIM-1: gives SIM-2.
+    #[value(name = "sim-1")]
+    Sim1,
+    /// SIM-2: gives SIM-3.
+    #[value(name = "sim-2")]
+    Sim2,
+}
+
+impl SimFrom {
+    /// The name on the command line (and of the model file, `sim-1.onnx`).
+    pub fn name(self) -> &'static str {
+        match self {
+            SimFrom::Sift => "sift",
+            SimFrom::Sim1 => "sim-1",
+            SimFrom::Sim2 => "sim-2",
+        }
     }
 }
 
@@ -85,8 +164,8 @@ pub struct MapArgs {
     #[arg(long, num_args = 1.., required = true)]
     pub dataset: Vec<PathBuf>,
     /// Detector-descriptor method (see `koala methods`).
-    #[arg(long, default_value = "seg-sim-3")]
-    pub method: String,
+    #[arg(long, default_value = "seg-sim-3", value_parser = one_method)]
+    pub method: Method,
     /// Output map file.
     #[arg(long)]
     pub out: PathBuf,
@@ -110,8 +189,8 @@ pub struct LocalizeArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Refuse a map built with another method than this one.
-    #[arg(long)]
-    pub method: Option<String>,
+    #[arg(long, value_parser = one_method)]
+    pub method: Option<Method>,
     /// Nearest map descriptors per frame keypoint (the paper's k).
     #[arg(long, default_value_t = 20)]
     pub k: usize,
@@ -177,8 +256,8 @@ pub struct RunArgs {
     /// Detector-descriptor method (see `koala methods`); several, comma-separated, or `all`
     /// run in one pass over the frames (SEG runs once per frame for all of them), each with
     /// its own map, predictions and report, plus a `summary.md` table comparing them.
-    #[arg(long, default_value = "seg-sim-3")]
-    pub method: String,
+    #[arg(long, default_value = "seg-sim-3", value_parser = method_list)]
+    pub method: MethodList,
     #[command(flatten)]
     pub models: ModelArgs,
     /// Output folder for the report (JSON and markdown), the predictions and the map (default
@@ -230,8 +309,8 @@ pub struct SynthArgs {
     pub runs: Vec<String>,
     /// Write only shard I of N (runs are dealt round-robin): `--shard 0/4`. The union of all
     /// shards is byte-identical to an unsharded run.
-    #[arg(long)]
-    pub shard: Option<String>,
+    #[arg(long, value_parser = shard)]
+    pub shard: Option<Shard>,
     /// Worker threads (default: all cores). Output bytes do not depend on it.
     #[arg(long, value_parser = job_count)]
     pub jobs: Option<usize>,
@@ -248,8 +327,8 @@ pub struct RenderArgs {
     #[arg(long)]
     pub scenario: String,
     /// Camera pose on the floor: `x,y,yaw` in metres and degrees (the robot is at rest).
-    #[arg(long, allow_hyphen_values = true)]
-    pub pose: String,
+    #[arg(long, allow_hyphen_values = true, value_parser = pose)]
+    pub pose: RobotPose,
     /// Output PNG.
     #[arg(long)]
     pub out: PathBuf,
@@ -384,8 +463,8 @@ pub struct TrainSimArgs {
     pub trainer: TrainerArgs,
     /// The descriptor whose clusters label the patches: sift (gives SIM-1), sim-1 (SIM-2),
     /// sim-2 (SIM-3).
-    #[arg(long)]
-    pub from: String,
+    #[arg(long, value_enum)]
+    pub from: SimFrom,
     /// Cluster labels (the paper) or the simulator's granule ids.
     #[arg(long, value_enum, default_value = "clusters")]
     pub labels: LabelsArg,
@@ -434,8 +513,8 @@ pub enum TrainExportCommand {
         #[command(flatten)]
         source: TrainSource,
         /// The descriptor whose clusters label the patches: sift, sim-1, sim-2.
-        #[arg(long)]
-        from: String,
+        #[arg(long, value_enum)]
+        from: SimFrom,
         /// Cluster labels or the simulator's granule ids.
         #[arg(long, value_enum, default_value = "clusters")]
         labels: LabelsArg,
@@ -611,4 +690,33 @@ pub struct BenchKnnArgs {
     /// always measured on one thread.
     #[arg(long, value_parser = job_count)]
     pub jobs: Option<usize>,
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    use super::*;
+
+    #[test]
+    fn the_argument_types_are_consistent() {
+        // clap checks every argument's parser against its field type here, not at build time.
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn typed_flags_parse_and_refuse_nonsense() {
+        assert_eq!(method_list("sift-sift, seg-sim-3").unwrap().0, [Method::SiftSift, Method::SegSim3]);
+        assert_eq!(method_list("all").unwrap().0, Method::ALL);
+        assert!(method_list("sift-sift,sift-sift").unwrap_err().contains("twice"));
+        assert!(method_list("orb").unwrap_err().contains("orb"));
+        assert_eq!(shard("1/4").unwrap(), Shard { index: 1, count: 4 });
+        assert!(shard("4/4").is_err());
+        let p = pose("0.5, -1, 90").unwrap();
+        assert_eq!((p.x_m, p.y_m), (0.5, -1.0));
+        assert!((p.yaw_rad - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        for bad in ["1,2", "1,2,north", "nan,0,0", "1e17,0,0"] {
+            assert!(pose(bad).is_err(), "{bad}");
+        }
+    }
 }

@@ -73,7 +73,7 @@ fn bad_pose_is_refused() {
     assert!(err.contains("yaw"), "{err}");
     // Far beyond the floor: an error, not an overflow panic (issue 14, item 6).
     let err = koala_err(&["render", "--scenario", "ci-small", "--pose", "1e17,0,0", "--out", "/tmp/x.png"]);
-    assert!(err.contains("--pose: x `1e17` lies beyond the floor"), "{err}");
+    assert!(err.contains("--pose") && err.contains("x `1e17` lies beyond the floor"), "{err}");
 }
 
 #[test]

@@ -114,10 +114,6 @@ fn model_problem(path: &Path, file: &str) -> Option<String> {
     None
 }
 
-fn method(name: &str) -> anyhow::Result<Method> {
-    name.parse::<Method>().map_err(anyhow::Error::from).context("--method")
-}
-
 fn summary(map: &Map) -> MapSummary {
     MapSummary {
         method: map.method.name().to_owned(),
@@ -129,7 +125,7 @@ fn summary(map: &Map) -> MapSummary {
 }
 
 pub fn map(args: &MapArgs, json: bool) -> anyhow::Result<()> {
-    let method = method(&args.method)?;
+    let method = args.method;
     let datasets: Vec<&Path> = args.dataset.iter().map(PathBuf::as_path).collect();
     check_distinct("--dataset", &datasets)?;
     check_output(&args.out, "--out", &datasets)?;
@@ -180,7 +176,7 @@ pub fn localize(args: &LocalizeArgs, json: bool) -> anyhow::Result<()> {
     let inputs: Vec<&Path> = std::iter::once(args.map.as_path()).chain(datasets).collect();
     check_output(&args.out, "--out", &inputs)?;
     let map = match &args.method {
-        Some(name) => Map::load_for(&args.map, method(name)?)?,
+        Some(method) => Map::load_for(&args.map, *method)?,
         None => Map::load(&args.map)?,
     };
     let options = extractor_options(&args.models, map.method, json)?;
@@ -240,24 +236,8 @@ fn apply_estimate_args(args: &EstimateArgs, estimate: &mut EstimateConfig) -> an
     Ok(())
 }
 
-/// `--method` of `koala run`: one name, several comma-separated, or `all`.
-fn methods_arg(arg: &str) -> anyhow::Result<Vec<Method>> {
-    if arg.trim() == "all" {
-        return Ok(Method::ALL.to_vec());
-    }
-    let mut out: Vec<Method> = Vec::new();
-    for name in arg.split(',').map(str::trim) {
-        let m = method(name)?;
-        if out.contains(&m) {
-            anyhow::bail!("--method: `{m}` is given twice");
-        }
-        out.push(m);
-    }
-    Ok(out)
-}
-
 pub fn run(args: &RunArgs, json: bool) -> anyhow::Result<()> {
-    let methods = methods_arg(&args.method)?;
+    let methods = args.method.0.clone();
     let scenario = koala_scenarios::load(&args.scenario)?;
     let several = methods.len() > 1;
     let names: Vec<&str> = methods.iter().map(|m| m.name()).collect();

@@ -3,11 +3,11 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use koala_scenarios::outputs::write_atomic;
 use koala_synth::camera::{Camera, FrameRequest};
 use koala_synth::rng::{derive_seed, mix64};
-use koala_synth::{ConstantVelocity, Floor, RobotPose};
+use koala_synth::{ConstantVelocity, Floor};
 
 use crate::cli::RenderArgs;
 
@@ -17,7 +17,7 @@ const CLASS_COLOURS: [[u8; 3]; 5] =
 
 pub fn run(args: &RenderArgs, json: bool) -> anyhow::Result<()> {
     let scenario = koala_scenarios::load(&args.scenario)?;
-    let pose = parse_pose(&args.pose)?;
+    let pose = args.pose;
     let config = if args.clean { scenario.camera.clean() } else { scenario.camera.clone() };
     let camera = Camera::new(config).context("camera configuration")?;
     let mut floor = Floor::new(scenario.floor_seed(), scenario.floor.clone())?;
@@ -58,25 +58,6 @@ pub fn run(args: &RenderArgs, json: bool) -> anyhow::Result<()> {
         }
     }
     Ok(())
-}
-
-/// `x,y,yaw` in metres and degrees.
-fn parse_pose(text: &str) -> anyhow::Result<RobotPose> {
-    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
-    let [x, y, yaw] = parts.as_slice() else {
-        bail!("--pose `{text}`: expected x,y,yaw (metres, metres, degrees), e.g. 1.0,2.5,30");
-    };
-    let num = |s: &str, what: &str| -> anyhow::Result<f64> {
-        let v: f64 = s.parse().with_context(|| format!("--pose: {what} `{s}` is not a number"))?;
-        if !v.is_finite() {
-            bail!("--pose: {what} `{s}` must be finite");
-        }
-        if what != "yaw" && v.abs() > koala_synth::MAX_FLOOR_COORD_M {
-            bail!("--pose: {what} `{s}` lies beyond the floor's ±{:.0e} m", koala_synth::MAX_FLOOR_COORD_M);
-        }
-        Ok(v)
-    };
-    Ok(RobotPose::planar(num(x, "x")?, num(y, "y")?, num(yaw, "yaw")?.to_radians()))
 }
 
 fn id_colour(id: u64) -> [u8; 3] {

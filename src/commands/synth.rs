@@ -4,7 +4,7 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 use anyhow::Context;
-use koala_scenarios::synth::{Progress, Shard, SynthOptions, synthesize};
+use koala_scenarios::synth::{Progress, SynthOptions, synthesize};
 use koala_synth::dataset::DatasetFormat;
 
 use super::progress::Bar;
@@ -12,7 +12,7 @@ use crate::cli::{FormatArg, SynthArgs};
 
 pub fn run(args: &SynthArgs, json: bool) -> anyhow::Result<()> {
     let scenario = koala_scenarios::load(&args.scenario)?;
-    let shard = args.shard.as_deref().map(str::parse::<Shard>).transpose()?;
+    let shard = args.shard;
     let options = SynthOptions {
         out_dir: args.out.clone(),
         format: args.format.map(|f| match f {

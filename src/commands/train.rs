@@ -12,8 +12,8 @@ use koala_scenarios::training::{
 };
 
 use crate::cli::{
-    LabelsArg, PatchInputArg, RotationArg, TrainCommand, TrainExportCommand, TrainSegArgs, TrainSimArgs,
-    TrainSource, TrainerArgs,
+    LabelsArg, PatchInputArg, RotationArg, SimFrom, TrainCommand, TrainExportCommand, TrainSegArgs,
+    TrainSimArgs, TrainSource, TrainerArgs,
 };
 
 /// The workspace root this binary was built from (for `train/` and `.venv`).
@@ -41,7 +41,7 @@ pub fn run(cmd: &TrainCommand, json: bool) -> anyhow::Result<()> {
             out,
         }) => {
             let datasets = datasets_of(source, json)?;
-            let (src, options) = sim_plan(from, *labels, *input, *rotation, *patch_size, models)?;
+            let (src, options) = sim_plan(*from, *labels, *input, *rotation, *patch_size, models)?;
             let summary = with_jobs(source.jobs, || {
                 export_sim(&datasets, out, &models.join("seg.onnx"), &src, &options)
             })??;
@@ -150,16 +150,15 @@ fn seg(args: &TrainSegArgs, json: bool) -> anyhow::Result<()> {
 
 /// The model name `koala train sim` gives by default.
 fn default_sim_name(
-    from: &str,
+    from: SimFrom,
     labels: LabelsArg,
     input: PatchInputArg,
     rotation: RotationArg,
 ) -> anyhow::Result<String> {
     let base = match from {
-        "sift" => "sim-1",
-        "sim-1" => "sim-2",
-        "sim-2" => "sim-3",
-        other => bail!("--from: `{other}` is not sift, sim-1 or sim-2"),
+        SimFrom::Sift => "sim-1",
+        SimFrom::Sim1 => "sim-2",
+        SimFrom::Sim2 => "sim-3",
     };
     let mut name = base.to_owned();
     if input == PatchInputArg::Rgb {
@@ -175,7 +174,7 @@ fn default_sim_name(
 }
 
 fn sim_plan(
-    from: &str,
+    from: SimFrom,
     labels: LabelsArg,
     input: PatchInputArg,
     rotation: RotationArg,
@@ -183,9 +182,8 @@ fn sim_plan(
     models: &Path,
 ) -> anyhow::Result<(SimSource, SimExportOptions)> {
     let source = match from {
-        "sift" => SimSource::Sift,
-        "sim-1" | "sim-2" => SimSource::Model(models.join(format!("{from}.onnx"))),
-        other => bail!("--from: `{other}` is not sift, sim-1 or sim-2"),
+        SimFrom::Sift => SimSource::Sift,
+        SimFrom::Sim1 | SimFrom::Sim2 => SimSource::Model(models.join(format!("{}.onnx", from.name()))),
     };
     let options = SimExportOptions {
         labels: match labels {
@@ -209,13 +207,13 @@ fn sim_plan(
 fn sim(args: &TrainSimArgs, json: bool) -> anyhow::Result<()> {
     let name = match &args.name {
         Some(n) => n.clone(),
-        None => default_sim_name(&args.from, args.labels, args.input, args.rotation)?,
+        None => default_sim_name(args.from, args.labels, args.input, args.rotation)?,
     };
     let out = args.out.clone().unwrap_or_else(|| args.models.join(format!("{name}.onnx")));
     create_out_folder(&out)?;
     let datasets = datasets_of(&args.source, json)?;
     let (src, options) =
-        sim_plan(&args.from, args.labels, args.input, args.rotation, args.patch_size, &args.models)?;
+        sim_plan(args.from, args.labels, args.input, args.rotation, args.patch_size, &args.models)?;
     // The export of another patch size goes in a folder of its own.
     let data_name = if args.patch_size == koala_localize::seg::DEFAULT_PATCH_SIZE {
         format!("sim-data-{name}")
