@@ -45,8 +45,16 @@ fn check_set(rows: &[serde_json::Value], n: u64, dim: u64, queries: u64) {
     let all =
         rows.iter().find(|r| r["index"] == "ivf" && r["nprobe"] == r["nlist"]).expect("an all-lists row");
     assert_eq!((all["recall"].as_f64(), all["top1"].as_f64()), (Some(1.0), Some(1.0)));
-    let one = rows.iter().find(|r| r["nprobe"] == 1).expect("an nprobe 1 row");
-    assert!(one["recall"].as_f64().unwrap() <= 1.0);
+    // Probing more lists of IVF-Flat scans a superset of the rows, with exact distances, so
+    // recall cannot fall as nprobe grows.
+    let mut flat: Vec<(u64, f64)> = rows
+        .iter()
+        .filter(|r| r["index"] == "ivf" && r["nprobe"].is_u64())
+        .map(|r| (r["nprobe"].as_u64().unwrap(), r["recall"].as_f64().unwrap()))
+        .collect();
+    flat.sort_by_key(|&(p, _)| p);
+    assert!(flat.first().is_some_and(|&(p, _)| p == 1), "an nprobe 1 row: {flat:?}");
+    assert!(flat.windows(2).all(|w| w[1].1 >= w[0].1 - 1e-12), "recall falls with nprobe: {flat:?}");
 }
 
 #[test]

@@ -4,9 +4,6 @@ use std::path::Path;
 
 use crate::util::{blessing, golden_dir, koala, koala_err, koala_ok, tiny_scenario};
 
-/// How far the true success rate may drop below the golden report before the test fails.
-const TSR_TOLERANCE: f64 = 0.02;
-
 fn report(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
@@ -38,10 +35,26 @@ fn rounded(report: &serde_json::Value) -> String {
     s
 }
 
+/// One line of [`rounded`]: its label, frame count and the four metrics (`None` for `-`).
+fn parse_line(line: &str) -> (String, u64, [Option<f64>; 4]) {
+    let mut fields = line.split(' ');
+    let label = fields.next().unwrap().to_owned();
+    let mut value = |key: &str| -> Option<f64> {
+        let field = fields.next().unwrap_or_else(|| panic!("`{line}`: no {key}"));
+        let text = field.strip_prefix(&format!("{key}=")).unwrap_or_else(|| panic!("`{line}`: {field}"));
+        let text = text.trim_end_matches('%');
+        (text != "-").then(|| text.parse::<f64>().unwrap_or_else(|e| panic!("`{line}`: {key}: {e}")))
+    };
+    let frames = value("frames").unwrap() as u64;
+    (label, frames, [value("tsr"), value("psr"), value("pos_err_mm"), value("ang_err_deg")])
+}
+
 /// Runs `koala run --scenario ci-small --method <method>` and checks its report against
-/// `golden/run-ci-small-<method>.txt`: TSR may not drop by more than [`TSR_TOLERANCE`], PSR may
-/// not move by more, the frame count must match, and the golden TSR must exceed `min_tsr`.
-fn check_ci_small_run(method: &str, min_tsr: f64) {
+/// `golden/run-ci-small-<method>.txt`, every line (each run, each area, all) both ways: the
+/// same labels and frame counts, and TSR, PSR, mean position and angle error within
+/// `tolerance` (points, points, mm, degrees) of the golden. The golden TSR must exceed
+/// `min_tsr`, so that it is a working localizer.
+fn check_ci_small_run(method: &str, min_tsr: f64, tolerance: [f64; 4]) {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
     koala_ok(&["run", "--scenario", "ci-small", "--method", method, "--out", out.to_str().unwrap()]);
@@ -64,44 +77,44 @@ fn check_ci_small_run(method: &str, min_tsr: f64) {
     }
     let want = std::fs::read_to_string(&golden)
         .unwrap_or_else(|e| panic!("{}: {e} (bless with KOALA_BLESS=1)", golden.display()));
-    let overall = |s: &str, key: &str| -> f64 {
-        let line = s.lines().find(|l| l.starts_with("all ")).unwrap();
-        line.split(&format!("{key}="))
-            .nth(1)
-            .unwrap()
-            .split(['%', ' '])
-            .next()
-            .unwrap()
-            .parse::<f64>()
-            .unwrap()
+    let context = format!("{method}: the report\n{text}\nagainst {}:\n{want}", golden.display());
+    let (got_lines, want_lines): (Vec<_>, Vec<_>) =
+        (text.lines().map(parse_line).collect(), want.lines().map(parse_line).collect());
+    let labels = |lines: &[(String, u64, [Option<f64>; 4])]| -> Vec<(String, u64)> {
+        lines.iter().map(|(l, n, _)| (l.clone(), *n)).collect()
     };
-    let (tsr, want_tsr) = (overall(&text, "tsr") / 100.0, overall(&want, "tsr") / 100.0);
-    assert!(
-        tsr >= want_tsr - TSR_TOLERANCE,
-        "{method}: TSR dropped from {want_tsr:.3} to {tsr:.3}:\n{text}\ngolden:\n{want}"
-    );
-    // The share of frames with a prediction moves only with the pipeline: it must stay within
-    // the same tolerance both ways, and so must the number of frames evaluated.
-    let (psr, want_psr) = (overall(&text, "psr") / 100.0, overall(&want, "psr") / 100.0);
-    assert!(
-        (psr - want_psr).abs() <= TSR_TOLERANCE,
-        "{method}: PSR moved from {want_psr:.3} to {psr:.3}:\n{text}"
-    );
-    assert_eq!(overall(&text, "frames"), overall(&want, "frames"));
-    // And the golden itself is a working localizer.
-    assert!(want_tsr > min_tsr, "{method}: golden TSR {want_tsr}");
+    assert_eq!(labels(&got_lines), labels(&want_lines), "{context}");
+    const NAMES: [&str; 4] = ["tsr", "psr", "pos_err_mm", "ang_err_deg"];
+    for ((label, _, got), (_, _, want)) in got_lines.iter().zip(&want_lines) {
+        for k in 0..4 {
+            let ok = match (got[k], want[k]) {
+                (Some(g), Some(w)) => (g - w).abs() <= tolerance[k] + 1e-9,
+                (g, w) => g == w,
+            };
+            assert!(
+                ok,
+                "{label} {}: {:?} against the golden's {:?}, tolerance {}\n{context}",
+                NAMES[k], got[k], want[k], tolerance[k]
+            );
+        }
+    }
+    let all = want_lines.iter().find(|(l, _, _)| l == "all").expect("an `all` line");
+    assert!(all.2[0].unwrap_or(0.0) > 100.0 * min_tsr, "{method}: golden TSR {:?}", all.2[0]);
 }
 
 #[test]
 fn run_ci_small_sift_sift_matches_the_golden_report() {
-    check_ci_small_run("sift-sift", 0.2);
+    // Pure Rust with bit-identical SIMD copies: the same digits on every machine.
+    check_ci_small_run("sift-sift", 0.2, [0.0; 4]);
 }
 
 #[test]
 fn run_ci_small_seg_sim_3_matches_the_golden_report() {
     // The shipped models (models/seg.onnx, models/sim-3.onnx), on ONNX Runtime when the
-    // workspace .venv has it, else on tract.
-    check_ci_small_run("seg-sim-3", 0.2);
+    // workspace .venv has it, else on koala's native backend. The backends' outputs differ in
+    // the last bits, which may move a frame across the success thresholds: 2 points of TSR or
+    // PSR (6 of a run's 301 frames), 0.2 mm, 0.1°, both ways.
+    check_ci_small_run("seg-sim-3", 0.2, [2.0, 2.0, 0.2, 0.1]);
 }
 
 /// predictions.csv without its timing columns (`extract_ms`, `knn_ms`, `ransac_ms`).

@@ -21,7 +21,9 @@ fn show_prints_resolved_toml_that_loads_back_identically() {
     for name in ["ci-small", "paper-36m2"] {
         let shown = koala_ok(&["scenario", "show", name]);
         // Fully resolved: defaults of nested tables are printed.
-        assert!(shown.contains("[camera.sensor]") || shown.contains("[camera"), "{shown}");
+        for table in ["[camera.geometry]", "[camera.sensor]", "[camera.effects]", "[mocap]"] {
+            assert!(shown.contains(table), "{table} missing:\n{shown}");
+        }
         assert!(shown.contains("lane_spacing_m"), "{shown}");
         let file = dir.path().join(format!("{name}.toml"));
         std::fs::write(&file, &shown).unwrap();

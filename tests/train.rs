@@ -169,30 +169,22 @@ fn seg_export_refuses_a_dataset_without_class_masks() {
     assert!(!out.exists(), "nothing is left under the output name");
 }
 
-/// The workspace's trainer Python (the one `koala train` picks by default), if it has the
-/// trainer's requirements. CI installs them (`.ci/run`, which also sets `KOALA_REQUIRE_ORT=1`:
-/// there the test must run).
-fn trainer_python() -> Option<PathBuf> {
+/// The workspace's trainer Python (the one `koala train` picks by default). The test that
+/// needs it is ignored by default; run with `--ignored` (CI does), a missing requirement fails.
+fn trainer_python() -> PathBuf {
     let py = Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python");
     let ok = std::process::Command::new(&py)
         .args(["-c", "import jax, optax, onnx, onnxruntime"])
         .output()
         .is_ok_and(|o| o.status.success());
-    if ok {
-        return Some(py);
-    }
-    assert!(
-        std::env::var("KOALA_REQUIRE_ORT").as_deref() != Ok("1"),
-        "KOALA_REQUIRE_ORT=1 but {} cannot import the trainer's requirements",
-        py.display()
-    );
-    eprintln!("skipped: {} lacks the trainer's requirements (train/requirements.txt)", py.display());
-    None
+    assert!(ok, "{} cannot import the trainer's requirements (train/requirements.txt)", py.display());
+    py
 }
 
 #[test]
+#[ignore = "needs the trainer's Python (.venv with train/requirements.txt); CI runs it with --ignored"]
 fn train_sim_exports_trains_and_writes_a_model_koala_map_loads() {
-    let Some(py) = trainer_python() else { return };
+    let py = trainer_python();
     let dir = tempfile::tempdir().unwrap();
     let s = |p: &Path| p.to_str().unwrap().to_owned();
     let map = synth_train_tiny(dir.path());

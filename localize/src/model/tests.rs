@@ -570,19 +570,15 @@ fn random_input(count: usize, seed: u64) -> Vec<f32> {
 
 #[cfg(feature = "onnxruntime")]
 #[test]
+#[ignore = "needs ONNX Runtime (pip install onnxruntime==1.31.1 into .venv, or ORT_DYLIB_PATH); CI runs it with --ignored"]
 fn onnxruntime_matches_tract() {
     let ort_options = RuntimeOptions { backend: BackendChoice::OnnxRuntime, ..RuntimeOptions::default() };
     let probe =
         OnnxModel::load(&model_path("sim-tiny.onnx"), &ModelRequest::new(ModelKind::Sim, None), &ort_options);
     let probe = match probe {
         Ok(m) => m,
-        Err(e) => {
-            if std::env::var("KOALA_REQUIRE_ORT").is_ok_and(|v| v == "1") {
-                panic!("KOALA_REQUIRE_ORT=1 but ONNX Runtime cannot be used: {e}");
-            }
-            println!("skipping the ONNX Runtime parity test: {e}");
-            return;
-        }
+        // Asked for by name or with --ignored: a missing runtime fails, it is not a pass.
+        Err(e) => panic!("ONNX Runtime cannot be used: {e}"),
     };
     assert_eq!(probe.backend(), Backend::OnnxRuntime);
     assert!(onnxruntime_library().is_some());

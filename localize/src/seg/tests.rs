@@ -1,14 +1,14 @@
 //! Scene-level tests of SEG and SIM patches on synthetic floors drawn in metric space with the
 //! paper's anisotropic calibration: orientation accuracy, the 180° rule and rotation
-//! normalisation of patches under a rotated camera. The last one also prints timings
-//! (`cargo test -p koala-localize seg::tests::timing -- --ignored --nocapture`).
+//! normalisation of patches under a rotated camera. (SEG's speed is measured by `koala bench`,
+//! not here.)
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::*;
 use crate::calibration::PixelCalibration;
-use crate::types::{Keypoint, RgbImageView};
+use crate::types::Keypoint;
 
 /// A filled polygon on the floor, metres in the scene frame (u right, v down at rotation 0).
 struct Shape {
@@ -268,75 +268,4 @@ fn detection_is_deterministic_on_a_random_floor() {
             .all(|w| (w[0].first_px[1], w[0].first_px[0]) < (w[1].first_px[1], w[1].first_px[0]))
     );
     assert!(a.keypoints.iter().all(|k| (0.0..360.0).contains(&k.angle_deg)));
-}
-
-#[test]
-#[ignore = "timing report, run with --ignored --nocapture"]
-fn timing() {
-    use std::time::Instant;
-    let cal = PixelCalibration::paper();
-    let map = random_floor(9);
-    let (w, h) = (map.width() as usize, map.height() as usize);
-    let mut logits = vec![0f32; 5 * w * h];
-    for (i, &c) in map.classes().iter().enumerate() {
-        logits[usize::from(c) * w * h + i] = 1.0;
-    }
-    let rgb: Vec<u8> = map.classes().iter().flat_map(|&c| [c * 60, 255 - c * 50, c * 30]).collect();
-    let view = RgbImageView::new(w as u32, h as u32, &rgb).unwrap();
-    let median = |mut v: Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
-    // Seconds this thread has run on a CPU (Linux; it advances in scheduler ticks, hence the
-    // long repeats), so that other builds on a shared machine do not inflate the figures; wall
-    // time elsewhere.
-    let on_cpu_s = || {
-        let stat = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
-        Some(stat.split_whitespace().next()?.parse::<f64>().ok()? * 1e-9)
-    };
-    let time = |f: &mut dyn FnMut()| {
-        const REPEATS: usize = 60;
-        median(
-            (0..3)
-                .map(|_| {
-                    let (t, c) = (Instant::now(), on_cpu_s());
-                    for _ in 0..REPEATS {
-                        f();
-                    }
-                    let spent = match (c, on_cpu_s()) {
-                        (Some(c0), Some(c1)) => c1 - c0,
-                        _ => t.elapsed().as_secs_f64(),
-                    };
-                    spent / REPEATS as f64
-                })
-                .collect(),
-        )
-    };
-    let argmax = time(&mut || {
-        std::hint::black_box(ClassMap::from_logits(&logits, w as u32, h as u32).unwrap());
-    });
-    let labelling = time(&mut || {
-        std::hint::black_box(label_components(&map));
-    });
-    let mut found = SegDetections::default();
-    let detect = time(&mut || found = detect_blobs(&map, &cal, &SegConfig::default()).unwrap());
-    let n = found.keypoints.len();
-    let spec = PatchSpec::default();
-    let mask = time(&mut || {
-        std::hint::black_box(cut_patches(PatchSource::Mask(&map), &cal, &found.keypoints, &spec).unwrap());
-    });
-    let rgb_spec = PatchSpec { input: PatchInput::Rgb, ..spec.clone() };
-    let rgb_time = time(&mut || {
-        std::hint::black_box(cut_patches(PatchSource::Rgb(view), &cal, &found.keypoints, &rgb_spec).unwrap());
-    });
-    println!(
-        "on-CPU time, 632×480, {} components, {n} keypoints: argmax {:.2} ms, labelling {:.2} ms, detect_blobs (labelling + rules + orientation) {:.2} ms; \
-         64×64 patch: mask {:.1} µs, rgb {:.1} µs",
-        label_components(&map).components.len(),
-        argmax * 1e3,
-        labelling * 1e3,
-        detect * 1e3,
-        mask * 1e6 / n as f64,
-        rgb_time * 1e6 / n as f64,
-    );
 }
