@@ -8,9 +8,9 @@
 //!   rotation invariant: frames must be seen at about the mapping yaw.
 //! - `seg-sim-1`, `seg-sim-2`, `seg-sim-3`: the paper's SEG keypoints (blob centres of the
 //!   segmentation network's mask) with the SIM descriptor of the iteration named.
-//! - `seg-sim-3-learned-rotation`, `seg-sim-3-rgb`: the two ablations: SIM-3 trained on
-//!   unrotated patches with random rotations, and on RGB instead of mask patches.
-//! - `seg-sim-3-rgb-learned-rotation`: both at once, the paper's "RGB" ablation row (its RGB
+//! - `seg-sim-3-learned-rotation`, `seg-sim-3-rgb`: two of the three ablations: SIM-3 trained
+//!   on unrotated patches with random rotations, and on RGB instead of mask patches.
+//! - `seg-sim-3-rgb-learned-rotation`: the third, both at once, the paper's "RGB" ablation row (its RGB
 //!   model also learns rotation).
 //! - `sift-sim-3`: SIFT keypoints (and their orientation) with SIM-3 descriptors of the SEG mask.
 //! - `seg-sift`: SEG keypoints (oriented by their blob ellipse) with SIFT descriptors.

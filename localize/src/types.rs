@@ -86,13 +86,15 @@ impl DescriptorSet {
     }
 }
 
-/// A keypoint detector: SIFT, CenSure, SEG, or one supplied by the user.
+/// A keypoint detector that cannot fail: SIFT and CenSure implement it (SEG, which runs a
+/// network, has its own fallible methods in `learned.rs`).
 pub trait Detector: Send + Sync {
     /// Detects keypoints in a corrected frame.
     fn detect(&self, image: RgbImageView<'_>) -> Vec<Keypoint>;
 }
 
-/// A descriptor extractor: SIFT, SIM, or one supplied by the user. It may drop keypoints it
+/// A descriptor extractor that cannot fail: SIFT implements it (SIM has its own fallible
+/// methods in `learned.rs`). It may drop keypoints it
 /// cannot describe; it returns the keypoints it kept with their descriptors, in order.
 pub trait Describer: Send + Sync {
     /// The kind of descriptor this extractor makes.

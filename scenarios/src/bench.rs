@@ -126,7 +126,7 @@ pub fn run_bench(options: &BenchOptions) -> Result<BenchReport> {
     let one = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build()
-        .map_err(|e| ScenarioError::Selection(format!("cannot start a one-thread pool: {e}")))?;
+        .map_err(|e| ScenarioError::Bench(format!("cannot start a one-thread pool: {e}")))?;
     let mut notes = Vec::new();
     let (frames, camera_rows, frames_from) = one.install(|| render(options))?;
     let mut rows = camera_rows;
@@ -299,7 +299,7 @@ pub fn run_bench(options: &BenchOptions) -> Result<BenchReport> {
 
     // Map building, on `jobs` threads.
     let pool = rayon::ThreadPoolBuilder::new().num_threads(options.jobs.max(1)).build().map_err(|e| {
-        ScenarioError::Selection(format!("cannot start a pool of {} threads: {e}", options.jobs))
+        ScenarioError::option("--jobs", format!("cannot start a pool of {} threads: {e}", options.jobs))
     })?;
     let mapping: Vec<MapFrame<'_>> = frames
         .iter()
@@ -345,10 +345,7 @@ fn render(options: &BenchOptions) -> Result<(Vec<Frame>, Vec<Row>, String)> {
     let scenario = crate::load(&options.scenario)?;
     let world = World::new(&scenario)?;
     let plan = scenario.runs()?.into_iter().find(|p| p.kind == RunKind::Evaluation).ok_or_else(|| {
-        ScenarioError::Selection(format!(
-            "scenario `{}` has no evaluation run to take frames from",
-            scenario.name
-        ))
+        ScenarioError::input(format!("scenario `{}`", scenario.name), "no evaluation run to take frames from")
     })?;
     let name = format!("{}, run {}", scenario.name, plan.name);
     let run = PreparedRun::new(&scenario, &world.camera, plan)?;

@@ -58,9 +58,31 @@ pub enum ScenarioError {
         /// What is wrong.
         reason: String,
     },
-    /// `--runs` or `--shard` asks for something the scenario does not have.
-    #[error("{0}")]
-    Selection(String),
+    /// An option of a command (or of the library call behind it) is out of range, names
+    /// something that does not exist, or cannot be honoured.
+    #[error("{option}: {reason}")]
+    Option {
+        /// The option as the user gives it: `--runs`, `--jobs`, `seg export `every``.
+        option: String,
+        /// Why it is refused, and the way out where there is one.
+        reason: String,
+    },
+    /// The inputs, each valid alone, cannot be used together or hold too little to work on.
+    #[error("{input}: {reason}")]
+    Input {
+        /// What is at fault: `predictions`, `maps`, `scenario `NAME``, `sim export`.
+        input: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A file koala writes cannot be made as asked.
+    #[error("{}: {reason}", path.display())]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
     /// A bench (`koala bench`, `koala bench knn`) cannot run as asked: the option or what is
     /// missing is named.
     #[error("{0}")]
@@ -76,6 +98,18 @@ pub enum ScenarioError {
     /// An error from the simulator or the dataset I/O.
     #[error(transparent)]
     Synth(#[from] koala_synth::SynthError),
+}
+
+impl ScenarioError {
+    /// [`ScenarioError::Option`].
+    pub(crate) fn option(option: impl Into<String>, reason: impl Into<String>) -> Self {
+        Self::Option { option: option.into(), reason: reason.into() }
+    }
+
+    /// [`ScenarioError::Input`].
+    pub(crate) fn input(input: impl Into<String>, reason: impl Into<String>) -> Self {
+        Self::Input { input: input.into(), reason: reason.into() }
+    }
 }
 
 /// Result alias for koala-scenarios.

@@ -25,6 +25,7 @@ pub mod outputs;
 pub mod plot;
 mod predictions;
 mod registry;
+mod render_pool;
 mod scenario;
 pub mod synth;
 pub mod training;

@@ -98,11 +98,10 @@ impl<T: Element> NpyWriter<T> {
     pub fn push(&mut self, row: &[T]) -> Result<()> {
         let n: usize = self.row_shape.iter().product();
         if row.len() != n {
-            return Err(crate::ScenarioError::Selection(format!(
-                "{}: a row of {} values, expected {n}",
-                self.path.display(),
-                row.len()
-            )));
+            return Err(crate::ScenarioError::Write {
+                path: self.path.clone(),
+                reason: format!("a row of {} values, expected {n}", row.len()),
+            });
         }
         self.buf.clear();
         row.iter().for_each(|v| v.put(&mut self.buf));
@@ -143,6 +142,7 @@ impl<T: Element> NpyWriter<T> {
         file.sync_all().map_err(|e| SynthError::io(&tmp, e))?;
         drop(file);
         std::fs::rename(&tmp, &path).map_err(|e| SynthError::io(&path, e))?;
+        koala_synth::dataset::sync_parent_dir(&path);
         Ok(path)
     }
 }
@@ -153,11 +153,10 @@ pub fn write<T: Element>(path: &Path, shape: &[usize], data: &[T]) -> Result<Pat
     let n: usize = row_shape.iter().product();
     let mut w = NpyWriter::<T>::create(path, row_shape)?;
     if data.len() != rows * n {
-        return Err(crate::ScenarioError::Selection(format!(
-            "{}: {} values for shape {shape:?}",
-            path.display(),
-            data.len()
-        )));
+        return Err(crate::ScenarioError::Write {
+            path: path.to_owned(),
+            reason: format!("{} values for shape {shape:?}", data.len()),
+        });
     }
     for r in 0..rows {
         w.push(&data[r * n..(r + 1) * n])?;

@@ -11,7 +11,8 @@ use koala_synth::SynthError;
 use crate::error::{Result, ScenarioError};
 
 /// Writes bytes to a temporary sibling of its own (`.NAME.<random>.partial`, so two writers
-/// never share one), then renames it into place; a failed write leaves no temporary behind.
+/// never share one), flushes it to the disk, then renames it into place (and flushes the
+/// rename); a failed write leaves no temporary behind.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     use std::io::Write;
     let dir = match path.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -30,7 +31,9 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     }
     let mut tmp = builder.tempfile_in(&dir).map_err(|e| SynthError::io(&dir, e))?;
     tmp.write_all(bytes).map_err(|e| SynthError::io(tmp.path(), e))?;
+    tmp.as_file().sync_all().map_err(|e| SynthError::io(tmp.path(), e))?;
     tmp.persist(path).map_err(|e| SynthError::io(path, e.error))?;
+    koala_synth::dataset::sync_parent_dir(path);
     Ok(())
 }
 

@@ -9,7 +9,7 @@
 
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 use koala_synth::camera::{Camera, Frame, FrameRequest};
 use koala_synth::dataset::{
@@ -21,13 +21,10 @@ use koala_synth::rng::derive_seed;
 use koala_synth::trajectory::Trajectory;
 use koala_synth::{Floor, SynthError, TileCache};
 use nalgebra::{Isometry2, Vector2};
-use rayon::prelude::*;
 
 use crate::error::{Result, ScenarioError};
+use crate::render_pool::{FRAMES_PER_TASK, RenderPool};
 use crate::scenario::{RunPath, RunPlan, Scenario};
-
-/// Consecutive frames one worker renders with one tile cache (they share most floor tiles).
-const FRAMES_PER_TASK: usize = 24;
 
 /// `--shard i/n`: write only the runs whose position `p` in the scenario has `p % n == i`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -43,7 +40,7 @@ impl FromStr for Shard {
 
     fn from_str(s: &str) -> Result<Self> {
         let bad =
-            || ScenarioError::Selection(format!("--shard `{s}`: expected I/N with 0 <= I < N, e.g. 0/4"));
+            || ScenarioError::option("--shard", format!("`{s}`: expected I/N with 0 <= I < N, e.g. 0/4"));
         let (i, n) = s.split_once('/').ok_or_else(bad)?;
         let index: u32 = i.trim().parse().map_err(|_| bad())?;
         let count: u32 = n.trim().parse().map_err(|_| bad())?;
@@ -116,12 +113,15 @@ pub fn select_runs(scenario: &Scenario, options: &SynthOptions) -> Result<Vec<Ru
     for wanted in &options.runs {
         if !all.iter().any(|r| &r.name == wanted) {
             let names: Vec<&str> = all.iter().map(|r| r.name.as_str()).take(12).collect();
-            return Err(ScenarioError::Selection(format!(
-                "--runs: scenario `{}` has no run `{wanted}` (runs: {}{})",
-                scenario.name,
-                names.join(", "),
-                if all.len() > names.len() { ", …" } else { "" }
-            )));
+            return Err(ScenarioError::option(
+                "--runs",
+                format!(
+                    "scenario `{}` has no run `{wanted}` (runs: {}{})",
+                    scenario.name,
+                    names.join(", "),
+                    if all.len() > names.len() { ", …" } else { "" }
+                ),
+            ));
         }
     }
     Ok(all
@@ -284,7 +284,7 @@ pub fn synthesize(
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(options.jobs.unwrap_or(0))
         .build()
-        .map_err(|e| ScenarioError::Selection(format!("--jobs: cannot start the thread pool: {e}")))?;
+        .map_err(|e| ScenarioError::option("--jobs", format!("cannot start the thread pool: {e}")))?;
     let world = World::new(scenario)?;
     let scenario_toml = scenario.to_toml()?;
     let mut summaries = Vec::with_capacity(runs.len());
@@ -397,32 +397,10 @@ fn write_run(
     let mut writer = DatasetWriter::create(path, format, &meta, &mocap)?;
     let threads = rayon::current_num_threads().max(1);
     let batch = FRAMES_PER_TASK * threads * 2;
-    // One tile cache per worker thread, kept across tasks: a cache changes speed, never values,
-    // so which worker renders which frame does not show in the output.
-    let caches: Vec<Mutex<Option<TileCache>>> = (0..threads).map(|_| Mutex::new(None)).collect();
+    let pool = RenderPool::new(camera, floor);
     let mut done = 0u64;
     for indices in run.frame_indices.chunks(batch) {
-        let records: Vec<FrameRecord> = indices
-            .par_chunks(FRAMES_PER_TASK)
-            .map(|task| {
-                // A worker waiting inside a nested parallel call (the floor draws tiles in
-                // parallel) may pick up another task: its own cache is then busy, and that task
-                // renders with a fresh one instead of deadlocking on the lock.
-                let slot = rayon::current_thread_index().unwrap_or(0) % caches.len();
-                let mut fresh = None;
-                let mut guard = caches[slot].try_lock().ok();
-                let cache = match guard.as_deref_mut() {
-                    Some(held) => held.get_or_insert_with(|| camera.tile_cache(Arc::clone(floor))),
-                    None => fresh.insert(camera.tile_cache(Arc::clone(floor))),
-                };
-                task.iter()
-                    .map(|&k| run.render_record(scenario, camera, cache, k))
-                    .collect::<Result<Vec<_>>>()
-            })
-            .collect::<Result<Vec<Vec<_>>>>()?
-            .into_iter()
-            .flatten()
-            .collect();
+        let records = pool.map(indices, |cache, k| run.render_record(scenario, camera, cache, k))?;
         writer.write_frames(&records)?;
         done += records.len() as u64;
         progress(Progress::Frames { run: &run.plan.name, done });

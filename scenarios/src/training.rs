@@ -56,10 +56,10 @@ impl SegExportOptions {
 
     fn validate(&self) -> Result<()> {
         if self.every == 0 {
-            return Err(ScenarioError::Selection("seg export: `every` must be >= 1".into()));
+            return Err(ScenarioError::option("seg export `every`", "must be >= 1"));
         }
         if self.val_every < 2 {
-            return Err(ScenarioError::Selection("seg export: `val_every` must be >= 2".into()));
+            return Err(ScenarioError::option("seg export `val_every`", "must be >= 2"));
         }
         Ok(())
     }
@@ -102,7 +102,7 @@ pub fn export_seg(datasets: &[PathBuf], out_dir: &Path, options: &SegExportOptio
     options.validate()?;
     check_export_target(out_dir)?;
     if datasets.is_empty() {
-        return Err(ScenarioError::Selection("seg export: no dataset given".into()));
+        return Err(ScenarioError::option("--dataset", "seg export: no dataset given"));
     }
     let tmp = staging_dir(out_dir)?;
     let mut size: Option<(u32, u32)> = None;
@@ -130,7 +130,9 @@ pub fn export_seg(datasets: &[PathBuf], out_dir: &Path, options: &SegExportOptio
             };
             writers = Some([mk("train")?, mk("val")?]);
         }
-        let ws = writers.as_mut().ok_or_else(|| ScenarioError::Selection("seg export: no writer".into()))?;
+        let ws = writers
+            .as_mut()
+            .ok_or_else(|| ScenarioError::option("--dataset", "seg export: no dataset given"))?;
         for (i, frame) in reader.frames().enumerate() {
             let frame = frame?;
             if !i.is_multiple_of(options.every) {
@@ -156,12 +158,13 @@ pub fn export_seg(datasets: &[PathBuf], out_dir: &Path, options: &SegExportOptio
         }
     }
     let [(ti, tm), (vi, vm)] =
-        writers.ok_or_else(|| ScenarioError::Selection("seg export: no dataset given".into()))?;
+        writers.ok_or_else(|| ScenarioError::option("--dataset", "seg export: no dataset given"))?;
     let (train, val) = (ti.rows(), vi.rows());
     if train == 0 || val == 0 {
-        return Err(ScenarioError::Selection(format!(
-            "seg export: {train} training and {val} validation frames; take more frames (a smaller `every`)"
-        )));
+        return Err(ScenarioError::input(
+            "seg export",
+            format!("{train} training and {val} validation frames; take more frames (a smaller `every`)"),
+        ));
     }
     for w in [ti, tm, vi, vm] {
         w.finish()?;
@@ -239,6 +242,7 @@ fn commit_dir(tmp: tempfile::TempDir, out_dir: &Path) -> Result<()> {
         std::fs::remove_dir_all(out_dir).map_err(|e| SynthError::io(out_dir, e))?;
     }
     std::fs::rename(tmp.path(), out_dir).map_err(|e| SynthError::io(out_dir, e))?;
+    koala_synth::dataset::sync_parent_dir(out_dir);
     // Renamed away: nothing is left to remove.
     let _ = tmp.keep();
     Ok(())
@@ -246,7 +250,7 @@ fn commit_dir(tmp: tempfile::TempDir, out_dir: &Path) -> Result<()> {
 
 fn write_json(path: &Path, value: &serde_json::Value) -> Result<()> {
     let text = serde_json::to_string_pretty(value)
-        .map_err(|e| ScenarioError::Selection(format!("{}: {e}", path.display())))?;
+        .map_err(|e| ScenarioError::Write { path: path.to_owned(), reason: e.to_string() })?;
     crate::outputs::write_atomic(path, format!("{text}\n").as_bytes())
 }
 
@@ -319,8 +323,7 @@ impl Default for SimExportOptions {
 
 impl SimExportOptions {
     fn validate(&self) -> Result<()> {
-        let bad =
-            |field: &str, why: String| Err(ScenarioError::Selection(format!("sim export: `{field}` {why}")));
+        let bad = |field: &str, why: String| Err(ScenarioError::option(format!("sim export `{field}`"), why));
         if self.per_label < 2 {
             return bad("per_label", format!("must be >= 2, got {}", self.per_label));
         }
@@ -402,7 +405,7 @@ pub fn export_sim(
     options.validate()?;
     check_export_target(out_dir)?;
     if datasets.is_empty() {
-        return Err(ScenarioError::Selection("sim export: no dataset given".into()));
+        return Err(ScenarioError::option("--dataset", "sim export: no dataset given"));
     }
     let spec = options.patch_spec();
     spec.validate().map_err(loc("sim export"))?;
@@ -523,11 +526,14 @@ pub fn export_sim(
     let n_val = ((usable.len() as f64 * options.val_fraction).round() as usize)
         .clamp(1, usable.len().saturating_sub(1).max(1));
     if usable.len() < 2 {
-        return Err(ScenarioError::Selection(format!(
-            "sim export: {} labels with >= {} members: too few to train on (use more frames)",
-            usable.len(),
-            options.per_label
-        )));
+        return Err(ScenarioError::input(
+            "sim export",
+            format!(
+                "{} labels with >= {} members: too few to train on (use more frames)",
+                usable.len(),
+                options.per_label
+            ),
+        ));
     }
     let mut is_val = vec![false; usable.len()];
     for &i in &order[..n_val] {
@@ -590,7 +596,7 @@ fn process(
         .map(|(frame_id, pose, record)| {
             let rgb = decode_frame(path, record.index, &record.image)?;
             let view = RgbImageView::new(cal.width_px, cal.height_px, &rgb).ok_or_else(|| {
-                ScenarioError::Selection("sim export: frame size differs from the calibration".into())
+                ScenarioError::input("sim export", "a frame's size differs from the calibration")
             })?;
             let (map, found) = seg.detect_with_map(view).map_err(loc("sim export: seg"))?;
             let (kps, mut desc) = match describe {

@@ -21,6 +21,7 @@
 
 mod error;
 pub mod rng;
+mod validate;
 
 pub mod camera;
 pub mod dataset;

@@ -23,6 +23,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Result, SynthError};
 use crate::pose::{Motion, RobotPose};
 use crate::rng::stream_rng;
+use crate::validate::{check_range_above, field_path};
 
 /// Timestamp jitter is clamped to ± this fraction of the sample period, so that stamps stay
 /// strictly increasing.
@@ -84,20 +85,12 @@ impl Default for MocapConfig {
     }
 }
 
-fn field_path(prefix: &str, name: &str) -> String {
-    if prefix.is_empty() { name.to_owned() } else { format!("{prefix}.{name}") }
-}
-
 fn check_range(prefix: &str, name: &str, value: f64, lo: f64, hi: f64, lo_open: bool) -> Result<()> {
-    let above = if lo_open { value > lo } else { value >= lo };
-    if value.is_finite() && above && value <= hi {
-        Ok(())
+    let field = field_path(prefix, name);
+    if lo_open {
+        check_range_above(&field, value, lo, hi)
     } else {
-        let open = if lo_open { "(" } else { "[" };
-        Err(SynthError::invalid(
-            field_path(prefix, name),
-            format!("must lie in {open}{lo}, {hi}], got {value}"),
-        ))
+        crate::validate::check_range(&field, value, lo, hi)
     }
 }
 

@@ -100,6 +100,12 @@ pub(super) fn save(map: &Map, path: &Path) -> Result<()> {
     if r.is_err() {
         // Best effort: the error above is the one to report.
         let _ = std::fs::remove_file(&tmp);
+    } else {
+        // Flush the rename too (best effort: not every platform syncs a directory).
+        let parent = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        if let Ok(dir) = std::fs::File::open(parent) {
+            let _ = dir.sync_all();
+        }
     }
     r
 }

@@ -32,7 +32,7 @@ pub fn localize_datasets(
     progress: &(dyn Fn(Stage<'_>) + Sync),
 ) -> Result<Vec<PredictionRow>> {
     let mut rows = localize_datasets_many(std::slice::from_ref(localizer), paths, progress)?;
-    rows.pop().ok_or_else(|| ScenarioError::Selection("no localizer".into()))
+    rows.pop().ok_or_else(|| ScenarioError::input("maps", "no map to localize against"))
 }
 
 /// [`localize_datasets`] against several maps at once: every frame is decoded and extracted
@@ -86,14 +86,17 @@ pub(crate) fn localize_runs<'a>(
     progress: &(dyn Fn(Stage<'_>) + Sync),
 ) -> Result<(Vec<Vec<PredictionRow>>, Vec<TruthRow>)> {
     let first =
-        localizers.first().ok_or_else(|| ScenarioError::Selection("no map to localize against".into()))?;
+        localizers.first().ok_or_else(|| ScenarioError::input("maps", "no map to localize against"))?;
     let cal = first.map().calibration.clone();
     if let Some(other) = localizers.iter().find(|l| l.map().calibration != cal) {
-        return Err(ScenarioError::Selection(format!(
-            "the `{}` and `{}` maps have different calibrations",
-            first.map().method,
-            other.map().method
-        )));
+        return Err(ScenarioError::input(
+            "maps",
+            format!(
+                "the `{}` and `{}` maps have different calibrations",
+                first.map().method,
+                other.map().method
+            ),
+        ));
     }
     let mut rows: Vec<Vec<PredictionRow>> = vec![Vec::new(); localizers.len()];
     let mut truth = Vec::new();

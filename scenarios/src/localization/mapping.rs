@@ -92,7 +92,7 @@ pub fn build_map_from_datasets(
     progress: &(dyn Fn(Stage<'_>) + Sync),
 ) -> Result<Map> {
     let mut maps = build_maps_from_datasets(paths, &[method], options, progress)?;
-    maps.pop().ok_or_else(|| ScenarioError::Selection("no map was built".into()))
+    maps.pop().ok_or_else(|| ScenarioError::option("--method", "no method was given"))
 }
 
 /// [`build_map_from_datasets`] for several methods at once, in their order: every frame is
@@ -122,7 +122,7 @@ pub(crate) fn build_maps<'a>(
     progress: &(dyn Fn(Stage<'_>) + Sync),
 ) -> Result<Vec<(Map, Extractor)>> {
     if methods.is_empty() {
-        return Err(ScenarioError::Selection("no method to build a map for".into()));
+        return Err(ScenarioError::option("--method", "no method to build a map for"));
     }
     let step = options.frame_step.max(1);
     let mut state: Option<(Vec<MapBuilder>, Vec<Extractor>, PixelCalibration)> = None;
@@ -174,7 +174,7 @@ pub(crate) fn build_maps<'a>(
         })?;
     }
     let (builders, extractors, _) =
-        state.ok_or_else(|| ScenarioError::Selection("a map needs at least one mapping run".into()))?;
+        state.ok_or_else(|| ScenarioError::input("mapping runs", "a map needs at least one"))?;
     progress(Stage::Clustering);
     builders
         .into_iter()

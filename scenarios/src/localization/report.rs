@@ -93,13 +93,16 @@ pub fn evaluate(
     let unknown: Vec<&PredictionRow> =
         predictions.iter().filter(|r| !known.contains(&(r.run.as_str(), r.index))).collect();
     if let Some(first) = unknown.first() {
-        return Err(ScenarioError::Selection(format!(
-            "{} predictions have no frame in the datasets, the first for run `{}` frame {}: pass every \
+        return Err(ScenarioError::input(
+            "predictions",
+            format!(
+                "{} have no frame in the datasets, the first for run `{}` frame {}: pass every \
              dataset the predictions were made on",
-            unknown.len(),
-            first.run,
-            first.index
-        )));
+                unknown.len(),
+                first.run,
+                first.index
+            ),
+        ));
     }
     let mut runs: BTreeMap<&str, Joined<'_>> = BTreeMap::new();
     let mut groups: BTreeMap<&str, Joined<'_>> = BTreeMap::new();
@@ -107,7 +110,7 @@ pub fn evaluate(
     let mut order: Vec<&str> = Vec::new();
     for t in truth {
         let row = by_key.get(&(t.run.as_str(), t.index)).ok_or_else(|| {
-            ScenarioError::Selection(format!("no prediction for run `{}` frame {}", t.run, t.index))
+            ScenarioError::input("predictions", format!("none for run `{}` frame {}", t.run, t.index))
         })?;
         let pair = (row.predicted.map(pose3), t.truth);
         if !runs.contains_key(t.run.as_str()) {

@@ -41,7 +41,7 @@ pub fn run_scenario(
 ) -> Result<RunOutput> {
     let mut out =
         run_scenario_many(scenario, &[method], options, estimate, FrameSource::Synthesize, progress)?;
-    out.pop().ok_or_else(|| ScenarioError::Selection("no method was run".into()))
+    out.pop().ok_or_else(|| ScenarioError::option("--method", "no method was given"))
 }
 
 /// Where [`run_scenario_many`] gets its frames.
@@ -139,14 +139,17 @@ fn scenario_datasets(
             .map(|f| run_path(dir, &plan.name, f))
             .find(|p| p.exists())
             .ok_or_else(|| {
-                ScenarioError::Selection(format!(
-                    "{}: no dataset of run `{}` (neither {}.mcap nor a folder {0}/{1}); write them with \
+                ScenarioError::option(
+                    "--data",
+                    format!(
+                        "{}: no dataset of run `{}` (neither {}.mcap nor a folder {0}/{1}); write them with \
                      `koala synth --scenario {} --out {0}`",
-                    dir.display(),
-                    plan.name,
-                    plan.name,
-                    scenario.name
-                ))
+                        dir.display(),
+                        plan.name,
+                        plan.name,
+                        scenario.name
+                    ),
+                )
             })?;
         // The metadata alone: the full check comes when the dataset is read.
         let meta = read_meta(&path)?;

@@ -4,7 +4,6 @@
 //! cannot differ: the same frames, poses, seeds and batches reach the localizer either way.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use koala_localize::{PixelCalibration, Pose2};
 use koala_synth::dataset::{DatasetReader, decode_frame};
@@ -12,6 +11,7 @@ use rayon::prelude::*;
 
 use super::{BATCH_FRAMES, pixel_calibration};
 use crate::error::Result;
+use crate::render_pool::RenderPool;
 use crate::scenario::{RunPlan, Scenario};
 use crate::synth::{PreparedRun, World, pose3};
 
@@ -225,25 +225,13 @@ impl RunSource for RenderedRun<'_> {
         positions: &[usize],
         sink: &mut dyn FnMut(Batch<'_>) -> Result<()>,
     ) -> Result<()> {
-        let floor = self.world.floor_for(&self.run.plan);
         let camera = &self.world.camera;
+        // The caches outlive the batches: consecutive frames share most of their tiles.
+        let pool = RenderPool::new(camera, self.world.floor_for(&self.run.plan));
         for batch in positions.chunks(BATCH_FRAMES) {
-            // One tile cache per task, so that consecutive frames share their tiles.
-            let chunk = batch.len().div_ceil(rayon::current_num_threads().max(1)).max(1);
-            let rgb: Vec<Vec<u8>> = batch
-                .par_chunks(chunk)
-                .map(|task| {
-                    let mut cache = camera.tile_cache(Arc::clone(floor));
-                    task.iter()
-                        .map(|&p| {
-                            self.run.render_frame_with(camera, &mut cache, self.frames[p].index, false).rgb
-                        })
-                        .collect::<Vec<_>>()
-                })
-                .collect::<Vec<_>>()
-                .into_iter()
-                .flatten()
-                .collect();
+            let indices: Vec<u64> = batch.iter().map(|&p| self.frames[p].index).collect();
+            let rgb =
+                pool.map(&indices, |cache, k| Ok(self.run.render_frame_with(camera, cache, k, false).rgb))?;
             sink((batch, rgb))?;
         }
         Ok(())

@@ -45,7 +45,10 @@ fn predictions_with_duplicate_non_finite_or_unknown_rows_are_refused() {
     }
     // A prediction for a frame no dataset has is not dropped silently.
     let e = evaluate("s", "m", None, &rows, &[truth("r1", "")]).unwrap_err().to_string();
-    assert!(e.contains("1 predictions have no frame in the datasets, the first for run `r1` frame 1"), "{e}");
+    assert!(
+        e.contains("predictions: 1 have no frame in the datasets, the first for run `r1` frame 1"),
+        "{e}"
+    );
 }
 
 #[test]

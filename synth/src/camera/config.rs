@@ -5,6 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SynthError};
+use crate::validate::check_range;
 
 /// Largest analog gain of the IMX219 (code 232: 256 / (256 − 232)).
 pub const MAX_ANALOG_GAIN: f64 = 10.7;
@@ -458,13 +459,4 @@ pub(crate) fn validate_all(
 
 fn invalid(field: impl Into<String>, reason: impl Into<String>) -> SynthError {
     SynthError::invalid(field, reason)
-}
-
-/// Refuses NaN, infinities and values outside `[lo, hi]`, naming the field and the range.
-fn check_range(field: &str, value: f64, lo: f64, hi: f64) -> Result<()> {
-    if value.is_finite() && (lo..=hi).contains(&value) {
-        Ok(())
-    } else {
-        Err(invalid(field, format!("got {value}, must be in [{lo}, {hi}]")))
-    }
 }

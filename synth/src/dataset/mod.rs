@@ -52,7 +52,9 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 pub(crate) use self::partial::{create_partial_dir, create_partial_file};
-pub use self::partial::{create_partial_tempdir, output_file_permissions, partial_path};
+pub use self::partial::{
+    create_partial_tempdir, output_file_permissions, partial_path, sync_parent_dir, write_synced,
+};
 
 use crate::error::{Result, SynthError};
 

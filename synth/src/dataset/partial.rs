@@ -17,6 +17,28 @@ pub fn partial_path(path: &Path) -> Result<PathBuf> {
     Ok(path.with_file_name(partial))
 }
 
+/// Writes `data` to a new file at `path` and flushes it to the disk before returning, so that
+/// a rename of its folder or of the file itself can never expose it empty after a crash.
+pub fn write_synced(path: &Path, data: &[u8]) -> Result<()> {
+    use std::io::Write;
+    let mut file = File::create(path).map_err(|e| SynthError::io(path, e))?;
+    file.write_all(data).map_err(|e| SynthError::io(path, e))?;
+    file.sync_all().map_err(|e| SynthError::io(path, e))
+}
+
+/// Flushes the directory entry of `path` (after a rename into its folder) to the disk: the
+/// rename itself then survives a crash. Best effort: a platform or filesystem that cannot
+/// sync a directory is not an error.
+pub fn sync_parent_dir(path: &Path) {
+    let parent = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    if let Ok(dir) = File::open(parent) {
+        let _ = dir.sync_all();
+    }
+}
+
 /// The folder and file name of a dataset path.
 fn split_dataset_path(path: &Path) -> Result<(PathBuf, &std::ffi::OsStr)> {
     let name = path.file_name().ok_or_else(|| {

@@ -24,6 +24,7 @@ mod wear;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SynthError};
+use crate::validate::check_range;
 pub(crate) use matrix::{MatrixRun, apply_noise, worley_run};
 use model::Model;
 use shape::MAX_VERTICES;
@@ -160,15 +161,6 @@ impl Default for FloorRecipe {
 
 /// Smallest probability mass of the log-normal that the sieve grade must keep.
 const MIN_SIEVE_MASS: f64 = 1e-3;
-
-/// Refuses `value` outside `[lo, hi]` (and NaN), naming `field`.
-fn check_range(field: &str, value: f64, lo: f64, hi: f64) -> Result<()> {
-    if value >= lo && value <= hi {
-        Ok(())
-    } else {
-        Err(SynthError::invalid(field, format!("must be in [{lo}, {hi}], got {value}")))
-    }
-}
 
 impl FloorRecipe {
     /// Checks every range; errors name the field (`floor.…`).

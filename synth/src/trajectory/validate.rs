@@ -1,34 +1,19 @@
-//! Range checks for the path specs: errors name `prefix.field` (or the bare field when the prefix
-//! is empty).
+//! The path specs' range checks: [`crate::validate`]'s, with errors naming `prefix.field` (or
+//! the bare field when the prefix is empty), and the rectangle check.
 
 use crate::error::{Result, SynthError};
-
-pub(super) fn field_path(prefix: &str, name: &str) -> String {
-    if prefix.is_empty() { name.to_owned() } else { format!("{prefix}.{name}") }
-}
+pub(super) use crate::validate::field_path;
 
 pub(super) fn check_positive(prefix: &str, name: &str, value: f64) -> Result<()> {
-    if value.is_finite() && value > 0.0 {
-        Ok(())
-    } else {
-        Err(SynthError::invalid(field_path(prefix, name), format!("must be finite and > 0, got {value}")))
-    }
+    crate::validate::check_positive(&field_path(prefix, name), value)
 }
 
 pub(super) fn check_non_negative(prefix: &str, name: &str, value: f64) -> Result<()> {
-    if value.is_finite() && value >= 0.0 {
-        Ok(())
-    } else {
-        Err(SynthError::invalid(field_path(prefix, name), format!("must be finite and >= 0, got {value}")))
-    }
+    crate::validate::check_non_negative(&field_path(prefix, name), value)
 }
 
 pub(super) fn check_at_most(prefix: &str, name: &str, value: f64, max: f64) -> Result<()> {
-    if value <= max {
-        Ok(())
-    } else {
-        Err(SynthError::invalid(field_path(prefix, name), format!("must be <= {max}, got {value}")))
-    }
+    crate::validate::check_at_most(&field_path(prefix, name), value, max)
 }
 
 pub(super) fn check_rectangle(prefix: &str, min_m: [f64; 2], max_m: [f64; 2]) -> Result<()> {

@@ -27,8 +27,9 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> SynthError + '_ {
     move |e| SynthError::io(path, e)
 }
 
+/// Every file of a folder dataset is on the disk before the folder is renamed into place.
 fn write_file(path: &Path, data: &[u8]) -> Result<()> {
-    std::fs::write(path, data).map_err(io(path))
+    super::partial::write_synced(path, data)
 }
 
 fn tum_line(out: &mut String, t_s: f64, p: [f64; 3]) {
@@ -129,6 +130,7 @@ impl FolderRunWriter {
             write_file(&p.join("mocap_tum.txt"), tum.as_bytes())?;
         }
         std::fs::rename(&p, &self.final_path).map_err(io(&self.final_path))?;
+        super::partial::sync_parent_dir(&self.final_path);
         self.finished = true;
         Ok(self.final_path.clone())
     }

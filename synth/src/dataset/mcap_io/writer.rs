@@ -182,6 +182,7 @@ impl McapRunWriter {
         file.sync_all().map_err(|e| SynthError::io(&self.partial, e))?;
         drop(file);
         std::fs::rename(&self.partial, &self.final_path).map_err(|e| SynthError::io(&self.final_path, e))?;
+        super::super::partial::sync_parent_dir(&self.final_path);
         Ok(self.final_path.clone())
     }
 }
