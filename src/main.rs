@@ -10,6 +10,11 @@ use clap::Parser;
 
 fn main() -> ExitCode {
     let cli = cli::Cli::parse();
+    // The libraries never read the environment; the one switch that reaches them this way.
+    if native_simd_off() {
+        koala_synth::simd::force_baseline(true);
+        koala_localize::force_baseline_simd(true);
+    }
     match commands::run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
@@ -17,6 +22,11 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// `KOALA_NATIVE_SIMD=off`: every AVX2 loop on its baseline copy (the same results).
+fn native_simd_off() -> bool {
+    std::env::var("KOALA_NATIVE_SIMD").is_ok_and(|v| v.trim().eq_ignore_ascii_case("off"))
 }
 
 /// The error and its causes, joined by `: `, each cause left out when the text so far already

@@ -75,8 +75,15 @@ fn ms(d: Duration) -> f64 {
 
 /// The method's extractor on the workspace's shipped models (any backend `auto` picks).
 fn extractor(method: Method) -> Extractor {
-    let mut options = ExtractorOptions::from_env().expect("options");
-    options.models_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
+    // A bench, not the library, reads the environment: KOALA_ONNX_BACKEND picks the backend.
+    let backend = std::env::var(koala_localize::model::BACKEND_ENV).ok();
+    let runtime =
+        koala_localize::model::RuntimeOptions::from_backend_name(backend.as_deref()).expect("backend");
+    let options = ExtractorOptions {
+        models_dir: Path::new(env!("CARGO_MANIFEST_DIR")).join("../models"),
+        runtime,
+        ..ExtractorOptions::default()
+    };
     method.extractor_with(&PixelCalibration::paper(), &options).expect("extractor")
 }
 
@@ -179,6 +186,10 @@ fn recall_at_20(index: &BruteForceIndex, data: &[f32], queries: &[f32]) -> f64 {
 }
 
 fn main() {
+    // The library never reads the environment: the bench honours KOALA_NATIVE_SIMD=off itself.
+    if std::env::var("KOALA_NATIVE_SIMD").is_ok_and(|v| v.trim().eq_ignore_ascii_case("off")) {
+        koala_localize::force_baseline_simd(true);
+    }
     let frames = [load("frame-a.png"), load("frame-b.png")];
     bench_localize(&frames[0]);
     bench_map_build(&frames);

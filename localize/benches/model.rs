@@ -95,6 +95,10 @@ fn bench_sim(path: &Path, options: &RuntimeOptions) {
 }
 
 fn main() {
+    // The library never reads the environment: the bench honours KOALA_NATIVE_SIMD=off itself.
+    if std::env::var("KOALA_NATIVE_SIMD").is_ok_and(|v| v.trim().eq_ignore_ascii_case("off")) {
+        koala_localize::force_baseline_simd(true);
+    }
     println!("native backend loops: {}", koala_localize::model::native_isa());
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let data = root.join("tests/data/models");

@@ -35,4 +35,5 @@ pub use estimate::{EstimateConfig, FailureReason, Localizer, MAX_K, Prediction, 
 pub use learned::{SIM_DIM, SegDetector, SimDescriber};
 pub use map::{Map, MapBuilder, MapConfig, MapFrame, MapKeypoint, MapStats};
 pub use method::{Extraction, Extractor, ExtractorOptions, Features, MODELS_DIR_ENV, Method, ModelStamp};
+pub use simd::force_baseline as force_baseline_simd;
 pub use types::{Describer, DescriptorKind, DescriptorSet, Detector, Keypoint, RgbImageView};

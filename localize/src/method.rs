@@ -35,7 +35,7 @@ use crate::seg::{ClassMap, SegConfig, SegDetections};
 use crate::sift::{Sift, SiftConfig};
 use crate::types::{Describer, DescriptorKind, DescriptorSet, Detector, Keypoint, RgbImageView};
 
-/// The environment variable naming the default models folder.
+/// The environment variable naming the default models folder (read by the CLI).
 pub const MODELS_DIR_ENV: &str = "KOALA_MODELS";
 
 /// A detector/descriptor combination.
@@ -137,9 +137,9 @@ impl Method {
     }
 
     /// The feature extractor of this method with the default options
-    /// ([`ExtractorOptions::from_env`]) for frames of `calibration`.
+    /// ([`ExtractorOptions::default`]) for frames of `calibration`.
     pub fn extractor(&self, calibration: &PixelCalibration) -> Result<Extractor> {
-        self.extractor_with(calibration, &ExtractorOptions::from_env()?)
+        self.extractor_with(calibration, &ExtractorOptions::default())
     }
 
     /// The feature extractor of this method, loading its models (if any) as `options` say.
@@ -220,8 +220,9 @@ impl FromStr for Method {
 /// Where the learned methods find their models and how they run them.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ExtractorOptions {
-    /// Folder with `seg.onnx` and the `sim-*.onnx` models. Default: `$KOALA_MODELS`, else
-    /// `models` (relative to the working directory).
+    /// Folder with `seg.onnx` and the `sim-*.onnx` models. Default `models` (relative to the
+    /// working directory; the CLI's `--models`, `$KOALA_MODELS` and its own fallbacks choose
+    /// another).
     pub models_dir: PathBuf,
     /// ONNX backend and threads.
     pub runtime: RuntimeOptions,
@@ -229,13 +230,15 @@ pub struct ExtractorOptions {
     pub seg: SegConfig,
 }
 
-impl ExtractorOptions {
-    /// The defaults, with the models folder from `KOALA_MODELS` and the backend from
-    /// `KOALA_ONNX_BACKEND` ([`RuntimeOptions::from_env`]).
-    pub fn from_env() -> Result<Self> {
-        let models_dir =
-            std::env::var_os(MODELS_DIR_ENV).map(PathBuf::from).unwrap_or_else(|| PathBuf::from("models"));
-        Ok(Self { models_dir, runtime: RuntimeOptions::from_env()?, seg: SegConfig::default() })
+impl Default for ExtractorOptions {
+    /// `models`, the `auto` backend, the paper's SEG rules. Libraries never read the
+    /// environment: the CLI turns `KOALA_MODELS` and `KOALA_ONNX_BACKEND` into these options.
+    fn default() -> Self {
+        Self {
+            models_dir: PathBuf::from("models"),
+            runtime: RuntimeOptions::default(),
+            seg: SegConfig::default(),
+        }
     }
 }
 

@@ -11,9 +11,11 @@
 //! product and a sum on its own, so both copies do the same IEEE operations in the same order
 //! and give the same bits, on any x86-64 CPU (tested in `tests` below).
 //!
-//! `KOALA_NATIVE_SIMD=off` forces the baseline copies (for measuring what AVX2 gives).
+//! [`force_baseline`] (the CLI's `KOALA_NATIVE_SIMD=off`) forces the baseline copies (for
+//! measuring what AVX2 gives).
 
 use std::sync::OnceLock;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use crate::Keypoint;
 use crate::censure::response::{FilterPlan, ResponseMaps};
@@ -24,13 +26,20 @@ use crate::sift::describe::DESCR_LEN;
 use crate::sift::detect::DetectParams;
 use crate::sift::pyramid::{BlurScratch, GaussianPyramid, Plane};
 
-/// Whether the AVX2 copies run: the CPU has AVX2 and `KOALA_NATIVE_SIMD` is not `off`.
+static BASELINE_ONLY: AtomicBool = AtomicBool::new(false);
+
+/// From now on, run every AVX2 loop on its baseline copy (`true`) or on the best copy for this
+/// CPU (`false`, the default). The results are the same either way; it is for measuring what
+/// AVX2 gives. The CLI and the benches call it for `KOALA_NATIVE_SIMD=off`: the library never
+/// reads the environment.
+pub fn force_baseline(on: bool) {
+    BASELINE_ONLY.store(on, Ordering::Relaxed);
+}
+
+/// Whether the AVX2 copies run: the CPU has AVX2 and [`force_baseline`] is off.
 pub(crate) fn avx2() -> bool {
     static AVX2: OnceLock<bool> = OnceLock::new();
-    *AVX2.get_or_init(|| {
-        let off = std::env::var("KOALA_NATIVE_SIMD").is_ok_and(|v| v.trim().eq_ignore_ascii_case("off"));
-        !off && detected()
-    })
+    !BASELINE_ONLY.load(Ordering::Relaxed) && *AVX2.get_or_init(detected)
 }
 
 #[cfg(target_arch = "x86_64")]

@@ -39,8 +39,8 @@ pub struct BenchOptions {
     pub frames: usize,
     /// Points of the map the kNN and end-to-end rows query (random unit SIM descriptors).
     pub map_points: usize,
-    /// Folder of the ONNX models.
-    pub models_dir: PathBuf,
+    /// The models and the backend of the `auto` rows (the other rows name their backend).
+    pub extractor: ExtractorOptions,
     /// Threads for map building.
     pub jobs: usize,
     /// A Python with `cv2` for the OpenCV rows (`None`: skipped).
@@ -136,13 +136,19 @@ pub fn run_bench(options: &BenchOptions) -> Result<BenchReport> {
     let mut best_extract: Option<(String, f64)> = None;
     for backend in [BackendChoice::OnnxRuntime, BackendChoice::Native, BackendChoice::Tract] {
         let runtime = RuntimeOptions { backend, ..RuntimeOptions::default() };
-        let extractor_options = ExtractorOptions {
-            models_dir: options.models_dir.clone(),
-            runtime,
-            ..ExtractorOptions::from_env().map_err(loc("bench"))?
-        };
-        let seg = SegDetector::load(&options.models_dir.join("seg.onnx"), Some("seg"), cal.clone(), &runtime);
-        let sim = SimDescriber::load(&options.models_dir.join("sim-3.onnx"), "sim-3", cal.clone(), &runtime);
+        let extractor_options = ExtractorOptions { runtime, ..options.extractor.clone() };
+        let seg = SegDetector::load(
+            &options.extractor.models_dir.join("seg.onnx"),
+            Some("seg"),
+            cal.clone(),
+            &runtime,
+        );
+        let sim = SimDescriber::load(
+            &options.extractor.models_dir.join("sim-3.onnx"),
+            "sim-3",
+            cal.clone(),
+            &runtime,
+        );
         let (seg, sim) = match (seg, sim) {
             (Ok(seg), Ok(sim)) => (seg, sim),
             (Err(e), _) | (_, Err(e)) => {
@@ -263,10 +269,7 @@ pub fn run_bench(options: &BenchOptions) -> Result<BenchReport> {
     }
 
     // kNN and RANSAC against a map of random unit SIM descriptors, on each frame's real queries.
-    let auto = ExtractorOptions {
-        models_dir: options.models_dir.clone(),
-        ..ExtractorOptions::from_env().map_err(loc("bench"))?
-    };
+    let auto = options.extractor.clone();
     // One extractor (models loaded once) for the kNN rows and map building.
     let auto_extractor = Method::SegSim3.extractor_with(&cal, &auto);
     match &auto_extractor {

@@ -5,7 +5,6 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 use anyhow::{Context, bail};
-use koala_localize::ExtractorOptions;
 use koala_localize::geometry::Codes;
 use koala_scenarios::knn_bench::{KnnBenchOptions, Progress, ScenarioSet, SceneDescriptor};
 use koala_scenarios::outputs::write_atomic;
@@ -27,7 +26,7 @@ fn pipeline(args: &BenchPipelineArgs, json: bool) -> anyhow::Result<()> {
         scenario: args.scenario.clone(),
         frames: args.frames,
         map_points: args.map_points,
-        models_dir: super::localize::models_dir(&args.models),
+        extractor: super::localize::configured_extractor(&args.models)?,
         jobs: args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from)),
         python,
     };
@@ -108,10 +107,7 @@ fn knn(args: &BenchKnnArgs, json: bool) -> anyhow::Result<()> {
             .iter()
             .map(|s| ScenarioSet { scenario: s.clone(), descriptor: SceneDescriptor::SegSim3 }),
     );
-    let extractor = ExtractorOptions {
-        models_dir: super::localize::models_dir(&args.models),
-        ..ExtractorOptions::from_env()?
-    };
+    let extractor = super::localize::configured_extractor(&args.models)?;
     let options = KnnBenchOptions {
         sizes: if args.no_random { Vec::new() } else { args.sizes.clone() },
         dims: args.dims.clone(),

@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use koala_localize::geometry::{IndexConfig, IvfParams};
-use koala_localize::model::{native_refusal, runtime_notice};
+use koala_localize::model::{BACKEND_ENV, RuntimeOptions, native_refusal, runtime_notice};
 use koala_localize::{EstimateConfig, ExtractorOptions, Localizer, Map, Method};
 use koala_scenarios::localization::{
     FrameSource, MapOptions, MapSummary, Report, build_map_from_datasets, evaluate, localize_datasets,
@@ -20,8 +20,7 @@ use crate::cli::{EstimateArgs, EvalArgs, IndexArg, LocalizeArgs, MapArgs, ModelA
 /// exists, else the source tree's `models/`; the backend from `KOALA_ONNX_BACKEND`. Prints the
 /// one-line notice when a model of a learned method falls back to tract.
 fn extractor_options(args: &ModelArgs, method: Method, json: bool) -> anyhow::Result<ExtractorOptions> {
-    let mut options = ExtractorOptions::from_env()?;
-    options.models_dir = models_dir(args);
+    let options = configured_extractor(args)?;
     // The native backend runs the shipped models; warn only when one falls back to tract (the
     // files are read for that only when tract is what `auto` falls back to).
     if !json
@@ -38,6 +37,18 @@ fn extractor_options(args: &ModelArgs, method: Method, json: bool) -> anyhow::Re
 
 /// The models folder: `--models`, else `$KOALA_MODELS`, else `./models` when it exists, else
 /// the source tree's `models/`.
+/// The extractor options the environment and `--models` configure: the one place koala reads
+/// `KOALA_MODELS` ([`models_dir`]) and `KOALA_ONNX_BACKEND`; the libraries take the result.
+pub fn configured_extractor(args: &ModelArgs) -> anyhow::Result<ExtractorOptions> {
+    let backend = match std::env::var(BACKEND_ENV) {
+        Ok(v) => Some(v),
+        Err(std::env::VarError::NotPresent) => None,
+        Err(std::env::VarError::NotUnicode(v)) => anyhow::bail!("{BACKEND_ENV}: {v:?} is not UTF-8"),
+    };
+    let runtime = RuntimeOptions::from_backend_name(backend.as_deref())?;
+    Ok(ExtractorOptions { models_dir: models_dir(args), runtime, ..ExtractorOptions::default() })
+}
+
 pub fn models_dir(args: &ModelArgs) -> PathBuf {
     match &args.models {
         Some(dir) => dir.clone(),

@@ -71,6 +71,10 @@ fn run_on(name: &str, config: CameraConfig, labels: bool, floor: &Arc<Floor>, mo
 }
 
 fn main() {
+    // The library never reads the environment: the bench honours KOALA_NATIVE_SIMD=off itself.
+    if std::env::var("KOALA_NATIVE_SIMD").is_ok_and(|v| v.trim().eq_ignore_ascii_case("off")) {
+        koala_synth::simd::force_baseline(true);
+    }
     let floor = match Floor::new(7, FloorRecipe::default()) {
         Ok(f) => Arc::new(f),
         Err(e) => {

@@ -9,21 +9,29 @@
 //!
 //! Both copies do the same IEEE single-precision operations in the same order (no FMA: Rust
 //! never fuses on its own, and the intrinsics used here do not either) and give the same bits
-//! on any x86-64 CPU (tested below). `KOALA_NATIVE_SIMD=off` forces the safe copy, as it does
+//! on any x86-64 CPU (tested below). [`force_baseline`] (the CLI's `KOALA_NATIVE_SIMD=off`) forces the safe copy, as it does
 //! for koala-localize's loops.
 
 use std::sync::OnceLock;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use crate::camera::{Adc, Tap};
 use crate::floor::{MatrixRun, TexelAffine, ViewGeom};
 
-/// Whether the AVX2 copy runs: the CPU has AVX2 and `KOALA_NATIVE_SIMD` is not `off`.
+static BASELINE_ONLY: AtomicBool = AtomicBool::new(false);
+
+/// From now on, run every loop on its baseline copy (`true`) or on the best copy for this CPU
+/// (`false`, the default). The results are the same either way; it is for measuring what AVX2
+/// gives. The CLI and the benches call it for `KOALA_NATIVE_SIMD=off`: the library never reads
+/// the environment.
+pub fn force_baseline(on: bool) {
+    BASELINE_ONLY.store(on, Ordering::Relaxed);
+}
+
+/// Whether the AVX2 copy runs: the CPU has AVX2 and [`force_baseline`] is off.
 fn avx2() -> bool {
     static AVX2: OnceLock<bool> = OnceLock::new();
-    *AVX2.get_or_init(|| {
-        let off = std::env::var("KOALA_NATIVE_SIMD").is_ok_and(|v| v.trim().eq_ignore_ascii_case("off"));
-        !off && detected()
-    })
+    !BASELINE_ONLY.load(Ordering::Relaxed) && *AVX2.get_or_init(detected)
 }
 
 #[cfg(target_arch = "x86_64")]

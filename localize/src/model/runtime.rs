@@ -108,21 +108,9 @@ impl Default for RuntimeOptions {
 }
 
 impl RuntimeOptions {
-    /// The defaults with the backend from `KOALA_ONNX_BACKEND` (unset or empty: `auto`).
-    pub fn from_env() -> Result<Self> {
-        match std::env::var(BACKEND_ENV) {
-            Ok(value) => Self::from_env_value(Some(&value)),
-            Err(std::env::VarError::NotPresent) => Self::from_env_value(None),
-            Err(std::env::VarError::NotUnicode(value)) => Err(LocalizeError::invalid(
-                BACKEND_ENV,
-                format!("{value:?} is not UTF-8; use `auto`, `native`, `tract` or `onnxruntime`"),
-            )),
-        }
-    }
-
     /// The defaults with the backend parsed from a value of `KOALA_ONNX_BACKEND` (`None` or
-    /// empty: `auto`). An unknown value is an error naming the variable.
-    pub fn from_env_value(value: Option<&str>) -> Result<Self> {
+    /// empty: `auto`), which only the CLI reads. An unknown value is an error.
+    pub fn from_backend_name(value: Option<&str>) -> Result<Self> {
         let backend = match value {
             None => BackendChoice::Auto,
             Some(v) if v.trim().is_empty() => BackendChoice::Auto,

@@ -422,7 +422,7 @@ fn wrong_inputs_at_run_time_are_errors() {
 
 #[test]
 fn backend_env_values_parse() {
-    let parse = |v: Option<&str>| RuntimeOptions::from_env_value(v).map(|o| o.backend);
+    let parse = |v: Option<&str>| RuntimeOptions::from_backend_name(v).map(|o| o.backend);
     assert_eq!(parse(None).unwrap(), BackendChoice::Auto);
     assert_eq!(parse(Some("")).unwrap(), BackendChoice::Auto);
     assert_eq!(parse(Some(" auto ")).unwrap(), BackendChoice::Auto);
@@ -441,8 +441,6 @@ fn backend_env_values_parse() {
     assert_eq!(Backend::Tract.to_string(), "tract");
     assert_eq!(Backend::Native.to_string(), "native");
     assert_eq!(Backend::OnnxRuntime.to_string(), "onnxruntime");
-    // From the process: CI and developers leave it unset or valid.
-    RuntimeOptions::from_env().unwrap();
 }
 
 #[test]

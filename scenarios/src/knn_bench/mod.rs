@@ -581,7 +581,7 @@ mod tests {
             save_descriptors: None,
             real_prefixes: Vec::new(),
             extend_to: Vec::new(),
-            extractor: ExtractorOptions::from_env().unwrap(),
+            extractor: ExtractorOptions::default(),
             nlist: Some(20),
             nprobe: vec![1, 20],
             codes: vec![Codes::F32],

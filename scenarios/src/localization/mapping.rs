@@ -29,7 +29,7 @@ pub struct MapOptions {
     /// Use every n-th mapping frame (after the scenario's own stride). Default 1.
     pub frame_step: usize,
     /// Where the learned methods' models are and how they run (not part of a scenario file);
-    /// `None`: [`ExtractorOptions::from_env`].
+    /// `None`: [`ExtractorOptions::default`].
     #[serde(skip)]
     pub extractor: Option<ExtractorOptions>,
 }
@@ -45,7 +45,7 @@ impl MapOptions {
     pub fn extractor(&self, method: Method, cal: &PixelCalibration) -> Result<Extractor> {
         let options = match &self.extractor {
             Some(o) => o.clone(),
-            None => ExtractorOptions::from_env().map_err(|e| localize_err("models", e))?,
+            None => ExtractorOptions::default(),
         };
         method.extractor_with(cal, &options).map_err(|e| localize_err(method.name(), e))
     }

@@ -32,20 +32,52 @@ pub(crate) struct FrameInfo {
 /// RGB pixels, in the same order.
 pub(crate) type Batch<'a> = (&'a [usize], Vec<Vec<u8>>);
 
+/// What a run source knows before any image: the run, its calibration and its frames.
+#[derive(Clone, Debug)]
+pub(crate) struct RunInfo {
+    /// The run's name.
+    name: String,
+    /// The run's seed (RANSAC's per-frame seeds derive from it).
+    seed: u64,
+    /// The run's group (an evaluation run's area), empty when unknown.
+    group: String,
+    /// The localizer's calibration of the run's images.
+    calibration: PixelCalibration,
+    /// What an error about this run names: the dataset, or the scenario and run.
+    origin: PathBuf,
+    /// Every frame, in order.
+    frames: Vec<FrameInfo>,
+}
+
 /// A run's frames, from wherever they come.
 pub(crate) trait RunSource {
+    /// The run, its calibration and its frames.
+    fn info(&self) -> &RunInfo;
+
     /// The run's name.
-    fn name(&self) -> &str;
+    fn name(&self) -> &str {
+        &self.info().name
+    }
     /// The run's seed (RANSAC's per-frame seeds derive from it).
-    fn seed(&self) -> u64;
-    /// The run's area group, empty when unknown.
-    fn group(&self) -> &str;
+    fn seed(&self) -> u64 {
+        self.info().seed
+    }
+    /// The run's group, empty when unknown.
+    fn group(&self) -> &str {
+        &self.info().group
+    }
     /// The localizer's calibration of the run's images.
-    fn calibration(&self) -> &PixelCalibration;
-    /// What an error about this run names: the dataset, or the scenario and run.
-    fn origin(&self) -> &Path;
+    fn calibration(&self) -> &PixelCalibration {
+        &self.info().calibration
+    }
+    /// What an error about this run names.
+    fn origin(&self) -> &Path {
+        &self.info().origin
+    }
     /// Every frame, in order.
-    fn frames(&self) -> &[FrameInfo];
+    fn frames(&self) -> &[FrameInfo] {
+        &self.info().frames
+    }
     /// Hands `sink` the images of the frames at `positions` (indices into
     /// [`RunSource::frames`], increasing), [`BATCH_FRAMES`] at a time and in order; each batch
     /// is decoded or rendered in parallel.
@@ -58,11 +90,8 @@ pub(crate) trait RunSource {
 
 /// A run on disk: an MCAP or folder dataset, koala's or imported.
 pub(crate) struct DatasetRun {
-    path: PathBuf,
     reader: DatasetReader,
-    calibration: PixelCalibration,
-    group: String,
-    frames: Vec<FrameInfo>,
+    info: RunInfo,
 }
 
 impl DatasetRun {
@@ -71,8 +100,6 @@ impl DatasetRun {
     pub(crate) fn open(path: &Path) -> Result<Self> {
         let reader = DatasetReader::open(path)?;
         let meta = reader.meta();
-        let calibration = pixel_calibration(&meta.calibration);
-        let group = group_of(&meta.scenario_toml, &meta.run_name);
         let frames = reader
             .poses()
             .iter()
@@ -87,33 +114,21 @@ impl DatasetRun {
                     .then(|| pose3(p.world_from_camera_exact)),
             })
             .collect();
-        Ok(Self { path: path.to_owned(), reader, calibration, group, frames })
+        let info = RunInfo {
+            name: meta.run_name.clone(),
+            seed: meta.seed,
+            group: group_of(&meta.scenario_toml, &meta.run_name),
+            calibration: pixel_calibration(&meta.calibration),
+            origin: path.to_owned(),
+            frames,
+        };
+        Ok(Self { reader, info })
     }
 }
 
 impl RunSource for DatasetRun {
-    fn name(&self) -> &str {
-        &self.reader.meta().run_name
-    }
-
-    fn seed(&self) -> u64 {
-        self.reader.meta().seed
-    }
-
-    fn group(&self) -> &str {
-        &self.group
-    }
-
-    fn calibration(&self) -> &PixelCalibration {
-        &self.calibration
-    }
-
-    fn origin(&self) -> &Path {
-        &self.path
-    }
-
-    fn frames(&self) -> &[FrameInfo] {
-        &self.frames
+    fn info(&self) -> &RunInfo {
+        &self.info
     }
 
     fn for_each_batch(
@@ -124,7 +139,7 @@ impl RunSource for DatasetRun {
         let mut flush = |start: usize, pending: &mut Vec<koala_synth::dataset::FrameRecord>| -> Result<()> {
             let rgb = pending
                 .par_iter()
-                .map(|f| Ok(decode_frame(&self.path, f.index, &f.image)?))
+                .map(|f| Ok(decode_frame(&self.info.origin, f.index, &f.image)?))
                 .collect::<Result<Vec<_>>>()?;
             let n = pending.len();
             pending.clear();
@@ -167,9 +182,7 @@ fn group_of(scenario_toml: &str, run: &str) -> String {
 pub(crate) struct RenderedRun<'a> {
     world: &'a World,
     run: PreparedRun,
-    calibration: PixelCalibration,
-    origin: PathBuf,
-    frames: Vec<FrameInfo>,
+    info: RunInfo,
 }
 
 impl<'a> RenderedRun<'a> {
@@ -190,34 +203,21 @@ impl<'a> RenderedRun<'a> {
                 }
             })
             .collect();
-        let origin = PathBuf::from(format!("scenario `{}`, run `{}`", scenario.name, plan.name));
-        Ok(Self { world, run, calibration: pixel_calibration(&camera.calibration()), origin, frames })
+        let info = RunInfo {
+            name: plan.name.clone(),
+            seed: plan.seed,
+            group: plan.group.clone(),
+            calibration: pixel_calibration(&camera.calibration()),
+            origin: PathBuf::from(format!("scenario `{}`, run `{}`", scenario.name, plan.name)),
+            frames,
+        };
+        Ok(Self { world, run, info })
     }
 }
 
 impl RunSource for RenderedRun<'_> {
-    fn name(&self) -> &str {
-        &self.run.plan.name
-    }
-
-    fn seed(&self) -> u64 {
-        self.run.plan.seed
-    }
-
-    fn group(&self) -> &str {
-        &self.run.plan.group
-    }
-
-    fn calibration(&self) -> &PixelCalibration {
-        &self.calibration
-    }
-
-    fn origin(&self) -> &Path {
-        &self.origin
-    }
-
-    fn frames(&self) -> &[FrameInfo] {
-        &self.frames
+    fn info(&self) -> &RunInfo {
+        &self.info
     }
 
     fn for_each_batch(
@@ -229,7 +229,7 @@ impl RunSource for RenderedRun<'_> {
         // The caches outlive the batches: consecutive frames share most of their tiles.
         let pool = RenderPool::new(camera, self.world.floor_for(&self.run.plan));
         for batch in positions.chunks(BATCH_FRAMES) {
-            let indices: Vec<u64> = batch.iter().map(|&p| self.frames[p].index).collect();
+            let indices: Vec<u64> = batch.iter().map(|&p| self.info.frames[p].index).collect();
             let rgb =
                 pool.map(&indices, |cache, k| Ok(self.run.render_frame_with(camera, cache, k, false).rgb))?;
             sink((batch, rgb))?;

@@ -316,17 +316,15 @@ fn writers_refuse_inconsistent_frames() {
 }
 
 /// Runs `scripts/check_mcap.py` with the reference Python readers on one file per image
-/// format. Needs the venv of `scripts/requirements.txt` at `$KOALA_PYREF` (default
-/// `/tmp/pyref/bin/python`); skipped, with a notice, where it is absent — except under CI
-/// (`CI` set, as `.ci/run` runs), where a missing reference is a failure.
+/// format. Needs the venv of `scripts/requirements.txt` at `$KOALA_PYREF` (default: the
+/// workspace's `.venv`), so it is ignored by default; `.ci/run` runs it with `--ignored`, and
+/// run so without the readers it fails.
 #[test]
+#[ignore = "needs the reference Python readers (scripts/requirements.txt) at $KOALA_PYREF; CI runs it with --ignored"]
 fn python_reference_readers_decode_every_channel() {
-    let python = std::env::var("KOALA_PYREF").unwrap_or_else(|_| "/tmp/pyref/bin/python".into());
-    if !Path::new(&python).exists() {
-        assert!(std::env::var_os("CI").is_none(), "CI must provide the reference Python at {python}");
-        eprintln!("skipped: no reference Python at {python}");
-        return;
-    }
+    let default = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
+    let python = std::env::var("KOALA_PYREF").unwrap_or_else(|_| default.to_string_lossy().into_owned());
+    assert!(Path::new(&python).exists(), "no reference Python at {python} (set KOALA_PYREF)");
     let dir = tempfile::tempdir().unwrap();
     let mut paths = Vec::new();
     for format in [ImageFormat::Png, ImageFormat::Jpeg { quality: 90 }, ImageFormat::Raw] {
