@@ -570,6 +570,18 @@ mod tests {
         );
         let wrong = b.add_frames(&[frame(small, 10, 10, 2)]).unwrap_err();
         assert!(matches!(wrong, LocalizeError::ShapeMismatch { .. }), "{wrong}");
+        // A pose that is not finite (issue 14, item 9) names the frame, and adds nothing.
+        for bad in [
+            Pose2::new(nalgebra::Vector2::new(f64::NAN, 0.0), 0.0),
+            Pose2::new(nalgebra::Vector2::new(0.0, 1.0), f64::INFINITY),
+        ] {
+            let f = MapFrame { world_from_camera: bad, ..frame(img, 632, 480, 3) };
+            let e = b.add_frames(&[f]).unwrap_err();
+            assert!(
+                matches!(e, LocalizeError::InvalidParameter { ref field, ref reason } if field == "frames.world_from_camera" && reason.contains("frame 3")),
+                "{e}"
+            );
+        }
         assert_eq!(b.frames(), 1);
         let mut bad_cal = cal;
         bad_cal.m_per_px_x = 0.0;

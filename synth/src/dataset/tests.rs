@@ -417,3 +417,23 @@ fn corrupt_mcap_bytes_are_detected_or_harmless() {
     }
     assert!(detected > trials * 9 / 10, "only {detected} of {trials} corruptions detected");
 }
+
+#[test]
+fn a_calibration_with_a_zero_or_non_finite_scale_is_refused_naming_the_field() {
+    // Issue 14, item 9: `fx_px = 0` and friends were accepted.
+    let good = calibration();
+    validate_calibration(&good, "calibration").unwrap();
+    let cases: [(&str, fn(&mut Calibration)); 5] = [
+        ("calibration.fx_px", |c| c.fx_px = 0.0),
+        ("calibration.fy_px", |c| c.fy_px = -1.0),
+        ("calibration.height_m", |c| c.height_m = f64::NAN),
+        ("calibration.m_per_px_x", |c| c.m_per_px_x = f64::INFINITY),
+        ("calibration.cx_px", |c| c.cx_px = f64::NAN),
+    ];
+    for (field, spoil) in cases {
+        let mut c = good.clone();
+        spoil(&mut c);
+        let e = validate_calibration(&c, "calibration").unwrap_err();
+        assert!(matches!(&e, SynthError::InvalidParameter { field: f, .. } if f == field), "{field}: {e}");
+    }
+}
