@@ -423,7 +423,8 @@ fn a_calibration_with_a_zero_or_non_finite_scale_is_refused_naming_the_field() {
     // Issue 14, item 9: `fx_px = 0` and friends were accepted.
     let good = calibration();
     validate_calibration(&good, "calibration").unwrap();
-    let cases: [(&str, fn(&mut Calibration)); 5] = [
+    type Spoil = fn(&mut Calibration);
+    let cases: [(&str, Spoil); 5] = [
         ("calibration.fx_px", |c| c.fx_px = 0.0),
         ("calibration.fy_px", |c| c.fy_px = -1.0),
         ("calibration.height_m", |c| c.height_m = f64::NAN),
