@@ -16,6 +16,7 @@
 mod calibration;
 mod error;
 mod estimate;
+mod failure;
 mod gray;
 mod learned;
 mod map;
