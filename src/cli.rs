@@ -100,9 +100,10 @@ pub struct LocalizeArgs {
     /// Refuse a map built with another method than this one.
     #[arg(long, value_parser = one_method)]
     pub method: Option<Method>,
-    /// Nearest map descriptors per frame keypoint (the paper's k).
-    #[arg(long, default_value_t = 20)]
-    pub k: usize,
+    /// Nearest map descriptors per frame keypoint (default: the `[estimate]` of the scenario
+    /// the datasets were written from, as `koala run` uses it, else the paper's 20).
+    #[arg(long)]
+    pub k: Option<usize>,
     #[command(flatten)]
     pub estimate: EstimateArgs,
     #[command(flatten)]
@@ -190,6 +191,12 @@ pub struct RunArgs {
     pub k: Option<usize>,
     #[command(flatten)]
     pub estimate: EstimateArgs,
+    /// Discard the checkpoints an interrupted run left in `OUT/checkpoints` and start over. By
+    /// default the same command goes on where it stopped: every finished mapping and
+    /// evaluation run is kept there until the reports are written, and checkpoints from a run
+    /// with another scenario, seed, method, model or setting are refused, never reused.
+    #[arg(long)]
+    pub fresh: bool,
 }
 
 /// Dataset container format.

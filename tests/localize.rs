@@ -196,6 +196,15 @@ fn run_several_methods_on_datasets_equals_each_method_alone_in_memory() {
         koala_ok(&args);
         predictions_without_timing(&out)
     };
+    // `koala map` + `koala localize` on the datasets give exactly what `koala run` gave: with
+    // no flags, localize takes the scenario's `[estimate]` (k = 1 here) that the datasets store.
+    let stored = dir.path().join("stored.csv");
+    koala_ok(&["localize", "--map", &map, "--dataset", &eval, "--out", &s(&stored)]);
+    assert_eq!(
+        predictions_without_timing(&stored),
+        predictions_without_timing(&many.join("sift-sift").join("predictions.csv")),
+        "koala localize must estimate as koala run does"
+    );
     let exact = localize("exact.csv", &[]);
     assert!(exact.iter().any(|l| l.split(',').nth(3) == Some("1")), "{exact:?}");
     assert_eq!(exact, localize("ivf.csv", &["--nlist", "4", "--nprobe", "4"]));
@@ -442,4 +451,96 @@ fn an_error_says_its_cause_once() {
         assert_eq!(err.matches(not_found).count(), 1, "{err}");
         assert!(err.contains(named), "{err}");
     }
+}
+
+/// A report with its timing fields (`*_ms`) taken out: what must not depend on a resume.
+fn without_timing(mut v: serde_json::Value) -> serde_json::Value {
+    match &mut v {
+        serde_json::Value::Object(m) => {
+            m.retain(|k, _| !k.ends_with("_ms"));
+            for x in m.values_mut() {
+                *x = without_timing(x.take());
+            }
+        }
+        serde_json::Value::Array(a) => a.iter_mut().for_each(|x| *x = without_timing(x.take())),
+        _ => {}
+    }
+    v
+}
+
+/// Fault injection: `koala run` killed with SIGKILL at several points, then run again with the
+/// same command, goes on from its checkpoints (it says so) and ends with the same map bytes,
+/// predictions and report as an uninterrupted run. Checkpoints of another key are refused
+/// until `--fresh`, and none are left once the reports are written.
+#[test]
+fn a_killed_run_resumes_from_its_checkpoints_to_the_uninterrupted_results() {
+    use std::process::{Command, Stdio};
+    use std::time::Instant;
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/tiny-resume.toml");
+    let args = |out: &Path| -> Vec<String> {
+        let s = |p: &Path| p.to_str().unwrap().to_owned();
+        ["run", "--scenario", &s(&scenario), "--method", "sift-sift", "--jobs", "1", "--out", &s(out)]
+            .map(str::to_owned)
+            .to_vec()
+    };
+    let run = |out: &Path, extra: &[&str]| -> std::process::Output {
+        let mut a = args(out);
+        a.extend(extra.iter().map(|s| s.to_string()));
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        koala(&a)
+    };
+    let results = |out: &Path| {
+        (
+            std::fs::read(out.join("map.koalamap")).unwrap(),
+            predictions_without_timing(&out.join("predictions.csv")),
+            without_timing(report(&out.join("report.json"))),
+        )
+    };
+    let clean = dir.path().join("clean");
+    let clock = Instant::now();
+    let out = run(&clean, &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let took = clock.elapsed();
+    let want = results(&clean);
+    assert!(want.1.iter().any(|l| l.split(',').nth(3) == Some("1")), "nothing localized: vacuous");
+    assert!(!clean.join("checkpoints").exists(), "checkpoints are removed once the reports are written");
+
+    let (mut landed, mut resumed) = (0, 0);
+    for (i, fraction) in [0.3, 0.55, 0.8].into_iter().enumerate() {
+        let out = dir.path().join(format!("killed-{i}"));
+        let mut child = Command::new(env!("CARGO_BIN_EXE_koala"))
+            .args(args(&out))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(took.mul_f64(fraction));
+        landed += usize::from(child.try_wait().unwrap().is_none());
+        let _ = child.kill();
+        child.wait().unwrap();
+        if i == 0 && out.join("checkpoints/key.json").exists() {
+            // Another key is refused, naming what differs, and --fresh starts over.
+            let e = run(&out, &["--k", "2"]);
+            let stderr = String::from_utf8_lossy(&e.stderr);
+            assert!(
+                !e.status.success() && stderr.contains("estimate.k") && stderr.contains("--fresh"),
+                "{stderr}"
+            );
+        }
+        let again = run(&out, &[]);
+        let stderr = String::from_utf8_lossy(&again.stderr);
+        assert!(again.status.success(), "{stderr}");
+        resumed += usize::from(stderr.contains("resumed from its checkpoint"));
+        assert!(results(&out) == want, "killed after {fraction} of the run, then resumed: other results");
+        assert!(!out.join("checkpoints").exists());
+    }
+    assert!(landed > 0 && resumed > 0, "kills that landed: {landed}, reruns that resumed: {resumed}");
+    let out = dir.path().join("fresh");
+    std::fs::create_dir_all(out.join("checkpoints")).unwrap();
+    std::fs::write(out.join("checkpoints/key.json"), "{}").unwrap();
+    assert!(!run(&out, &[]).status.success(), "a foreign checkpoint key is refused");
+    let fresh = run(&out, &["--fresh"]);
+    assert!(fresh.status.success(), "{}", String::from_utf8_lossy(&fresh.stderr));
+    assert!(results(&out) == want);
 }

@@ -34,7 +34,7 @@ pub use calibration::{PixelCalibration, Pose2};
 pub use error::LocalizeError;
 pub use estimate::{EstimateConfig, FailureReason, Localizer, MAX_K, Prediction, StageTiming};
 pub use learned::{SIM_DIM, SegDetector, SimDescriber};
-pub use map::{Map, MapBuilder, MapConfig, MapFrame, MapKeypoint, MapStats};
+pub use map::{Map, MapBuilder, MapConfig, MapFrame, MapKeypoint, MapPart, MapStats};
 pub use method::{Extraction, Extractor, ExtractorOptions, Features, MODELS_DIR_ENV, Method, ModelStamp};
 pub use simd::force_baseline as force_baseline_simd;
 pub use types::{Describer, DescriptorKind, DescriptorSet, Detector, Keypoint, RgbImageView};

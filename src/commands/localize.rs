@@ -8,7 +8,7 @@ use koala_localize::model::{BACKEND_ENV, RuntimeOptions, native_refusal, runtime
 use koala_localize::{EstimateConfig, ExtractorOptions, Localizer, Map, Method};
 use koala_scenarios::localization::{
     FrameSource, MapOptions, MapSummary, Report, build_map_from_datasets, evaluate, localize_datasets,
-    plot_run, read_predictions, run_scenario_many, truth_from_datasets, write_predictions,
+    plot_run, read_predictions, run_scenario_many, stored_estimate, truth_from_datasets, write_predictions,
 };
 use koala_scenarios::outputs::write_atomic;
 use koala_scenarios::outputs::{OutputLock, check_distinct, check_output};
@@ -192,7 +192,11 @@ pub fn localize(args: &LocalizeArgs, json: bool) -> anyhow::Result<()> {
     };
     let options = extractor_options(&args.models, map.method, json)?;
     let extractor = map.method.extractor_with(&map.calibration, &options)?;
-    let mut estimate = EstimateConfig { k: args.k, ..EstimateConfig::default() };
+    // The scenario's own settings, as `koala run` uses them; the flags override them.
+    let mut estimate = stored_estimate(&args.dataset)?.unwrap_or_default();
+    if let Some(k) = args.k {
+        estimate.k = k;
+    }
     apply_estimate_args(&args.estimate, &mut estimate)?;
     let localizer = Localizer::with_extractor(map, estimate, extractor)?;
     let bar = StageBar::new(json);
@@ -280,8 +284,17 @@ pub fn run(args: &RunArgs, json: bool) -> anyhow::Result<()> {
         estimate.k = k;
     }
     apply_estimate_args(&args.estimate, &mut estimate)?;
+    let checkpoints = out.join(CHECKPOINTS_DIR);
+    if args.fresh && checkpoints.exists() {
+        std::fs::remove_dir_all(&checkpoints)
+            .with_context(|| format!("--fresh: removing {}", checkpoints.display()))?;
+    }
     let outputs = pool
-        .install(|| run_scenario_many(&scenario, &methods, &options, &estimate, source, &|s| bar.update(s)))
+        .install(|| {
+            run_scenario_many(&scenario, &methods, &options, &estimate, source, Some(&checkpoints), &|s| {
+                bar.update(s)
+            })
+        })
         .with_context(|| format!("running scenario `{}` with {}", scenario.name, names.join(", ")))?;
     bar.finish();
     for output in &outputs {
@@ -316,8 +329,13 @@ pub fn run(args: &RunArgs, json: bool) -> anyhow::Result<()> {
             );
         }
     }
+    // Every output is written: the checkpoints have served (a rerun starts over).
+    std::fs::remove_dir_all(&checkpoints).with_context(|| format!("removing {}", checkpoints.display()))?;
     Ok(())
 }
+
+/// Where `koala run` keeps its checkpoints inside its output folder.
+const CHECKPOINTS_DIR: &str = "checkpoints";
 
 /// Prints the report and writes it as JSON and markdown.
 fn emit(report: &Report, out: Option<&Path>, json: bool) -> anyhow::Result<()> {

@@ -128,15 +128,29 @@ impl Bar {
     }
 }
 
-/// Draws one bar per localization stage on stderr (nothing with `--json`).
+/// Draws one bar per localization stage on stderr (nothing with `--json`), and, for a whole
+/// run, what was resumed, what remains and when it should end.
 pub struct StageBar {
     quiet: bool,
     bar: Mutex<Option<Bar>>,
+    overall: Mutex<Overall>,
+}
+
+/// The whole run's frames, for its ETA.
+struct Overall {
+    /// Frames to extract in all, when a plan was given.
+    total: Option<u64>,
+    /// Frames of the stages finished so far.
+    finished: u64,
+    /// Frames of the stage under way.
+    current: u64,
+    started: Instant,
 }
 
 impl StageBar {
     pub fn new(quiet: bool) -> Self {
-        Self { quiet, bar: Mutex::new(None) }
+        let overall = Overall { total: None, finished: 0, current: 0, started: Instant::now() };
+        Self { quiet, bar: Mutex::new(None), overall: Mutex::new(overall) }
     }
 
     pub fn update(&self, stage: Stage<'_>) {
@@ -152,9 +166,24 @@ impl StageBar {
         }
         let Ok(mut bar) = self.bar.lock() else { return };
         match stage {
+            Stage::Plan { runs, resumed, frames } => {
+                if let Ok(mut o) = self.overall.lock() {
+                    *o = Overall { total: Some(frames), finished: 0, current: 0, started: Instant::now() };
+                }
+                if resumed > 0 {
+                    eprintln!(
+                        "resuming: {resumed} of {runs} runs are read back from their checkpoints; {} runs (about \
+                         {frames} frames) to go",
+                        runs - resumed
+                    );
+                }
+            }
             Stage::Started { what, run, total } => {
                 if let Some(b) = bar.take() {
                     b.finish();
+                }
+                if let Some(line) = self.overall.lock().ok().and_then(|mut o| o.next_stage(total)) {
+                    eprintln!("{line}");
                 }
                 *bar = Some(Bar::new(false, &format!("{what} {run}"), 20, total, "frames"));
             }
@@ -162,6 +191,9 @@ impl StageBar {
                 if let Some(b) = bar.as_ref() {
                     b.set_position(done);
                 }
+            }
+            Stage::Resumed { what, run, frames } => {
+                eprintln!("{:>20} resumed from its checkpoint ({frames} frames)", format!("{what} {run}"));
             }
             Stage::Unposed { .. } => {}
             Stage::Clustering => {
@@ -182,9 +214,48 @@ impl StageBar {
     }
 }
 
+impl Overall {
+    /// Starts a stage of `frames`; the line to print on where the whole run stands, once a
+    /// stage has finished (so that the rate is measured).
+    fn next_stage(&mut self, frames: u64) -> Option<String> {
+        self.finished += self.current;
+        self.current = frames;
+        let total = self.total?;
+        if self.finished == 0 {
+            return None;
+        }
+        let secs = self.started.elapsed().as_secs_f64();
+        let left = total.saturating_sub(self.finished);
+        let eta = secs / self.finished as f64 * left as f64;
+        Some(format!("{:>20} {} of about {total} frames done, eta {}", "run", self.finished, duration(eta)))
+    }
+}
+
+/// `s` seconds as `1 h 05 min`, `12 min 30 s` or `40 s`.
+fn duration(s: f64) -> String {
+    let s = s.max(0.0).round() as u64;
+    match s {
+        0..60 => format!("{s} s"),
+        60..3600 => format!("{} min {:02} s", s / 60, s % 60),
+        _ => format!("{} h {:02} min", s / 3600, s % 3600 / 60),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_whole_run_reports_after_its_first_stage_and_durations_read_well() {
+        let mut o = Overall { total: Some(300), finished: 0, current: 0, started: Instant::now() };
+        assert_eq!(o.next_stage(100), None, "no rate before a stage has finished");
+        let line = o.next_stage(200).unwrap();
+        assert!(line.contains("100 of about 300 frames done, eta"), "{line}");
+        assert_eq!(duration(40.4), "40 s");
+        assert_eq!(duration(750.0), "12 min 30 s");
+        assert_eq!(duration(3900.0), "1 h 05 min");
+        assert_eq!(duration(f64::NAN), "0 s");
+    }
 
     #[test]
     fn tenths_counts_whole_tenths_and_caps_at_ten() {

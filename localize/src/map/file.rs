@@ -86,13 +86,18 @@ pub(super) fn encode(map: &Map) -> Result<Vec<u8>> {
 }
 
 pub(super) fn save(map: &Map, path: &Path) -> Result<()> {
-    let bytes = encode(map)?;
+    write_file_atomically(path, &encode(map)?)
+}
+
+/// Writes `bytes` to `path` atomically: a temporary file beside it, synced, renamed over it,
+/// and the folder synced. Errors are [`LocalizeError::MapFile`] naming `path`.
+pub(super) fn write_file_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     let io = |e: std::io::Error, what: &str| LocalizeError::map_file(path, format!("{what}: {e}"));
     let tmp = temp_path(path);
     remove_stale_temporaries(path);
     let write = || -> Result<()> {
         let mut f = std::fs::File::create(&tmp).map_err(|e| io(e, "cannot create temporary file"))?;
-        f.write_all(&bytes).map_err(|e| io(e, "cannot write temporary file"))?;
+        f.write_all(bytes).map_err(|e| io(e, "cannot write temporary file"))?;
         f.sync_all().map_err(|e| io(e, "cannot sync temporary file"))?;
         std::fs::rename(&tmp, path).map_err(|e| io(e, "cannot rename temporary file over it"))
     };
@@ -265,7 +270,7 @@ fn data_len(h: &Header) -> Option<usize> {
 }
 
 /// `N` bytes at `at`; callers have checked the bounds.
-fn take<const N: usize>(bytes: &[u8], at: usize) -> [u8; N] {
+pub(super) fn take<const N: usize>(bytes: &[u8], at: usize) -> [u8; N] {
     let mut out = [0u8; N];
     out.copy_from_slice(&bytes[at..at + N]);
     out

@@ -5,7 +5,7 @@
 //! [`MapBuilder::add_frames`] extracts each frame's keypoints in parallel and places each one
 //! at `world_from_camera · pixel_to_camera(keypoint)`; [`MapBuilder::finish`] clusters them as
 //! the paper does (0.5 cm, cosine distance < 0.1, at least 4 keypoints from different frames,
-//! no transitive expansion; see [`cluster_keypoints`]) and merges each cluster into one
+//! no transitive expansion; see [`cluster_keypoints`](crate::geometry::cluster_keypoints)) and merges each cluster into one
 //! [`MapKeypoint`]. Keypoints that join no cluster are dropped, as in the paper, so a map of
 //! too few or non-overlapping frames can be empty; an empty map is valid (it saves and loads)
 //! and a [`crate::Localizer`] over it reports a failure for every frame, never panics.
@@ -13,6 +13,7 @@
 //! The file format is described in [`Map::save`].
 
 mod file;
+mod part;
 #[cfg(test)]
 pub(crate) mod test_floor;
 
@@ -24,9 +25,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::calibration::{PixelCalibration, Pose2};
 use crate::error::{LocalizeError, Result};
-use crate::geometry::{ClusterConfig, WorldKeypoints, cluster_keypoints, merge_clusters, normalize};
+use crate::geometry::{ClusterConfig, normalize};
 use crate::method::{Extractor, Method, ModelStamp};
 use crate::types::{DescriptorSet, Keypoint, RgbImageView};
+
+pub use part::MapPart;
 
 /// Map-building tunables.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -273,41 +276,85 @@ impl MapBuilder {
         Ok(())
     }
 
-    /// Clusters and merges; the [`Map`]'s keypoints come in cluster seed order.
-    pub fn finish(self) -> Result<Map> {
-        let kind = self.method.descriptor_kind();
-        let kps = WorldKeypoints {
-            positions_in_world_m: &self.positions_in_world_m,
-            frame_ids: &self.frame_ids,
-            descriptors: &self.descriptors,
-            dim: kind.dim(),
-        };
-        let clusters = cluster_keypoints(&kps, &self.config.cluster)?;
-        let merged = merge_clusters(&kps, &clusters)?;
-        let mut keypoints = Vec::with_capacity(merged.len());
-        let mut data = Vec::with_capacity(merged.len() * kind.dim());
-        for m in merged {
-            keypoints.push(MapKeypoint {
-                position_in_world_m: m.position_in_world_m,
-                member_count: m.member_count,
-                spread_m: m.spread_m,
-            });
-            data.extend_from_slice(&m.descriptor);
+    /// The frames added so far as a [`MapPart`]: their placed keypoints, not clustered.
+    /// Adding the part to a builder of the same method, calibration and models
+    /// ([`MapBuilder::add_part`]) gives that builder the state these frames would have.
+    pub fn into_part(self) -> MapPart {
+        let mut frame_ids = vec![0u64; self.frame_index.len()];
+        for (&id, &dense) in &self.frame_index {
+            frame_ids[dense as usize] = id;
         }
-        let stats = MapStats {
-            frames: self.frame_index.len() as u64,
-            keypoints: self.frame_ids.len() as u64,
-            clusters: keypoints.len() as u64,
-        };
-        Ok(Map {
+        MapPart {
             method: self.method,
             calibration: self.calibration,
-            keypoints,
-            descriptors: DescriptorSet { kind, data },
-            stats,
-            config: self.config,
             models: self.extractor.models(),
-        })
+            provenance: String::new(),
+            frame_ids,
+            keypoint_frames: self.frame_ids,
+            positions_in_world_m: self.positions_in_world_m,
+            descriptors: self.descriptors,
+        }
+    }
+
+    /// Adds a part's frames and keypoints after those already added, as if its frames had
+    /// been added here. Errors (and then nothing is added): a part of another method
+    /// (`part.method`), calibration (`part.calibration`) or models (`part.models`), a frame id
+    /// already in the map (`frames.frame_id`), or a part that fails [`MapPart::validate`].
+    pub fn add_part(&mut self, part: MapPart) -> Result<()> {
+        part.validate()?;
+        if part.method != self.method {
+            return Err(LocalizeError::invalid(
+                "part.method",
+                format!("a `{}` part cannot join a `{}` map", part.method, self.method),
+            ));
+        }
+        if part.calibration != self.calibration {
+            return Err(LocalizeError::invalid("part.calibration", "differs from the map's calibration"));
+        }
+        if part.models != self.extractor.models() {
+            return Err(LocalizeError::invalid("part.models", "made with other model files than this map's"));
+        }
+        let mut seen = HashMap::with_capacity(part.frame_ids.len());
+        for &id in &part.frame_ids {
+            if self.frame_index.contains_key(&id) || seen.insert(id, ()).is_some() {
+                return Err(LocalizeError::invalid(
+                    "frames.frame_id",
+                    format!("frame id {id} is not unique in the map"),
+                ));
+            }
+        }
+        if u32::try_from(self.frame_index.len() + part.frame_ids.len()).is_err() {
+            return Err(LocalizeError::invalid("frames", "more than 2^32 frames in one map"));
+        }
+        let offset = self.frame_index.len() as u32;
+        for (i, id) in part.frame_ids.into_iter().enumerate() {
+            self.frame_index.insert(id, offset + i as u32);
+        }
+        self.frame_ids.extend(part.keypoint_frames.into_iter().map(|f| offset + f));
+        self.positions_in_world_m.extend(part.positions_in_world_m);
+        self.descriptors.extend(part.descriptors);
+        Ok(())
+    }
+
+    /// A new, empty builder for the same method, models, calibration and settings (the
+    /// extractor's models are shared, not loaded again): for building a part alongside.
+    pub fn empty_like(&self) -> Self {
+        Self {
+            method: self.method,
+            calibration: self.calibration.clone(),
+            config: self.config.clone(),
+            extractor: self.extractor.clone(),
+            frame_index: HashMap::new(),
+            positions_in_world_m: Vec::new(),
+            frame_ids: Vec::new(),
+            descriptors: Vec::new(),
+        }
+    }
+
+    /// Clusters and merges; the [`Map`]'s keypoints come in cluster seed order.
+    pub fn finish(self) -> Result<Map> {
+        let config = self.config.clone();
+        self.into_part().cluster(&config)
     }
 }
 

@@ -281,3 +281,66 @@ fn rewrite_header(bytes: &[u8], f: impl Fn(&str) -> String) -> Vec<u8> {
     out.extend_from_slice(&digest);
     out
 }
+
+#[test]
+fn parts_saved_loaded_and_added_in_order_give_the_same_map_bytes() {
+    let (images, poses) = floor_frames(10);
+    let cal = PixelCalibration::paper();
+    let whole = build(&images, &poses, 10).to_bytes().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let main = MapBuilder::new(Method::SiftSift, cal.clone(), MapConfig::default()).unwrap();
+    let mut joined = main.empty_like();
+    // Two parts, the first built on its own, each through a file.
+    let frames = map_frames(&images, &poses, 100);
+    for (i, chunk) in [&frames[..4], &frames[4..]].into_iter().enumerate() {
+        let mut b = main.empty_like();
+        b.add_frames(chunk).unwrap();
+        let mut part = b.into_part();
+        part.provenance = format!("part {i}");
+        let path = dir.path().join(format!("{i}.koalapart"));
+        part.save(&path).unwrap();
+        let back = MapPart::load(&path).unwrap();
+        assert_eq!(back, part);
+        joined.add_part(back).unwrap();
+    }
+    assert_eq!(joined.finish().unwrap().to_bytes().unwrap(), whole);
+}
+
+#[test]
+fn a_part_of_another_method_a_seen_frame_or_bad_bytes_is_refused() {
+    let (images, poses) = floor_frames(3);
+    let cal = PixelCalibration::paper();
+    let mut b = MapBuilder::new(Method::SiftSift, cal.clone(), MapConfig::default()).unwrap();
+    b.add_frames(&map_frames(&images, &poses, 0)).unwrap();
+    let part = b.empty_like();
+    let mut again = part.empty_like();
+    again.add_frames(&map_frames(&images[..1], &poses[..1], 0)).unwrap();
+    let again = again.into_part();
+    // Frame 0 is in `b` already.
+    let e = b.add_part(again.clone()).unwrap_err().to_string();
+    assert!(e.contains("frame id 0"), "{e}");
+    let mut other = MapBuilder::new(Method::CensureSift, cal, MapConfig::default()).unwrap();
+    let e = other.add_part(again.clone()).unwrap_err().to_string();
+    assert!(e.contains("part.method"), "{e}");
+    // A keypoint naming a frame the part lacks.
+    let mut broken = again.clone();
+    broken.keypoint_frames[0] = 5;
+    assert!(broken.validate().unwrap_err().to_string().contains("part.keypoint_frames"));
+    // Files: every truncation and a flipped byte name the file, never panic.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("p.koalapart");
+    again.save(&path).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    for cut in [0, 7, 19, 40, bytes.len() / 2, bytes.len() - 1] {
+        std::fs::write(&path, &bytes[..cut]).unwrap();
+        let e = MapPart::load(&path).unwrap_err().to_string();
+        assert!(e.contains("p.koalapart"), "cut {cut}: {e}");
+    }
+    let mut flipped = bytes.clone();
+    let at = bytes.len() - 40;
+    flipped[at] ^= 1;
+    std::fs::write(&path, &flipped).unwrap();
+    assert!(MapPart::load(&path).unwrap_err().to_string().contains("checksum"));
+    std::fs::write(&path, b"KOALAMAP and more").unwrap();
+    assert!(MapPart::load(&path).unwrap_err().to_string().contains("bad magic"));
+}

@@ -3,14 +3,17 @@
 
 use std::path::PathBuf;
 
-use koala_localize::{Extractor, Localizer, PixelCalibration, Pose2, RgbImageView};
+use koala_localize::{EstimateConfig, Extractor, Localizer, PixelCalibration, Pose2, RgbImageView};
+use koala_synth::dataset::read_meta;
 use koala_synth::rng::derive_seed;
 use rayon::prelude::*;
 
 use super::source::{DatasetRun, FrameInfo, RunSource};
 use super::{Stage, localize_err, run_error};
+use crate::checkpoint::Checkpoints;
 use crate::error::{Result, ScenarioError};
 use crate::predictions::PredictionRow;
+use crate::scenario::Scenario;
 
 /// Ground truth of one evaluation frame.
 #[derive(Clone, Debug, PartialEq)]
@@ -43,8 +46,42 @@ pub fn localize_datasets_many(
     paths: &[PathBuf],
     progress: &(dyn Fn(Stage<'_>) + Sync),
 ) -> Result<Vec<Vec<PredictionRow>>> {
-    let sources = paths.iter().map(|p| Ok(Box::new(DatasetRun::open(p)?) as Box<dyn RunSource>));
-    Ok(localize_runs(localizers, sources, progress)?.0)
+    let sources = paths
+        .iter()
+        .map(|p| Ok(Box::new(DatasetRun::open(p)?) as Box<dyn RunSource>))
+        .collect::<Result<Vec<_>>>()?;
+    Ok(localize_runs(localizers, &sources, None, progress)?.0)
+}
+
+/// The `[estimate]` of the scenario koala wrote these datasets from (their stored resolved
+/// scenario), so that `koala localize` estimates as `koala run` does; `None` when no dataset
+/// holds a scenario (written elsewhere). Datasets of scenarios with different settings are an
+/// error naming two of them.
+pub fn stored_estimate(paths: &[PathBuf]) -> Result<Option<EstimateConfig>> {
+    let mut found: Option<(EstimateConfig, &PathBuf)> = None;
+    for path in paths {
+        let meta = read_meta(path)?;
+        if meta.scenario_toml.trim().is_empty() {
+            continue;
+        }
+        let estimate = Scenario::from_toml_str(&meta.scenario_toml, path)?.estimate;
+        match &found {
+            Some((first, at)) if *first != estimate => {
+                return Err(ScenarioError::input(
+                    "--dataset",
+                    format!(
+                        "{} and {} were written from scenarios with different `[estimate]` settings: \
+                         localize them apart, or give --k and the index flags",
+                        at.display(),
+                        path.display()
+                    ),
+                ));
+            }
+            Some(_) => {}
+            None => found = Some((estimate, path)),
+        }
+    }
+    Ok(found.map(|(e, _)| e))
 }
 
 /// Ground truth of evaluation datasets: the exact pose where the dataset has one, else the
@@ -79,10 +116,12 @@ fn truth_of(source: &dyn RunSource) -> Result<Vec<TruthRow>> {
 
 /// The one localization loop: every frame of every run of `sources`, against every localizer's
 /// map, each frame extracted once for all of them. One list of predictions per localizer, and
-/// the runs' ground truth.
-pub(crate) fn localize_runs<'a>(
+/// the runs' ground truth. With `checkpoints`, a run whose predictions are checkpointed is read
+/// back instead of localized, and each newly finished run is checkpointed.
+pub(crate) fn localize_runs(
     localizers: &[Localizer],
-    sources: impl Iterator<Item = Result<Box<dyn RunSource + 'a>>>,
+    sources: &[Box<dyn RunSource + '_>],
+    checkpoints: Option<&Checkpoints>,
     progress: &(dyn Fn(Stage<'_>) + Sync),
 ) -> Result<(Vec<Vec<PredictionRow>>, Vec<TruthRow>)> {
     let first =
@@ -101,27 +140,58 @@ pub(crate) fn localize_runs<'a>(
     let mut rows: Vec<Vec<PredictionRow>> = vec![Vec::new(); localizers.len()];
     let mut truth = Vec::new();
     for source in sources {
-        let source = source?;
         if *source.calibration() != cal {
             return Err(run_error(source.origin(), "its calibration differs from the map's"));
         }
         truth.extend(truth_of(source.as_ref())?);
-        let frames = source.frames();
-        progress(Stage::Started { what: "localize", run: source.name(), total: frames.len() as u64 });
-        let positions: Vec<usize> = (0..frames.len()).collect();
-        let mut done = 0u64;
-        source.for_each_batch(&positions, &mut |(batch, rgb)| {
-            let infos: Vec<&FrameInfo> = batch.iter().map(|&p| &frames[p]).collect();
-            let new = localize_batch(localizers, &cal, source.as_ref(), &infos, &rgb)?;
-            for (all, new) in rows.iter_mut().zip(new) {
-                all.extend(new);
+        let resumed = match checkpoints {
+            Some(c) => c.load_rows(source.name())?,
+            None => None,
+        };
+        let run_rows = match resumed {
+            Some(r) => {
+                let frames = r.first().map_or(0, |r| r.len() as u64);
+                progress(Stage::Resumed { what: "localize", run: source.name(), frames });
+                r
             }
-            done += batch.len() as u64;
-            progress(Stage::Advanced { done });
-            Ok(())
-        })?;
+            None => {
+                let r = localize_run(localizers, &cal, source.as_ref(), progress)?;
+                if let Some(c) = checkpoints {
+                    c.save_rows(source.name(), &r)?;
+                }
+                r
+            }
+        };
+        for (all, new) in rows.iter_mut().zip(run_rows) {
+            all.extend(new);
+        }
     }
     Ok((rows, truth))
+}
+
+/// Every frame of one run against every localizer: one list of rows per localizer.
+fn localize_run(
+    localizers: &[Localizer],
+    cal: &PixelCalibration,
+    source: &dyn RunSource,
+    progress: &(dyn Fn(Stage<'_>) + Sync),
+) -> Result<Vec<Vec<PredictionRow>>> {
+    let frames = source.frames();
+    progress(Stage::Started { what: "localize", run: source.name(), total: frames.len() as u64 });
+    let positions: Vec<usize> = (0..frames.len()).collect();
+    let mut rows: Vec<Vec<PredictionRow>> = vec![Vec::new(); localizers.len()];
+    let mut done = 0u64;
+    source.for_each_batch(&positions, &mut |(batch, rgb)| {
+        let infos: Vec<&FrameInfo> = batch.iter().map(|&p| &frames[p]).collect();
+        let new = localize_batch(localizers, cal, source, &infos, &rgb)?;
+        for (all, new) in rows.iter_mut().zip(new) {
+            all.extend(new);
+        }
+        done += batch.len() as u64;
+        progress(Stage::Advanced { done });
+        Ok(())
+    })?;
+    Ok(rows)
 }
 
 /// Localizes a batch of frames against every localizer's map, extracting each frame once for

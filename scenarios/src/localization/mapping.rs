@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use koala_localize::geometry::{OutlierConfig, remove_outliers};
 use koala_localize::{
     DescriptorSet, Extractor, ExtractorOptions, Features, Keypoint, Map, MapBuilder, MapConfig, MapFrame,
-    Method, PixelCalibration, Pose2, RgbImageView,
+    MapPart, Method, PixelCalibration, Pose2, RgbImageView,
 };
 use koala_synth::SynthError;
 use koala_synth::dataset::DatasetReader;
@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use super::source::{DatasetRun, RunSource};
 use super::{Stage, localize_err, run_error};
+use crate::checkpoint::Checkpoints;
 use crate::error::{Result, ScenarioError};
 use crate::synth::pose3;
 
@@ -104,100 +105,140 @@ pub fn build_maps_from_datasets(
     options: &MapOptions,
     progress: &(dyn Fn(Stage<'_>) + Sync),
 ) -> Result<Vec<Map>> {
-    let sources = paths.iter().map(|p| Ok(Box::new(DatasetRun::open(p)?) as Box<dyn RunSource>));
-    Ok(build_maps(sources, methods, options, progress)?.into_iter().map(|(m, _)| m).collect())
+    let sources = paths
+        .iter()
+        .map(|p| Ok(Box::new(DatasetRun::open(p)?) as Box<dyn RunSource>))
+        .collect::<Result<Vec<_>>>()?;
+    let extractors = extractors_for(methods, options, &sources)?;
+    build_maps(&sources, &extractors, options, None, progress)
 }
 
-/// The one map-building loop: every mapping run of `sources` in order, each method's map built
-/// in the same pass. Hands back each method's extractor (its models loaded) for the localizer.
+/// One extractor per method (models loaded once), for the first mapping run's calibration.
+pub(crate) fn extractors_for(
+    methods: &[Method],
+    options: &MapOptions,
+    sources: &[Box<dyn RunSource + '_>],
+) -> Result<Vec<Extractor>> {
+    if methods.is_empty() {
+        return Err(ScenarioError::option("--method", "no method to build a map for"));
+    }
+    let first =
+        sources.first().ok_or_else(|| ScenarioError::input("mapping runs", "a map needs at least one"))?;
+    methods.iter().map(|m| options.extractor(*m, first.calibration())).collect()
+}
+
+/// Frames a mapping run will extract, about (before outlier removal): for progress.
+pub(crate) fn mapping_frames(source: &dyn RunSource, options: &MapOptions) -> u64 {
+    let posed = source.frames().iter().filter(|f| f.recorded.is_some()).count();
+    posed.div_ceil(options.frame_step.max(1)) as u64
+}
+
+/// The one map-building loop: every mapping run of `sources` in order, one map per extractor
+/// (each extractor's method and models) built in the same pass.
 ///
 /// Per run: frames without a recorded pose cannot be placed and are left out (a
 /// [`Stage::Unposed`] says how many; a run with no posed frame at all is an error), the paper's
 /// outlier removal runs on the recorded track, then every `frame_step`-th kept frame is
-/// extracted and placed.
-pub(crate) fn build_maps<'a>(
-    sources: impl Iterator<Item = Result<Box<dyn RunSource + 'a>>>,
-    methods: &[Method],
+/// extracted and placed. Each run's placed keypoints become one [`MapPart`] per method, which
+/// joins the map in run order; with `checkpoints`, a run whose parts are checkpointed is read
+/// back instead of extracted, and a newly finished run's parts are checkpointed. The maps are
+/// the same bytes either way.
+pub(crate) fn build_maps(
+    sources: &[Box<dyn RunSource + '_>],
+    extractors: &[Extractor],
     options: &MapOptions,
+    checkpoints: Option<&Checkpoints>,
     progress: &(dyn Fn(Stage<'_>) + Sync),
-) -> Result<Vec<(Map, Extractor)>> {
-    if methods.is_empty() {
-        return Err(ScenarioError::option("--method", "no method to build a map for"));
-    }
-    let step = options.frame_step.max(1);
-    let mut state: Option<(Vec<MapBuilder>, Vec<Extractor>, PixelCalibration)> = None;
-    for (run_no, source) in sources.enumerate() {
-        let source = source?;
-        let cal = source.calibration();
-        let (builders, extractors, first) = match &mut state {
-            Some(state) => state,
-            None => {
-                let (builders, extractors) = new_builders(methods, options, cal)?;
-                state.insert((builders, extractors, cal.clone()))
-            }
-        };
-        if first != cal {
-            return Err(run_error(source.origin(), "its calibration differs from the first mapping run's"));
-        }
-        let frames = source.frames();
-        let posed: Vec<(usize, Pose2)> =
-            frames.iter().enumerate().filter_map(|(i, f)| f.recorded.map(|p| (i, p))).collect();
-        if posed.is_empty() && !frames.is_empty() {
-            return Err(run_error(source.origin(), "no frame has a recorded pose: a map needs poses"));
-        }
-        if posed.len() < frames.len() {
-            progress(Stage::Unposed { run: source.name(), frames: (frames.len() - posed.len()) as u64 });
-        }
-        let track: Vec<Pose2> = posed.iter().map(|(_, p)| *p).collect();
-        let keep = remove_outliers(&track, &options.outliers).map_err(|e| localize_err("map.outliers", e))?;
-        let kept: Vec<(usize, Pose2)> =
-            posed.into_iter().zip(keep).filter_map(|(f, k)| k.then_some(f)).step_by(step).collect();
-        let positions: Vec<usize> = kept.iter().map(|(i, _)| *i).collect();
-        progress(Stage::Started { what: "map", run: source.name(), total: positions.len() as u64 });
-        let mut done = 0u64;
-        source.for_each_batch(&positions, &mut |(batch, rgb)| {
-            // Batches come in order, so this one is the next stretch of `kept`.
-            let poses = &kept[done as usize..done as usize + batch.len()];
-            let pending: Vec<PendingFrame> = poses
-                .iter()
-                .zip(rgb)
-                .map(|(&(p, world_from_camera), rgb)| PendingFrame {
-                    rgb,
-                    world_from_camera,
-                    frame_id: frame_id(run_no, frames[p].index),
-                })
-                .collect();
-            add_batch(builders, extractors, first, &pending, source.origin())?;
-            done += pending.len() as u64;
-            progress(Stage::Advanced { done });
-            Ok(())
-        })?;
-    }
-    let (builders, extractors, _) =
-        state.ok_or_else(|| ScenarioError::input("mapping runs", "a map needs at least one"))?;
-    progress(Stage::Clustering);
-    builders
-        .into_iter()
-        .zip(extractors)
-        .map(|(b, e)| Ok((b.finish().map_err(|e| localize_err("map", e))?, e)))
-        .collect()
-}
-
-/// One builder and one extractor (models loaded once) per method.
-fn new_builders(
-    methods: &[Method],
-    options: &MapOptions,
-    cal: &PixelCalibration,
-) -> Result<(Vec<MapBuilder>, Vec<Extractor>)> {
-    let extractors = methods.iter().map(|m| options.extractor(*m, cal)).collect::<Result<Vec<_>>>()?;
-    let builders = extractors
+) -> Result<Vec<Map>> {
+    let first =
+        sources.first().ok_or_else(|| ScenarioError::input("mapping runs", "a map needs at least one"))?;
+    let cal = first.calibration().clone();
+    let mut builders: Vec<MapBuilder> = extractors
         .iter()
         .map(|e| {
             MapBuilder::with_extractor(e.clone(), cal.clone(), options.map.clone())
                 .map_err(|e| localize_err("map", e))
         })
         .collect::<Result<_>>()?;
-    Ok((builders, extractors))
+    for (run_no, source) in sources.iter().enumerate() {
+        if *source.calibration() != cal {
+            return Err(run_error(source.origin(), "its calibration differs from the first mapping run's"));
+        }
+        let resumed = match checkpoints {
+            Some(c) => c.load_parts(source.name())?,
+            None => None,
+        };
+        let parts = match resumed {
+            Some(parts) => {
+                let frames = parts.first().map_or(0, |p| p.frame_ids.len() as u64);
+                progress(Stage::Resumed { what: "map", run: source.name(), frames });
+                parts
+            }
+            None => {
+                let mut parts = map_run(source.as_ref(), run_no, &builders, extractors, options, progress)?;
+                if let Some(c) = checkpoints {
+                    c.save_parts(source.name(), &mut parts)?;
+                }
+                parts
+            }
+        };
+        for (b, part) in builders.iter_mut().zip(parts) {
+            b.add_part(part).map_err(|e| localize_err("map", e))?;
+        }
+    }
+    progress(Stage::Clustering);
+    builders.into_iter().map(|b| b.finish().map_err(|e| localize_err("map", e))).collect()
+}
+
+/// Extracts and places one mapping run's frames: one part per builder's method.
+fn map_run(
+    source: &dyn RunSource,
+    run_no: usize,
+    like: &[MapBuilder],
+    extractors: &[Extractor],
+    options: &MapOptions,
+    progress: &(dyn Fn(Stage<'_>) + Sync),
+) -> Result<Vec<MapPart>> {
+    let mut builders: Vec<MapBuilder> = like.iter().map(MapBuilder::empty_like).collect();
+    let cal = source.calibration();
+    let frames = source.frames();
+    let posed: Vec<(usize, Pose2)> =
+        frames.iter().enumerate().filter_map(|(i, f)| f.recorded.map(|p| (i, p))).collect();
+    if posed.is_empty() && !frames.is_empty() {
+        return Err(run_error(source.origin(), "no frame has a recorded pose: a map needs poses"));
+    }
+    if posed.len() < frames.len() {
+        progress(Stage::Unposed { run: source.name(), frames: (frames.len() - posed.len()) as u64 });
+    }
+    let track: Vec<Pose2> = posed.iter().map(|(_, p)| *p).collect();
+    let keep = remove_outliers(&track, &options.outliers).map_err(|e| localize_err("map.outliers", e))?;
+    let kept: Vec<(usize, Pose2)> = posed
+        .into_iter()
+        .zip(keep)
+        .filter_map(|(f, k)| k.then_some(f))
+        .step_by(options.frame_step.max(1))
+        .collect();
+    let positions: Vec<usize> = kept.iter().map(|(i, _)| *i).collect();
+    progress(Stage::Started { what: "map", run: source.name(), total: positions.len() as u64 });
+    let mut done = 0u64;
+    source.for_each_batch(&positions, &mut |(batch, rgb)| {
+        // Batches come in order, so this one is the next stretch of `kept`.
+        let poses = &kept[done as usize..done as usize + batch.len()];
+        let pending: Vec<PendingFrame> = poses
+            .iter()
+            .zip(rgb)
+            .map(|(&(p, world_from_camera), rgb)| PendingFrame {
+                rgb,
+                world_from_camera,
+                frame_id: frame_id(run_no, frames[p].index),
+            })
+            .collect();
+        add_batch(&mut builders, extractors, cal, &pending, source.origin())?;
+        done += pending.len() as u64;
+        progress(Stage::Advanced { done });
+        Ok(())
+    })?;
+    Ok(builders.into_iter().map(MapBuilder::into_part).collect())
 }
 
 /// One mapping frame waiting to be added.

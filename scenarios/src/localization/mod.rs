@@ -25,7 +25,9 @@ mod source;
 #[cfg(test)]
 mod tests;
 
-pub use localizing::{TruthRow, localize_datasets, localize_datasets_many, truth_from_datasets};
+pub use localizing::{
+    TruthRow, localize_datasets, localize_datasets_many, stored_estimate, truth_from_datasets,
+};
 pub(crate) use mapping::recorded_poses;
 pub use mapping::{MapOptions, build_map_from_datasets, build_maps_from_datasets};
 pub use plots::{footprint, plot_run};
@@ -49,7 +51,7 @@ pub fn pixel_calibration(cal: &Calibration) -> PixelCalibration {
     }
 }
 
-fn localize_err(context: &str, e: LocalizeError) -> ScenarioError {
+pub(crate) fn localize_err(context: &str, e: LocalizeError) -> ScenarioError {
     ScenarioError::Localize { context: context.to_owned(), source: e }
 }
 
@@ -81,6 +83,25 @@ pub enum Stage<'a> {
         /// The run.
         run: &'a str,
         /// How many frames are left out.
+        frames: u64,
+    },
+    /// What a whole run (`koala run`) holds, before any work: its runs, how many of them are
+    /// read back from checkpoints, and about how many frames are left to extract.
+    Plan {
+        /// Mapping and evaluation runs.
+        runs: u64,
+        /// Of them, checkpointed already.
+        resumed: u64,
+        /// Frames left to extract in the others (mapping frames before outlier removal).
+        frames: u64,
+    },
+    /// A run's work is read back from its checkpoint instead of computed.
+    Resumed {
+        /// What was done: `map`, `localize`.
+        what: &'a str,
+        /// The run.
+        run: &'a str,
+        /// Frames it holds.
         frames: u64,
     },
     /// The map is clustered and indexed.

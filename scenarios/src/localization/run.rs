@@ -8,10 +8,11 @@ use koala_synth::SynthError;
 use koala_synth::dataset::{DatasetFormat, RunKind, read_meta};
 
 use super::localizing::{TruthRow, localize_runs};
-use super::mapping::{MapOptions, build_maps};
+use super::mapping::{MapOptions, build_maps, extractors_for, mapping_frames};
 use super::report::{MapSummary, Report, evaluate};
 use super::source::{DatasetRun, RenderedRun, RunSource};
 use super::{Stage, localize_err};
+use crate::checkpoint::{CheckpointKey, Checkpoints};
 use crate::error::{Result, ScenarioError};
 use crate::predictions::PredictionRow;
 use crate::scenario::{RunPlan, Scenario};
@@ -40,7 +41,7 @@ pub fn run_scenario(
     progress: &(dyn Fn(Stage<'_>) + Sync),
 ) -> Result<RunOutput> {
     let mut out =
-        run_scenario_many(scenario, &[method], options, estimate, FrameSource::Synthesize, progress)?;
+        run_scenario_many(scenario, &[method], options, estimate, FrameSource::Synthesize, None, progress)?;
     out.pop().ok_or_else(|| ScenarioError::option("--method", "no method was given"))
 }
 
@@ -62,38 +63,57 @@ pub enum FrameSource<'a> {
 ///
 /// Both sources go through the same loops, so the maps, predictions and reports are the same
 /// whether the frames are rendered here or read from the datasets `koala synth` wrote.
+///
+/// With `checkpoints`, a folder (see [`crate::checkpoint`]), every finished mapping run and
+/// evaluation run is kept there, and a run already kept is read back instead of computed: the
+/// same call after an interruption goes on where it stopped, with the same results as an
+/// uninterrupted one. A folder made by a run with another key (scenario, seeds, methods,
+/// models, settings) is refused.
 pub fn run_scenario_many(
     scenario: &Scenario,
     methods: &[Method],
     options: &MapOptions,
     estimate: &EstimateConfig,
     source: FrameSource<'_>,
+    checkpoints: Option<&Path>,
     progress: &(dyn Fn(Stage<'_>) + Sync),
 ) -> Result<Vec<RunOutput>> {
     let plans = scenario.runs()?;
-    let of_kind = |kind: RunKind| plans.iter().filter(move |p| p.kind == kind);
-    let (localizers, rows, truth) = match source {
-        FrameSource::Synthesize => {
-            let world = World::new(scenario)?;
-            let open = |plan: &RunPlan| {
-                Ok(Box::new(RenderedRun::new(scenario, &world, plan)?) as Box<dyn RunSource>)
-            };
-            let localizers = localizers(
-                build_maps(of_kind(RunKind::Mapping).map(open), methods, options, progress)?,
-                estimate,
-            )?;
-            let (rows, truth) = localize_runs(&localizers, of_kind(RunKind::Evaluation).map(open), progress)?;
-            (localizers, rows, truth)
-        }
+    // Declared before the runs that borrow it, so that it outlives them.
+    let world: World;
+    let mut mapping: Vec<Box<dyn RunSource>> = Vec::new();
+    let mut evaluation: Vec<Box<dyn RunSource>> = Vec::new();
+    match source {
         FrameSource::Datasets(dir) => {
-            let (mapping, evaluation) = scenario_datasets(scenario, &plans, dir)?;
-            let open = |path: &PathBuf| Ok(Box::new(DatasetRun::open(path)?) as Box<dyn RunSource>);
-            let localizers =
-                localizers(build_maps(mapping.iter().map(open), methods, options, progress)?, estimate)?;
-            let (rows, truth) = localize_runs(&localizers, evaluation.iter().map(open), progress)?;
-            (localizers, rows, truth)
+            let (m, e) = scenario_datasets(scenario, &plans, dir)?;
+            for (paths, out) in [(m, &mut mapping), (e, &mut evaluation)] {
+                for path in paths {
+                    out.push(Box::new(DatasetRun::open(&path)?));
+                }
+            }
         }
+        FrameSource::Synthesize => {
+            world = World::new(scenario)?;
+            for plan in &plans {
+                let run: Box<dyn RunSource> = Box::new(RenderedRun::new(scenario, &world, plan)?);
+                if plan.kind == RunKind::Mapping { mapping.push(run) } else { evaluation.push(run) }
+            }
+        }
+    }
+    let extractors = extractors_for(methods, options, &mapping)?;
+    let checkpoints = match checkpoints {
+        Some(dir) => {
+            let models = extractors.iter().map(|e| e.models()).collect();
+            let rendered = matches!(source, FrameSource::Synthesize);
+            let key = CheckpointKey::new(scenario, rendered, methods, models, options, estimate);
+            Some(Checkpoints::open(dir, &key, methods)?)
+        }
+        None => None,
     };
+    progress(plan(&mapping, &evaluation, options, checkpoints.as_ref()));
+    let maps = build_maps(&mapping, &extractors, options, checkpoints.as_ref(), progress)?;
+    let localizers = localizers(maps.into_iter().zip(extractors).collect(), estimate)?;
+    let (rows, truth) = localize_runs(&localizers, &evaluation, checkpoints.as_ref(), progress)?;
     localizers
         .into_iter()
         .zip(rows)
@@ -110,6 +130,31 @@ pub fn run_scenario_many(
             Ok(RunOutput { report, localizer, predictions, truth: truth.clone() })
         })
         .collect()
+}
+
+/// What the whole run holds and what of it is checkpointed already, for progress.
+fn plan(
+    mapping: &[Box<dyn RunSource + '_>],
+    evaluation: &[Box<dyn RunSource + '_>],
+    options: &MapOptions,
+    checkpoints: Option<&Checkpoints>,
+) -> Stage<'static> {
+    let (mut resumed, mut frames) = (0u64, 0u64);
+    for m in mapping {
+        if checkpoints.is_some_and(|c| c.has_parts(m.name())) {
+            resumed += 1;
+        } else {
+            frames += mapping_frames(m.as_ref(), options);
+        }
+    }
+    for e in evaluation {
+        if checkpoints.is_some_and(|c| c.has_rows(e.name())) {
+            resumed += 1;
+        } else {
+            frames += e.frames().len() as u64;
+        }
+    }
+    Stage::Plan { runs: (mapping.len() + evaluation.len()) as u64, resumed, frames }
 }
 
 /// A localizer per built map, with the extractor (models loaded) that built it.

@@ -133,10 +133,18 @@ fn rendered_runs_and_their_datasets_give_the_same_maps_and_predictions() {
     // The whole experiment through both front ends.
     let estimate = EstimateConfig { k: 1, ..EstimateConfig::default() };
     let run = |source| {
-        run_scenario_many(&scenario, &[Method::SiftSift], &MapOptions::default(), &estimate, source, &|_| {})
-            .unwrap()
-            .pop()
-            .unwrap()
+        run_scenario_many(
+            &scenario,
+            &[Method::SiftSift],
+            &MapOptions::default(),
+            &estimate,
+            source,
+            None,
+            &|_| {},
+        )
+        .unwrap()
+        .pop()
+        .unwrap()
     };
     let (memory, disk) = (run(FrameSource::Synthesize), run(FrameSource::Datasets(dir.path())));
     // The same clusters and descriptors; positions to within the stored poses' rounding.
