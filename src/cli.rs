@@ -68,21 +68,51 @@ pub struct ModelArgs {
 
 /// `koala map`.
 #[derive(Debug, Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
 pub struct MapArgs {
-    /// Mapping datasets: MCAP files or folders.
+    /// `koala map merge`: join the parts of a sharded map.
+    #[command(subcommand)]
+    pub command: Option<MapCommand>,
+    /// Mapping datasets: MCAP files or folders (with `--shard`, all of them, in the same order
+    /// in every shard).
     #[arg(long, num_args = 1.., required = true)]
     pub dataset: Vec<PathBuf>,
     /// Detector-descriptor method (see `koala methods`).
     #[arg(long, default_value = "seg-sim-3", value_parser = one_method)]
     pub method: Method,
-    /// Output map file.
-    #[arg(long)]
-    pub out: PathBuf,
+    /// Output map file; with `--shard`, the folder of map parts that `koala map merge` joins.
+    #[arg(long, required = true)]
+    pub out: Option<PathBuf>,
+    /// Build only shard I of N: the placed keypoints of the datasets at positions p with
+    /// p % N == I, one part file per dataset in `--out` (a finished part is kept when the shard
+    /// runs again). `koala map merge` then clusters all parts across shard borders into the
+    /// same map as the unsharded command.
+    #[arg(long, value_parser = shard)]
+    pub shard: Option<Shard>,
     #[command(flatten)]
     pub models: ModelArgs,
     /// Use every n-th mapping frame (≥ 1).
     #[arg(long, default_value_t = 1, value_parser = at_least_one)]
     pub frame_step: usize,
+}
+
+/// `koala map` subcommands.
+#[derive(Debug, Subcommand)]
+pub enum MapCommand {
+    /// Join every shard's map parts (`koala map --shard I/N --out DIR`) in dataset order and
+    /// cluster them into one map: the bytes of the unsharded `koala map`.
+    Merge(MergeArgs),
+}
+
+/// `koala map merge`.
+#[derive(Debug, Args)]
+pub struct MergeArgs {
+    /// The folder every shard wrote its parts into.
+    #[arg(long)]
+    pub parts: PathBuf,
+    /// Output map file.
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 /// `koala localize`.

@@ -544,3 +544,56 @@ fn a_killed_run_resumes_from_its_checkpoints_to_the_uninterrupted_results() {
     assert!(fresh.status.success(), "{}", String::from_utf8_lossy(&fresh.stderr));
     assert!(results(&out) == want);
 }
+
+/// `koala map --shard i/N` then `koala map merge` builds the unsharded map's bytes for N = 1, 2
+/// and 3 (one shard then holds no dataset); a rerun shard keeps its finished parts, a lost part
+/// is rebuilt by rerunning its shard alone, and a merge with a part missing or foreign is refused.
+#[test]
+fn sharded_maps_merge_to_the_unsharded_bytes() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = |p: &Path| p.to_str().unwrap().to_owned();
+    let data = dir.path().join("data");
+    let scenario = s(&Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/tiny-resume.toml"));
+    koala_ok(&["synth", "--scenario", &scenario, "--out", &s(&data), "--runs", "map-0,map-1"]);
+    let datasets = [s(&data.join("map-0.mcap")), s(&data.join("map-1.mcap"))];
+    let map = |extra: &[&str]| {
+        let mut a = vec!["map", "--method", "sift-sift", "--frame-step", "3", "--dataset"];
+        a.extend(datasets.iter().map(String::as_str));
+        a.extend_from_slice(extra);
+        koala_ok(&a);
+    };
+    let whole = dir.path().join("whole.koalamap");
+    map(&["--out", &s(&whole)]);
+    let want = std::fs::read(&whole).unwrap();
+    assert!(want.len() > 1000, "a map with clusters");
+    for n in 1..=3 {
+        let parts = dir.path().join(format!("parts-{n}"));
+        for i in 0..n {
+            map(&["--shard", &format!("{i}/{n}"), "--out", &s(&parts)]);
+        }
+        let merged = dir.path().join(format!("merged-{n}.koalamap"));
+        koala_ok(&["map", "merge", "--parts", &s(&parts), "--out", &s(&merged)]);
+        assert!(std::fs::read(&merged).unwrap() == want, "{n} shards merged to another map");
+    }
+    // A lost part: the merge names it; its shard alone rebuilds it, keeping nothing else.
+    let parts = dir.path().join("parts-2");
+    std::fs::remove_file(parts.join("run-00001.koalapart")).unwrap();
+    let merged = s(&dir.path().join("again.koalamap"));
+    let e = koala_err(&["map", "merge", "--parts", &s(&parts), "--out", &merged]);
+    assert!(e.contains("datasets 1 of 2 are missing"), "{e}");
+    map(&["--shard", "0/2", "--out", &s(&parts)]);
+    map(&["--shard", "1/2", "--out", &s(&parts)]);
+    koala_ok(&["map", "merge", "--parts", &s(&parts), "--out", &merged]);
+    assert!(std::fs::read(&merged).unwrap() == want);
+    // A part of another sharded map (another frame step) is refused by its shard and the merge.
+    let other = s(&dir.path().join("other"));
+    let mut a = vec!["map", "--method", "sift-sift", "--shard", "0/1", "--out", &other, "--dataset"];
+    a.extend(datasets.iter().map(String::as_str));
+    koala_ok(&a);
+    std::fs::copy(Path::new(&other).join("run-00001.koalapart"), parts.join("run-00001.koalapart")).unwrap();
+    let e = koala_err(&["map", "merge", "--parts", &s(&parts), "--out", &merged]);
+    assert!(e.contains("run-00001.koalapart") && e.contains("refused"), "{e}");
+    a.extend_from_slice(&["--frame-step", "2"]);
+    let e = koala_err(&a);
+    assert!(e.contains("refused"), "{e}");
+}

@@ -5,16 +5,19 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use koala_localize::geometry::{IndexConfig, IvfParams};
 use koala_localize::model::{BACKEND_ENV, RuntimeOptions, native_refusal, runtime_notice};
-use koala_localize::{EstimateConfig, ExtractorOptions, Localizer, Map, Method};
+use koala_localize::{EstimateConfig, ExtractorOptions, Localizer, Map, MapConfig, Method};
 use koala_scenarios::localization::{
-    FrameSource, MapOptions, MapSummary, Report, build_map_from_datasets, evaluate, localize_datasets,
-    plot_run, read_predictions, run_scenario_many, stored_estimate, truth_from_datasets, write_predictions,
+    FrameSource, MapOptions, MapSummary, Report, build_map_from_datasets, build_shard, evaluate,
+    localize_datasets, merge_shards, plot_run, read_predictions, run_scenario_many, stored_estimate,
+    truth_from_datasets, write_predictions,
 };
 use koala_scenarios::outputs::write_atomic;
 use koala_scenarios::outputs::{OutputLock, check_distinct, check_output};
 
 use super::progress::StageBar;
-use crate::cli::{EstimateArgs, EvalArgs, IndexArg, LocalizeArgs, MapArgs, ModelArgs, RunArgs};
+use crate::cli::{
+    EstimateArgs, EvalArgs, IndexArg, LocalizeArgs, MapArgs, MapCommand, MergeArgs, ModelArgs, RunArgs,
+};
 
 /// The extractor options of the CLI: `--models`, else `$KOALA_MODELS`, else `./models` when it
 /// exists, else the source tree's `models/`; the backend from `KOALA_ONNX_BACKEND`. Prints the
@@ -136,30 +139,65 @@ fn summary(map: &Map) -> MapSummary {
 }
 
 pub fn map(args: &MapArgs, json: bool) -> anyhow::Result<()> {
+    if let Some(MapCommand::Merge(merge)) = &args.command {
+        return map_merge(merge, json);
+    }
     let method = args.method;
+    let out = args.out.as_deref().context("--out is required")?;
     let datasets: Vec<&Path> = args.dataset.iter().map(PathBuf::as_path).collect();
     check_distinct("--dataset", &datasets)?;
-    check_output(&args.out, "--out", &datasets)?;
+    check_output(out, "--out", &datasets)?;
     let bar = StageBar::new(json);
     let options = MapOptions {
         frame_step: args.frame_step,
         extractor: Some(extractor_options(&args.models, method, json)?),
         ..MapOptions::default()
     };
+    if let Some(shard) = args.shard {
+        let s = build_shard(&args.dataset, method, &options, shard, out, &|s| bar.update(s))?;
+        bar.finish();
+        if json {
+            println!("{}", serde_json::json!({"written": s.written, "kept": s.kept}));
+        } else {
+            eprintln!(
+                "shard {}/{}: {} map parts written, {} kept from before -> {}",
+                shard.index,
+                shard.count,
+                s.written.len(),
+                s.kept.len(),
+                out.display()
+            );
+        }
+        return Ok(());
+    }
     let map = build_map_from_datasets(&args.dataset, method, &options, &|s| bar.update(s))?;
     bar.finish();
-    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+    save_map(&map, out, json)
+}
+
+/// `koala map merge`: every shard's parts into one map.
+fn map_merge(args: &MergeArgs, json: bool) -> anyhow::Result<()> {
+    check_output(&args.out, "--out", &[args.parts.as_path()])?;
+    let bar = StageBar::new(json);
+    let map = merge_shards(&args.parts, &MapConfig::default(), &|s| bar.update(s))?;
+    bar.finish();
+    save_map(&map, &args.out, json)
+}
+
+/// Saves a built map and says what it holds (a warning when it has no clusters).
+fn save_map(map: &Map, out: &Path, json: bool) -> anyhow::Result<()> {
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    map.save(&args.out).with_context(|| format!("writing {}", args.out.display()))?;
-    let s = summary(&map);
+    map.save(out).with_context(|| format!("writing {}", out.display()))?;
+    let s = summary(map);
     if s.clusters == 0 {
         // Not an error (a tiny test map may be empty on purpose), but never silent.
         eprintln!(
             "warning: {}: the map has no clusters ({} keypoints from {} frames never met the \
              clustering's {} members from different frames): every frame localized against it will fail; \
              map more densely (overlapping lanes, a smaller --frame-step)",
-            args.out.display(),
+            out.display(),
             s.keypoints,
             s.frames,
             map.config.cluster.min_members
@@ -175,7 +213,7 @@ pub fn map(args: &MapArgs, json: bool) -> anyhow::Result<()> {
             s.keypoints,
             s.clusters,
             s.bytes as f64 / 1e6,
-            args.out.display()
+            out.display()
         );
     }
     Ok(())

@@ -190,8 +190,9 @@ pub(crate) fn build_maps(
     builders.into_iter().map(|b| b.finish().map_err(|e| localize_err("map", e))).collect()
 }
 
-/// Extracts and places one mapping run's frames: one part per builder's method.
-fn map_run(
+/// Extracts and places one mapping run's frames (`run_no`: its position among the mapping
+/// runs, which its frame ids carry): one part per builder's method.
+pub(super) fn map_run(
     source: &dyn RunSource,
     run_no: usize,
     like: &[MapBuilder],

@@ -21,6 +21,7 @@ mod mapping;
 mod plots;
 mod report;
 mod run;
+mod shards;
 mod source;
 #[cfg(test)]
 mod tests;
@@ -33,6 +34,7 @@ pub use mapping::{MapOptions, build_map_from_datasets, build_maps_from_datasets}
 pub use plots::{footprint, plot_run};
 pub use report::{MapSummary, MetricsRow, Report, evaluate};
 pub use run::{FrameSource, RunOutput, run_scenario, run_scenario_many};
+pub use shards::{ShardSummary, build_shard, merge_shards, part_path};
 
 pub use crate::predictions::{PREDICTIONS_HEADER, PredictionRow, read_predictions, write_predictions};
 
