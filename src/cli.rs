@@ -303,6 +303,29 @@ pub enum ScenarioCommand {
         /// A built-in scenario name or a path to a scenario TOML file.
         name: String,
     },
+    /// Print a scenario's run names, one a line, in the scenario's order (for scripts and job
+    /// schedulers: `deploy/slurm/`).
+    Runs {
+        /// A built-in scenario name or a path to a scenario TOML file.
+        name: String,
+        /// Only the mapping or the evaluation runs.
+        #[arg(long, value_enum)]
+        kind: Option<RunKindArg>,
+        /// Print the path of each run's dataset instead: the MCAP file or folder `koala synth
+        /// --out DIR` wrote, found in the first of these folders that holds it (repeat for the
+        /// folders of `koala synth --shard` runs). A run found in none is an error.
+        #[arg(long, value_name = "DIR")]
+        data: Vec<PathBuf>,
+    },
+}
+
+/// A kind of run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum RunKindArg {
+    /// Runs that build the map.
+    Mapping,
+    /// Runs that are localized and evaluated.
+    Evaluation,
 }
 
 /// `koala train …`.

@@ -1,6 +1,6 @@
-//! `koala scenario list|show` and scenario validation errors.
+//! `koala scenario list|show|runs` and scenario validation errors.
 
-use crate::util::{koala_err, koala_ok};
+use crate::util::{koala_err, koala_ok, tiny_scenario};
 
 #[test]
 fn list_names_every_builtin() {
@@ -78,4 +78,30 @@ fn bad_scenarios_are_refused_naming_file_and_field() {
     // Neither a built-in nor a file.
     let err = koala_err(&["scenario", "show", "no-such-scenario"]);
     assert!(err.contains("no-such-scenario") && err.contains("ci-small"), "{err}");
+}
+
+/// `koala scenario runs` lists the runs in the scenario's order, by kind, and finds their
+/// datasets across several folders, naming a run found in none.
+#[test]
+fn scenario_runs_lists_runs_and_finds_their_datasets() {
+    let s = tiny_scenario();
+    let s = s.to_str().unwrap();
+    let all = koala_ok(&["scenario", "runs", s]);
+    let mapping = koala_ok(&["scenario", "runs", s, "--kind", "mapping"]);
+    let evaluation = koala_ok(&["scenario", "runs", s, "--kind", "evaluation"]);
+    assert_eq!(evaluation, "eval\n");
+    assert!(mapping.lines().count() >= 2 && mapping.lines().all(|l| l.starts_with("map")), "{mapping}");
+    assert_eq!(all, format!("{mapping}{evaluation}"));
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    std::fs::create_dir_all(&a).unwrap();
+    std::fs::create_dir_all(b.join("eval")).unwrap();
+    let first = mapping.lines().next().unwrap();
+    std::fs::write(a.join(format!("{first}.mcap")), b"").unwrap();
+    let (a, b) = (a.to_str().unwrap(), b.to_str().unwrap());
+    let found = koala_ok(&["scenario", "runs", s, "--kind", "evaluation", "--data", a, "--data", b]);
+    assert_eq!(found.trim(), format!("{b}/eval"));
+    let e = koala_err(&["scenario", "runs", s, "--kind", "mapping", "--data", a, "--data", b]);
+    let second = mapping.lines().nth(1).unwrap();
+    assert!(e.contains(&format!("no dataset of run `{second}`")), "{e}");
 }

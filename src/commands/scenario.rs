@@ -1,8 +1,9 @@
-//! `koala scenario list|show`.
+//! `koala scenario list|show|runs`.
 
 use anyhow::Context;
+use koala_synth::dataset::{DatasetFormat, RunKind};
 
-use crate::cli::ScenarioCommand;
+use crate::cli::{RunKindArg, ScenarioCommand};
 
 pub fn run(cmd: &ScenarioCommand, json: bool) -> anyhow::Result<()> {
     match cmd {
@@ -37,6 +38,37 @@ pub fn run(cmd: &ScenarioCommand, json: bool) -> anyhow::Result<()> {
                 println!("{}", serde_json::to_string_pretty(&s)?);
             } else {
                 print!("{}", s.to_toml()?);
+            }
+        }
+        ScenarioCommand::Runs { name, kind, data } => {
+            let s = koala_scenarios::load(name)?;
+            let want = kind.map(|k| match k {
+                RunKindArg::Mapping => RunKind::Mapping,
+                RunKindArg::Evaluation => RunKind::Evaluation,
+            });
+            let mut lines = Vec::new();
+            for plan in s.runs()?.iter().filter(|p| want.is_none_or(|k| p.kind == k)) {
+                if data.is_empty() {
+                    lines.push(plan.name.clone());
+                    continue;
+                }
+                let found = data
+                    .iter()
+                    .flat_map(|dir| {
+                        [DatasetFormat::Mcap, DatasetFormat::Folder]
+                            .map(|f| koala_scenarios::synth::run_path(dir, &plan.name, f))
+                    })
+                    .find(|p| p.exists())
+                    .with_context(|| {
+                        let dirs: Vec<String> = data.iter().map(|d| d.display().to_string()).collect();
+                        format!("--data: no dataset of run `{}` in {}", plan.name, dirs.join(", "))
+                    })?;
+                lines.push(found.display().to_string());
+            }
+            if json {
+                println!("{}", serde_json::to_string_pretty(&lines)?);
+            } else {
+                lines.iter().for_each(|l| println!("{l}"));
             }
         }
     }
