@@ -18,9 +18,9 @@ pub const MAP_FILE_MAGIC: &[u8; 8] = b"KOALAMAP";
 pub const MAP_FILE_VERSION: u32 = 1;
 
 /// Magic, version, header length.
-const PREAMBLE_LEN: usize = 8 + 4 + 8;
+pub(super) const PREAMBLE_LEN: usize = 8 + 4 + 8;
 /// SHA-256.
-const CHECKSUM_LEN: usize = 32;
+pub(super) const CHECKSUM_LEN: usize = 32;
 /// Bytes per keypoint besides its descriptor: position, member count, spread.
 const KEYPOINT_RECORD_LEN: usize = 16 + 4 + 8;
 /// Headers larger than this are refused before parsing (a real one is about 1 KiB).
@@ -147,18 +147,26 @@ pub(super) fn load(path: &Path) -> Result<Map> {
     decode(&bytes, path)
 }
 
-pub(super) fn decode(bytes: &[u8], path: &Path) -> Result<Map> {
+/// Checks a koala file's preamble (magic `what`'s `magic`, format `version`, a header length
+/// that fits, room for the SHA-256) and returns where its JSON header ends. Errors name `path`.
+pub(super) fn read_preamble(
+    bytes: &[u8],
+    path: &Path,
+    magic: &[u8; 8],
+    version: u32,
+    what: &str,
+) -> Result<usize> {
     let bad = |reason: String| LocalizeError::map_file(path, reason);
     let min_len = PREAMBLE_LEN + CHECKSUM_LEN;
-    if bytes.len() < 8 || &bytes[..8] != MAP_FILE_MAGIC {
-        return Err(bad("not a koala map file (bad magic)".into()));
+    if bytes.len() < 8 || &bytes[..8] != magic {
+        return Err(bad(format!("not a koala {what} file (bad magic)")));
     }
     if bytes.len() < min_len {
         return Err(bad(format!("truncated: {} bytes, at least {min_len} needed", bytes.len())));
     }
-    let version = u32::from_le_bytes(take::<4>(bytes, 8));
-    if version != MAP_FILE_VERSION {
-        return Err(bad(format!("unknown format version {version} (this build reads {MAP_FILE_VERSION})")));
+    let found = u32::from_le_bytes(take::<4>(bytes, 8));
+    if found != version {
+        return Err(bad(format!("unknown {what} format version {found} (this build reads {version})")));
     }
     let header_len = u64::from_le_bytes(take::<8>(bytes, 12));
     let room = (bytes.len() - min_len) as u64;
@@ -168,7 +176,12 @@ pub(super) fn decode(bytes: &[u8], path: &Path) -> Result<Map> {
             bytes.len()
         )));
     }
-    let header_end = PREAMBLE_LEN + header_len as usize;
+    Ok(PREAMBLE_LEN + header_len as usize)
+}
+
+pub(super) fn decode(bytes: &[u8], path: &Path) -> Result<Map> {
+    let bad = |reason: String| LocalizeError::map_file(path, reason);
+    let header_end = read_preamble(bytes, path, MAP_FILE_MAGIC, MAP_FILE_VERSION, "map")?;
     let header: std::result::Result<Header, _> = serde_json::from_slice(&bytes[PREAMBLE_LEN..header_end]);
     // With a readable header, a size mismatch says "truncated" more precisely than the checksum.
     if let Ok(h) = &header {

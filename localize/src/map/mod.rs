@@ -301,31 +301,10 @@ impl MapBuilder {
     /// (`part.method`), calibration (`part.calibration`) or models (`part.models`), a frame id
     /// already in the map (`frames.frame_id`), or a part that fails [`MapPart::validate`].
     pub fn add_part(&mut self, part: MapPart) -> Result<()> {
-        part.validate()?;
-        if part.method != self.method {
-            return Err(LocalizeError::invalid(
-                "part.method",
-                format!("a `{}` part cannot join a `{}` map", part.method, self.method),
-            ));
-        }
-        if part.calibration != self.calibration {
-            return Err(LocalizeError::invalid("part.calibration", "differs from the map's calibration"));
-        }
-        if part.models != self.extractor.models() {
-            return Err(LocalizeError::invalid("part.models", "made with other model files than this map's"));
-        }
-        let mut seen = HashMap::with_capacity(part.frame_ids.len());
-        for &id in &part.frame_ids {
-            if self.frame_index.contains_key(&id) || seen.insert(id, ()).is_some() {
-                return Err(LocalizeError::invalid(
-                    "frames.frame_id",
-                    format!("frame id {id} is not unique in the map"),
-                ));
-            }
-        }
-        if u32::try_from(self.frame_index.len() + part.frame_ids.len()).is_err() {
-            return Err(LocalizeError::invalid("frames", "more than 2^32 frames in one map"));
-        }
+        let models = self.extractor.models();
+        part.check_joins(self.method, &self.calibration, &models, self.frame_index.len(), |id| {
+            self.frame_index.contains_key(&id)
+        })?;
         let offset = self.frame_index.len() as u32;
         for (i, id) in part.frame_ids.into_iter().enumerate() {
             self.frame_index.insert(id, offset + i as u32);

@@ -16,7 +16,7 @@ use sha2::{Digest, Sha256};
 
 use std::collections::HashSet;
 
-use super::file::{take, write_file_atomically};
+use super::file::{CHECKSUM_LEN, PREAMBLE_LEN, read_preamble, take, write_file_atomically};
 use super::{Map, MapConfig, MapKeypoint, MapStats, check_calibration};
 use crate::calibration::PixelCalibration;
 use crate::error::{LocalizeError, Result};
@@ -29,13 +29,6 @@ use crate::types::DescriptorSet;
 pub const MAP_PART_MAGIC: &[u8; 8] = b"KOALAPRT";
 /// The part format version this build writes and the only one it reads.
 pub const MAP_PART_VERSION: u32 = 1;
-
-/// Magic, version, header length.
-const PREAMBLE_LEN: usize = 8 + 4 + 8;
-/// SHA-256.
-const CHECKSUM_LEN: usize = 32;
-/// Headers larger than this are refused before parsing.
-const MAX_HEADER_LEN: u64 = 1 << 20;
 
 /// Placed, unclustered keypoints of a run of mapping frames, for one method.
 #[derive(Clone, Debug, PartialEq)]
@@ -131,34 +124,53 @@ impl MapPart {
     /// (`part.method`), calibration (`part.calibration`) or models (`part.models`), a frame id
     /// in both (`frames.frame_id`), or a part that fails [`MapPart::validate`].
     pub fn append(&mut self, other: MapPart) -> Result<()> {
-        other.validate()?;
-        if other.method != self.method {
-            return Err(LocalizeError::invalid(
-                "part.method",
-                format!("a `{}` part cannot join a `{}` part", other.method, self.method),
-            ));
-        }
-        if other.calibration != self.calibration {
-            return Err(LocalizeError::invalid("part.calibration", "the parts' calibrations differ"));
-        }
-        if other.models != self.models {
-            return Err(LocalizeError::invalid("part.models", "the parts were made with other model files"));
-        }
-        let mut seen: HashSet<u64> = self.frame_ids.iter().copied().collect();
-        if let Some(id) = other.frame_ids.iter().find(|&&id| !seen.insert(id)) {
-            return Err(LocalizeError::invalid(
-                "frames.frame_id",
-                format!("frame id {id} is not unique in the map"),
-            ));
-        }
-        if u32::try_from(self.frame_ids.len() + other.frame_ids.len()).is_err() {
-            return Err(LocalizeError::invalid("frames", "more than 2^32 frames in one map"));
-        }
+        let seen: HashSet<u64> = self.frame_ids.iter().copied().collect();
+        other.check_joins(self.method, &self.calibration, &self.models, self.frame_ids.len(), |id| {
+            seen.contains(&id)
+        })?;
         let offset = self.frame_ids.len() as u32;
         self.frame_ids.extend(other.frame_ids);
         self.keypoint_frames.extend(other.keypoint_frames.into_iter().map(|f| offset + f));
         self.positions_in_world_m.extend(other.positions_in_world_m);
         self.descriptors.extend(other.descriptors);
+        Ok(())
+    }
+
+    /// Checks that this part can join keypoints of `method`, `calibration` and `models` from
+    /// `frames` frames, `known` telling which frame ids those are: errors `part.method`,
+    /// `part.calibration`, `part.models`, `frames.frame_id` (a frame id already there or twice
+    /// in the part), `frames` (more than 2^32), or [`MapPart::validate`]'s.
+    pub(super) fn check_joins(
+        &self,
+        method: Method,
+        calibration: &PixelCalibration,
+        models: &[ModelStamp],
+        frames: usize,
+        known: impl Fn(u64) -> bool,
+    ) -> Result<()> {
+        self.validate()?;
+        if self.method != method {
+            return Err(LocalizeError::invalid(
+                "part.method",
+                format!("a `{}` part cannot join a `{method}` map", self.method),
+            ));
+        }
+        if self.calibration != *calibration {
+            return Err(LocalizeError::invalid("part.calibration", "differs from the map's calibration"));
+        }
+        if self.models != models {
+            return Err(LocalizeError::invalid("part.models", "made with other model files than the map's"));
+        }
+        let mut seen = HashSet::with_capacity(self.frame_ids.len());
+        if let Some(id) = self.frame_ids.iter().find(|&&id| known(id) || !seen.insert(id)) {
+            return Err(LocalizeError::invalid(
+                "frames.frame_id",
+                format!("frame id {id} is not unique in the map"),
+            ));
+        }
+        if u32::try_from(frames + self.frame_ids.len()).is_err() {
+            return Err(LocalizeError::invalid("frames", "more than 2^32 frames in one map"));
+        }
         Ok(())
     }
 
@@ -259,24 +271,7 @@ impl MapPart {
 
     fn decode(bytes: &[u8], path: &Path) -> Result<Self> {
         let bad = |reason: String| LocalizeError::map_file(path, reason);
-        let min_len = PREAMBLE_LEN + CHECKSUM_LEN;
-        if bytes.len() < 8 || &bytes[..8] != MAP_PART_MAGIC {
-            return Err(bad("not a koala map part file (bad magic)".into()));
-        }
-        if bytes.len() < min_len {
-            return Err(bad(format!("truncated: {} bytes, at least {min_len} needed", bytes.len())));
-        }
-        let version = u32::from_le_bytes(take::<4>(bytes, 8));
-        if version != MAP_PART_VERSION {
-            return Err(bad(format!(
-                "unknown part format version {version} (this build reads {MAP_PART_VERSION})"
-            )));
-        }
-        let header_len = u64::from_le_bytes(take::<8>(bytes, 12));
-        if header_len > ((bytes.len() - min_len) as u64).min(MAX_HEADER_LEN) {
-            return Err(bad(format!("header length {header_len} does not fit: truncated or corrupt")));
-        }
-        let header_end = PREAMBLE_LEN + header_len as usize;
+        let header_end = read_preamble(bytes, path, MAP_PART_MAGIC, MAP_PART_VERSION, "map part")?;
         let body_end = bytes.len() - CHECKSUM_LEN;
         if Sha256::digest(&bytes[..body_end]).as_slice() != &bytes[body_end..] {
             return Err(bad("checksum mismatch: the file is corrupt or truncated".into()));
