@@ -302,6 +302,18 @@ impl Extractor {
         }
     }
 
+    /// The backend each of its models runs on, in [`Extractor::models`]' order. Backends agree
+    /// only to the last bits, so results that must be reproduced (a resumed run's) record them.
+    pub fn backends(&self) -> Vec<crate::model::Backend> {
+        match self.inner.as_ref() {
+            Inner::SiftSift(_) | Inner::CensureSift { .. } => Vec::new(),
+            Inner::SegSift { seg, .. } => vec![seg.model().backend()],
+            Inner::SiftSim { seg, sim, .. } | Inner::SegSim { seg, sim } => {
+                vec![seg.model().backend(), sim.model().backend()]
+            }
+        }
+    }
+
     /// Keypoints of `image` with their descriptors (the describer may drop some keypoints), in
     /// the detector's order; raw (not normalised) SIFT descriptors as OpenCV gives them, SIM's
     /// L2-normalised. An image whose data does not hold `3 × width × height` bytes gives no

@@ -14,7 +14,8 @@ mod rows;
 
 use std::path::{Path, PathBuf};
 
-use koala_localize::{EstimateConfig, MapPart, Method, ModelStamp};
+use koala_localize::model::Backend;
+use koala_localize::{EstimateConfig, Extractor, MapPart, Method, ModelStamp};
 use koala_synth::SynthError;
 use serde::Serialize;
 use serde_json::Value;
@@ -45,18 +46,19 @@ pub(crate) struct CheckpointKey<'a> {
     pub methods: Vec<&'static str>,
     /// Per method, the models it runs.
     pub models: Vec<Vec<ModelStamp>>,
+    /// Per method, the backend each model runs on (they agree only to the last bits).
+    pub backends: Vec<Vec<Backend>>,
     pub map: &'a MapOptions,
     pub estimate: &'a EstimateConfig,
 }
 
 impl<'a> CheckpointKey<'a> {
-    /// The key of a run of `scenario` with these methods (their models in `models`, in the
-    /// same order) and settings.
+    /// The key of a run of `scenario` with these extractors (one per method, its models
+    /// loaded) and settings.
     pub fn new(
         scenario: &'a Scenario,
         rendered: bool,
-        methods: &[Method],
-        models: Vec<Vec<ModelStamp>>,
+        extractors: &[Extractor],
         map: &'a MapOptions,
         estimate: &'a EstimateConfig,
     ) -> Self {
@@ -65,8 +67,9 @@ impl<'a> CheckpointKey<'a> {
             koala: env!("CARGO_PKG_VERSION"),
             scenario,
             source: if rendered { "rendered" } else { "datasets" },
-            methods: methods.iter().map(|m| m.name()).collect(),
-            models,
+            methods: extractors.iter().map(|e| e.method().name()).collect(),
+            models: extractors.iter().map(Extractor::models).collect(),
+            backends: extractors.iter().map(Extractor::backends).collect(),
             map,
             estimate,
         }

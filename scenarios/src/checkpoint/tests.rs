@@ -1,6 +1,6 @@
 //! Tests of the checkpoint folder: keys, refusals and the predictions file.
 
-use koala_localize::{EstimateConfig, FailureReason, Method};
+use koala_localize::{EstimateConfig, Extractor, FailureReason, Method};
 
 use super::*;
 use crate::localization::MapOptions;
@@ -31,10 +31,15 @@ fn rows(run: &str) -> Vec<Vec<PredictionRow>> {
     ]
 }
 
+fn extractors(methods: &[Method]) -> Vec<Extractor> {
+    let cal = koala_localize::PixelCalibration::paper();
+    methods.iter().map(|m| m.extractor(&cal).unwrap()).collect()
+}
+
 fn open(dir: &Path, scenario: &Scenario, estimate: &EstimateConfig) -> Result<Checkpoints> {
     let methods = [Method::SiftSift, Method::CensureSift];
     let options = MapOptions::default();
-    let key = CheckpointKey::new(scenario, true, &methods, vec![Vec::new(), Vec::new()], &options, estimate);
+    let key = CheckpointKey::new(scenario, true, &extractors(&methods), &options, estimate);
     Checkpoints::open(dir, &key, &methods)
 }
 
@@ -79,9 +84,9 @@ fn a_folder_made_by_another_run_is_refused_with_the_fields_that_differ() {
     assert!(e.contains("estimate.k"), "{e}");
     let methods = [Method::SiftSift];
     let options = MapOptions::default();
-    let key = CheckpointKey::new(&scenario, true, &methods, vec![Vec::new()], &options, &estimate);
+    let key = CheckpointKey::new(&scenario, true, &extractors(&methods), &options, &estimate);
     let e = Checkpoints::open(dir.path(), &key, &methods).unwrap_err().to_string();
-    assert!(e.contains("methods") && e.contains("models"), "{e}");
+    assert!(e.contains("methods") && e.contains("models") && e.contains("backends"), "{e}");
     std::fs::write(dir.path().join(KEY_FILE), "{").unwrap();
     let e = open(dir.path(), &scenario, &estimate).unwrap_err().to_string();
     assert!(e.contains("not a checkpoint key"), "{e}");

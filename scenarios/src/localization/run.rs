@@ -103,9 +103,8 @@ pub fn run_scenario_many(
     let extractors = extractors_for(methods, options, &mapping)?;
     let checkpoints = match checkpoints {
         Some(dir) => {
-            let models = extractors.iter().map(|e| e.models()).collect();
             let rendered = matches!(source, FrameSource::Synthesize);
-            let key = CheckpointKey::new(scenario, rendered, methods, models, options, estimate);
+            let key = CheckpointKey::new(scenario, rendered, &extractors, options, estimate);
             Some(Checkpoints::open(dir, &key, methods)?)
         }
         None => None,
