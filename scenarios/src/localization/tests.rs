@@ -49,6 +49,10 @@ fn predictions_with_duplicate_non_finite_or_unknown_rows_are_refused() {
         e.contains("predictions: 1 have no frame in the datasets, the first for run `r1` frame 1"),
         "{e}"
     );
+    // Nor are the rows of a run no dataset holds at all (predictions of another dataset).
+    let other = [rows[0].clone(), PredictionRow { run: "r9".into(), ..rows[0].clone() }];
+    let e = evaluate("s", "m", None, &other, &[truth("r1", "")]).unwrap_err().to_string();
+    assert!(e.contains("1 have no frame in the datasets, the first for run `r9` frame 0"), "{e}");
 }
 
 #[test]
