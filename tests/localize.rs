@@ -597,3 +597,22 @@ fn sharded_maps_merge_to_the_unsharded_bytes() {
     let e = koala_err(&a);
     assert!(e.contains("refused"), "{e}");
 }
+
+/// An output inside an input folder (a folder dataset, a map's parts) is refused before any
+/// work, naming the input, and nothing is written there.
+#[test]
+fn an_output_inside_an_input_folder_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = |p: &Path| p.to_str().unwrap().to_owned();
+    let data = dir.path().join("eval");
+    std::fs::create_dir_all(&data).unwrap();
+    let inside = data.join("predictions.csv");
+    let map = dir.path().join("m.koalamap");
+    let e = koala_err(&["localize", "--map", &s(&map), "--dataset", &s(&data), "--out", &s(&inside)]);
+    assert!(e.contains("lies inside the input") && e.contains("eval"), "{e}");
+    let e = koala_err(&["map", "--dataset", &s(&data), "--shard", "0/2", "--out", &s(&data.join("parts"))]);
+    assert!(e.contains("lies inside the input"), "{e}");
+    let e = koala_err(&["map", "merge", "--parts", &s(&data), "--out", &s(&data.join("m.koalamap"))]);
+    assert!(e.contains("lies inside the input"), "{e}");
+    assert_eq!(std::fs::read_dir(&data).unwrap().count(), 0, "nothing is written inside the input");
+}
