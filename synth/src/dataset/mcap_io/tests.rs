@@ -21,6 +21,10 @@ struct Defect {
     image_px: Option<(u32, u32)>,
     calibration_fx_px: Option<f64>,
     broken_pose_payload: bool,
+    /// Frame 1's exact pose has a NaN x.
+    nan_pose: bool,
+    /// Mocap sample 1 has an infinite yaw (its quaternion reads back as a NaN yaw).
+    infinite_mocap: bool,
 }
 
 /// Writes a PNG run of 3 frames like [`McapRunWriter`] does, with one `defect`.
@@ -47,7 +51,8 @@ fn craft(path: &Path, d: Defect) {
     };
     for k in 0..3u32 {
         let ns = if d.backwards_mocap && k == 2 { 1_000 } else { 1_000 + u64::from(k) * 5_000_000 };
-        put(c_mocap, k, ns, PoseInFrame::planar(ns, "world", [0.0, 0.0, 0.0]).encode_to_vec());
+        let yaw = if d.infinite_mocap && k == 1 { f64::INFINITY } else { 0.0 };
+        put(c_mocap, k, ns, PoseInFrame::planar(ns, "world", [0.0, 0.0, yaw]).encode_to_vec());
     }
     for seq in 0..3u32 {
         let ns =
@@ -63,7 +68,8 @@ fn craft(path: &Path, d: Defect) {
             let pose = if d.broken_pose_payload {
                 vec![0x1a, 0x7f, 1]
             } else {
-                PoseInFrame::planar(ns, "world", [1.0, 2.0, 0.1]).encode_to_vec()
+                let x = if d.nan_pose && seq == 1 { f64::NAN } else { 1.0 };
+                PoseInFrame::planar(ns, "world", [x, 2.0, 0.1]).encode_to_vec()
             };
             put(c_pose, seq, ns, pose);
         }
@@ -109,7 +115,7 @@ fn reading_the_metadata_alone_needs_it_first() {
 
 #[test]
 fn inconsistent_files_name_what_is_wrong() {
-    let cases: [(Defect, &str); 9] = [
+    let cases: [(Defect, &str); 11] = [
         (Defect { no_metadata: true, ..Default::default() }, "before the `koala` metadata"),
         (Defect { no_calibration: true, ..Default::default() }, "no /camera/calibration message"),
         (Defect { no_pose_for_frame: Some(1), ..Default::default() }, "frame seq 1: no /camera/pose_exact"),
@@ -127,6 +133,11 @@ fn inconsistent_files_name_what_is_wrong() {
         (
             Defect { broken_pose_payload: true, ..Default::default() },
             "/camera/pose_exact seq 0: bad PoseInFrame",
+        ),
+        (Defect { nan_pose: true, ..Default::default() }, "/camera/pose_exact seq 1: pose [NaN"),
+        (
+            Defect { infinite_mocap: true, ..Default::default() },
+            "/mocap/pose seq 1: pose [0.0, 0.0, NaN] is not finite",
         ),
     ];
     for (defect, want) in cases {
