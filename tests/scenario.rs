@@ -69,6 +69,20 @@ fn bad_scenarios_are_refused_naming_file_and_field() {
     let err = koala_err(&["scenario", "show", &f]);
     assert!(err.contains("speed.toml") && err.contains("evaluation[0].path.speed_m_s"), "{err}");
 
+    // The size bounds, at their edges: an image side above 8192 px (it would ask for
+    // gigabytes a frame) and an evaluation run longer than 10^5 s.
+    let f = write(&dir, "wide.toml", &format!("{base}\n[camera.geometry]\nwidth_px = 8194\n"));
+    let err = koala_err(&["scenario", "show", &f]);
+    assert!(
+        err.contains("wide.toml") && err.contains("camera.geometry.width_px") && err.contains("8192"),
+        "{err}"
+    );
+    let f = write(&dir, "edge.toml", &format!("{base}\n[camera.geometry]\nwidth_px = 8192\n"));
+    koala_ok(&["scenario", "show", &f]);
+    let f = write(&dir, "long.toml", &base.replace("duration_s = 1.0", "duration_s = 100001.0"));
+    let err = koala_err(&["scenario", "show", &f]);
+    assert!(err.contains("long.toml") && err.contains("evaluation[0].path.duration_s"), "{err}");
+
     // Binary garbage: named as not UTF-8, with the offset and line of the first bad byte.
     let garbage = dir.path().join("garbage.toml");
     std::fs::write(&garbage, b"name = \"x\"\nseed = 7\n\x89PNG\r\n\x1a\n\x00\xff").unwrap();
