@@ -3,10 +3,14 @@
 //! regions), each reader returns a value or an error, and never panics, aborts or hangs.
 //!
 //! proptest runs each with a fixed seed and a bounded number of cases, so a CI run is
-//! reproducible and its time bounded; a failure prints the smallest mutation list found.
+//! reproducible and its time bounded; a failure prints the smallest mutation list found, and a
+//! case that runs over a minute ends the run as a hang (a watchdog thread).
 
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
+use std::sync::{Mutex, OnceLock};
+use std::thread::ThreadId;
+use std::time::{Duration, Instant};
 
 use proptest::prelude::*;
 use proptest::sample::Index;
@@ -110,15 +114,48 @@ fn apply(valid: &[u8], edits: &[Mutation]) -> Vec<u8> {
     b
 }
 
+/// A case that runs longer than this is a hang: the watchdog ends the test binary, naming it.
+const CASE_LIMIT: Duration = Duration::from_secs(60);
+
+/// The case each thread is running, and since when, for the watchdog.
+fn running() -> &'static Mutex<HashMap<ThreadId, (Instant, String)>> {
+    static RUNNING: OnceLock<Mutex<HashMap<ThreadId, (Instant, String)>>> = OnceLock::new();
+    RUNNING.get_or_init(|| {
+        std::thread::spawn(|| {
+            loop {
+                std::thread::sleep(Duration::from_secs(1));
+                let Ok(cases) = running().lock() else { return };
+                if let Some((_, name)) = cases.values().find(|(t, _)| t.elapsed() > CASE_LIMIT) {
+                    // The hung case cannot be stopped from here, and a hang must not pass.
+                    eprintln!("property test {name}: a case ran over {CASE_LIMIT:?}: a reader hangs");
+                    std::process::exit(101);
+                }
+            }
+        });
+        Mutex::new(HashMap::new())
+    })
+}
+
 /// Runs `read` on `cases` mutations of `valid` (1 to 4 edits each); a panic in `read` fails
-/// the test with the smallest edit list proptest finds.
+/// the test with the smallest edit list proptest finds, and a case that runs over
+/// [`CASE_LIMIT`] ends the run as a hang.
 fn check(name: &str, valid: &[u8], cases: u32, read: impl Fn(&[u8])) {
     let config = Config { cases, failure_persistence: None, ..Config::default() };
     let mut runner = TestRunner::new_with_rng(config, TestRng::from_seed(RngAlgorithm::ChaCha, &SEED));
+    let me = std::thread::current().id();
     let result = runner.run(&prop::collection::vec(mutation(), 1..5), |edits| {
+        if let Ok(mut r) = running().lock() {
+            r.insert(me, (Instant::now(), name.to_owned()));
+        }
         read(&apply(valid, &edits));
+        if let Ok(mut r) = running().lock() {
+            r.remove(&me);
+        }
         Ok(())
     });
+    if let Ok(mut r) = running().lock() {
+        r.remove(&me);
+    }
     if let Err(e) = result {
         panic!("{name}: {e}");
     }
@@ -252,6 +289,40 @@ fn map_file_mutations_are_an_error_or_a_finite_map() {
         with_file("m.koalamap", &sealed, |p| {
             if let Ok(map) = koala_localize::Map::load(p) {
                 assert!(map.descriptors.data.iter().all(|v| v.is_finite()));
+            }
+        });
+    });
+}
+
+#[test]
+fn map_part_mutations_are_an_error_or_a_valid_part() {
+    use koala_localize::{MapPart, Method, PixelCalibration};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("p.koalapart");
+    let dim = 128;
+    let part = MapPart {
+        method: Method::SiftSift,
+        calibration: PixelCalibration::paper(),
+        models: Vec::new(),
+        provenance: "koala map part test 0/1".into(),
+        frame_ids: vec![7, 1 << 40, 3],
+        keypoint_frames: vec![0, 0, 1, 2, 2],
+        positions_in_world_m: (0..5).map(|i| [0.01 * f64::from(i), -0.02]).collect(),
+        descriptors: (0..5 * dim).map(|i| (i % 13) as f32 / 13.0).collect(),
+    };
+    part.save(&path).unwrap();
+    let valid = std::fs::read(&path).unwrap();
+    // Half the cases re-seal the checksum, so that the parser behind it is reached too.
+    check("map part", &valid, 128, |bytes| {
+        let mut sealed = bytes.to_vec();
+        if sealed.len() > 32 && sealed.len() % 2 == 0 {
+            let body = sealed.len() - 32;
+            let sum = Sha256::digest(&sealed[..body]);
+            sealed[body..].copy_from_slice(&sum);
+        }
+        with_file("p.koalapart", &sealed, |p| {
+            if let Ok(part) = MapPart::load(p) {
+                part.validate().unwrap();
             }
         });
     });
