@@ -104,8 +104,11 @@ fn check_ci_small_run(method: &str, min_tsr: f64, tolerance: [f64; 4]) {
 
 #[test]
 fn run_ci_small_sift_sift_matches_the_golden_report() {
-    // Pure Rust with bit-identical SIMD copies: the same digits on every machine.
-    check_ci_small_run("sift-sift", 0.2, [0.0; 4]);
+    // Pure Rust with bit-identical SIMD copies: the same digits on every machine. With the
+    // paper's k = 20 on a 0.25 m² map SIFT-SIFT localizes only about a tenth of the frames
+    // (most of its poses are wrong places), as the paper's ordering has it; it must still
+    // localize some.
+    check_ci_small_run("sift-sift", 0.05, [0.0; 4]);
 }
 
 #[test]
@@ -114,7 +117,7 @@ fn run_ci_small_seg_sim_3_matches_the_golden_report() {
     // workspace .venv has it, else on koala's native backend. The backends' outputs differ in
     // the last bits, which may move a frame across the success thresholds: 2 points of TSR or
     // PSR (6 of a run's 301 frames), 0.2 mm, 0.1°, both ways.
-    check_ci_small_run("seg-sim-3", 0.2, [2.0, 2.0, 0.2, 0.1]);
+    check_ci_small_run("seg-sim-3", 0.9, [2.0, 2.0, 0.2, 0.1]);
 }
 
 /// predictions.csv without its timing columns (`extract_ms`, `knn_ms`, `ransac_ms`).
