@@ -275,17 +275,24 @@ fn predictions_csv_mutations_are_an_error_or_rows() {
     });
 }
 
+/// `bytes` with its trailing SHA-256 recomputed on every second length (koala's binary files
+/// end with one), so that half the cases reach the parser behind the checksum.
+fn resealed(bytes: &[u8]) -> Vec<u8> {
+    let mut sealed = bytes.to_vec();
+    if sealed.len() > 32 && sealed.len().is_multiple_of(2) {
+        let body = sealed.len() - 32;
+        let sum = Sha256::digest(&sealed[..body]);
+        sealed[body..].copy_from_slice(&sum);
+    }
+    sealed
+}
+
 #[test]
 fn map_file_mutations_are_an_error_or_a_finite_map() {
     let valid = std::fs::read(&fixture().map).unwrap();
     // Half the cases re-seal the checksum, so that the parser behind it is reached too.
     check("map file", &valid, 128, |bytes| {
-        let mut sealed = bytes.to_vec();
-        if sealed.len() > 32 && sealed.len() % 2 == 0 {
-            let body = sealed.len() - 32;
-            let sum = Sha256::digest(&sealed[..body]);
-            sealed[body..].copy_from_slice(&sum);
-        }
+        let sealed = resealed(bytes);
         with_file("m.koalamap", &sealed, |p| {
             if let Ok(map) = koala_localize::Map::load(p) {
                 assert!(map.descriptors.data.iter().all(|v| v.is_finite()));
@@ -314,12 +321,7 @@ fn map_part_mutations_are_an_error_or_a_valid_part() {
     let valid = std::fs::read(&path).unwrap();
     // Half the cases re-seal the checksum, so that the parser behind it is reached too.
     check("map part", &valid, 128, |bytes| {
-        let mut sealed = bytes.to_vec();
-        if sealed.len() > 32 && sealed.len() % 2 == 0 {
-            let body = sealed.len() - 32;
-            let sum = Sha256::digest(&sealed[..body]);
-            sealed[body..].copy_from_slice(&sum);
-        }
+        let sealed = resealed(bytes);
         with_file("p.koalapart", &sealed, |p| {
             if let Ok(part) = MapPart::load(p) {
                 part.validate().unwrap();
