@@ -333,7 +333,8 @@ impl MapBuilder {
     /// Clusters and merges; the [`Map`]'s keypoints come in cluster seed order.
     pub fn finish(self) -> Result<Map> {
         let config = self.config.clone();
-        self.into_part().cluster(&config)
+        // The builder's own state: frames were checked as they were added, parts validated.
+        self.into_part().cluster_checked(&config)
     }
 }
 

@@ -178,8 +178,14 @@ impl MapPart {
     /// [`MapBuilder::finish`](super::MapBuilder::finish) does); the map's keypoints come in
     /// cluster seed order.
     pub fn cluster(self, config: &MapConfig) -> Result<Map> {
-        config.validate()?;
         self.validate()?;
+        self.cluster_checked(config)
+    }
+
+    /// [`MapPart::cluster`] without [`MapPart::validate`]'s pass over every value, for a
+    /// builder's own state (its frames and parts were checked as they were added).
+    pub(super) fn cluster_checked(self, config: &MapConfig) -> Result<Map> {
+        config.validate()?;
         let kind = self.method.descriptor_kind();
         let kps = WorldKeypoints {
             positions_in_world_m: &self.positions_in_world_m,

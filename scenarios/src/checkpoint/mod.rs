@@ -126,11 +126,6 @@ impl Checkpoints {
         Ok(Self { dir: dir.to_owned(), digest, methods: methods.to_vec() })
     }
 
-    /// The folder.
-    pub fn dir(&self) -> &Path {
-        &self.dir
-    }
-
     /// What a file of `run` records as its origin.
     fn provenance(&self, kind: &str, run: &str) -> String {
         format!("koala run checkpoint {} {kind} {run}", self.digest)

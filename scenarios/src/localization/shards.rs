@@ -162,20 +162,17 @@ pub fn merge_shards(dir: &Path, config: &MapConfig, progress: &(dyn Fn(Stage<'_>
             ),
         ));
     }
-    for p in found {
+    // Every part, the first included, must be the one its file name says, of this map.
+    if joined.provenance != provenance(&digest, first, count) {
+        return Err(foreign(&part_path(dir, first)));
+    }
+    for p in found.into_iter().skip(1) {
         let path = part_path(dir, p);
-        let part = if p == first {
-            None
-        } else {
-            Some(MapPart::load(&path).map_err(|e| localize_err("map part", e))?)
-        };
-        let provenance = part.as_ref().map_or(&joined.provenance, |q| &q.provenance);
-        if *provenance != self::provenance(&digest, p, count) {
+        let part = MapPart::load(&path).map_err(|e| localize_err("map part", e))?;
+        if part.provenance != provenance(&digest, p, count) {
             return Err(foreign(&path));
         }
-        if let Some(part) = part {
-            joined.append(part).map_err(|e| localize_err(&path.display().to_string(), e))?;
-        }
+        joined.append(part).map_err(|e| localize_err(&path.display().to_string(), e))?;
     }
     progress(Stage::Clustering);
     joined.cluster(config).map_err(|e| localize_err("map", e))
