@@ -2,6 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::error::{LocalizeError, Result};
+
 /// A planar rigid transform, named by its frames, e.g. `world_from_camera`.
 pub type Pose2 = nalgebra::Isometry2<f64>;
 
@@ -45,6 +47,60 @@ impl PixelCalibration {
         [(pixel[0] - self.cx_px) * self.m_per_px_x, -(pixel[1] - self.cy_px) * self.m_per_px_y]
     }
 
+    /// Checks the sizes and scales: a non-empty image, finite positive pixel sizes, a finite
+    /// principal point. Errors name `calibration.<field>`. The one calibration check of the
+    /// crate; [`Self::check_image`] checks it against an image instead.
+    pub fn validate(&self) -> Result<()> {
+        if self.width_px == 0 || self.height_px == 0 {
+            return Err(LocalizeError::invalid(
+                "calibration.width_px",
+                format!("{}×{} px is empty", self.width_px, self.height_px),
+            ));
+        }
+        self.check_scales()
+    }
+
+    /// That the calibration describes an image of `width × height` (errors on the size name
+    /// `{what}.width` or `{what}.height`; an empty image is allowed, it has no keypoints), with
+    /// the scales and principal point of [`Self::validate`].
+    pub fn check_image(&self, width: u32, height: u32, what: &str) -> Result<()> {
+        if self.width_px != width {
+            return Err(LocalizeError::shape(
+                format!("{what}.width"),
+                self.width_px as usize,
+                width as usize,
+            ));
+        }
+        if self.height_px != height {
+            return Err(LocalizeError::shape(
+                format!("{what}.height"),
+                self.height_px as usize,
+                height as usize,
+            ));
+        }
+        self.check_scales()
+    }
+
+    fn check_scales(&self) -> Result<()> {
+        for (field, v) in [("m_per_px_x", self.m_per_px_x), ("m_per_px_y", self.m_per_px_y)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(LocalizeError::invalid(
+                    format!("calibration.{field}"),
+                    format!("{v} is not finite and > 0"),
+                ));
+            }
+        }
+        for (field, v) in [("cx_px", self.cx_px), ("cy_px", self.cy_px)] {
+            if !v.is_finite() {
+                return Err(LocalizeError::invalid(
+                    format!("calibration.{field}"),
+                    format!("{v} is not finite"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// Metres in the camera floor frame to a pixel (column, row).
     pub fn camera_to_pixel(&self, point_in_camera: [f64; 2]) -> [f64; 2] {
         [
@@ -57,6 +113,32 @@ impl PixelCalibration {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_check_names_the_field() {
+        let field = |c: &PixelCalibration, w, h| match c.check_image(w, h, "frame") {
+            Err(LocalizeError::InvalidParameter { field, .. }) => field,
+            Err(LocalizeError::ShapeMismatch { what, .. }) => what,
+            other => panic!("{other:?}"),
+        };
+        let ok = PixelCalibration::paper();
+        assert!(ok.check_image(632, 480, "frame").is_ok());
+        assert_eq!(field(&ok, 631, 480), "frame.width");
+        assert_eq!(field(&ok, 632, 481), "frame.height");
+        let zero = PixelCalibration { width_px: 0, ..ok.clone() };
+        assert!(zero.check_image(0, 480, "frame").is_ok(), "an empty image has no keypoints");
+        assert!(
+            matches!(zero.validate(), Err(LocalizeError::InvalidParameter { field, .. }) if field == "calibration.width_px")
+        );
+        for (bad, name) in [
+            (PixelCalibration { m_per_px_x: 0.0, ..ok.clone() }, "calibration.m_per_px_x"),
+            (PixelCalibration { m_per_px_y: f64::INFINITY, ..ok.clone() }, "calibration.m_per_px_y"),
+            (PixelCalibration { cx_px: f64::NAN, ..ok.clone() }, "calibration.cx_px"),
+            (PixelCalibration { cy_px: f64::NEG_INFINITY, ..ok.clone() }, "calibration.cy_px"),
+        ] {
+            assert_eq!(field(&bad, 632, 480), name);
+        }
+    }
 
     #[test]
     fn round_trip_is_exact_and_anisotropic() {

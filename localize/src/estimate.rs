@@ -26,7 +26,7 @@ pub use crate::failure::FailureReason;
 use crate::geometry::{
     IndexConfig, KnnIndex, MapIndex, ModeConfig, PAPER_KNN_K, RansacConfig, mode_of_matches, ransac_euclidean,
 };
-use crate::map::{Map, check_calibration};
+use crate::map::Map;
 use crate::method::Extractor;
 use crate::types::{DescriptorSet, Keypoint, RgbImageView};
 
@@ -184,7 +184,7 @@ impl Localizer {
             ));
         }
         config.validate()?;
-        check_calibration(&map.calibration)?;
+        map.calibration.validate()?;
         let kind = map.method.descriptor_kind();
         if map.descriptors.kind != kind {
             return Err(LocalizeError::invalid(

@@ -17,7 +17,6 @@
 #![deny(missing_docs)]
 
 pub mod bench;
-pub mod checkpoint;
 mod error;
 pub mod knn_bench;
 pub mod localization;

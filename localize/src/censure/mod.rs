@@ -142,7 +142,7 @@ impl Censure {
         let Some(plan) = FilterPlan::new(self.config.max_size, w, h) else {
             return Some(Vec::new());
         };
-        let maps = crate::simd::censure_response(&plan, w, h, gray);
+        let maps = response::response_maps_best(&plan, w, h, gray);
         let params = SuppressParams {
             response_threshold: self.config.response_threshold,
             line_threshold_projected: self.config.line_threshold_projected,

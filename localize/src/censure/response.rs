@@ -125,7 +125,7 @@ pub(crate) struct ResponseMaps {
 
 impl ResponseMaps {
     /// Computes the maps of a grayscale image with `plan`. The baseline copy of
-    /// [`crate::simd::censure_response`].
+    /// [`response_maps_best`].
     #[inline(always)]
     pub(crate) fn new(plan: &FilterPlan, width: usize, height: usize, gray: &[u8]) -> Self {
         let mut response = vec![0f32; width * height];
@@ -162,6 +162,13 @@ impl ResponseMaps {
         Self { width, height, response, size }
     }
 }
+
+crate::simd::dispatched!(
+    /// [`ResponseMaps::new`] (CenSure's star filters over the integral images) on the best copy
+    /// for this CPU.
+    response_maps_best, response_maps_avx2, ResponseMaps::new,
+    (plan: &FilterPlan, width: usize, height: usize, gray: &[u8]) -> ResponseMaps
+);
 
 #[cfg(test)]
 mod tests {

@@ -283,7 +283,11 @@ impl IvfIndex {
         let mut top = TopK::new(k);
         let mut tile_score = [0.0f32; IVF_TILE];
         for t0 in self.probed_tiles(order) {
-            crate::simd::tile_scores(&self.tiles[t0 * dim..(t0 + IVF_TILE) * dim], q, &mut tile_score);
+            crate::geometry::knn::tile_scores_best(
+                &self.tiles[t0 * dim..(t0 + IVF_TILE) * dim],
+                q,
+                &mut tile_score,
+            );
             // Padding rows can only raise the maximum, so the skip never drops a neighbour.
             if max_score(&tile_score) < top.floor() {
                 continue;
@@ -304,7 +308,7 @@ impl IvfIndex {
         let mut candidates = Candidates::new(rerank_candidates(k));
         let mut tile_score = [0i32; IVF_TILE];
         for t0 in self.probed_tiles(order) {
-            crate::simd::tile_scores_i8(sq8.tile::<IVF_TILE>(t0), w, &mut tile_score);
+            crate::geometry::sq8::tile_scores_i8_best(sq8.tile::<IVF_TILE>(t0), w, &mut tile_score);
             // Scores are integers; as f32 they keep their order (ties stay ties or merge, and
             // merged ties go to the lower index, deterministically).
             let best = tile_score.iter().copied().max().unwrap_or(i32::MIN) as f32;
@@ -340,7 +344,7 @@ fn centroid_scores(centroid_tiles: &[f32], dim: usize, q: &[f32], out: &mut Vec<
     out.clear();
     let mut s = [0.0f32; IVF_TILE];
     for tile in centroid_tiles.chunks_exact(IVF_TILE * dim) {
-        crate::simd::tile_scores(tile, q, &mut s);
+        crate::geometry::knn::tile_scores_best(tile, q, &mut s);
         out.extend_from_slice(&s);
     }
 }

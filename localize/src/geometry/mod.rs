@@ -33,6 +33,7 @@
 
 mod cluster;
 mod grid;
+mod index;
 mod ivf;
 pub(crate) mod knn;
 mod metrics;
@@ -46,11 +47,11 @@ pub use cluster::{
     PAPER_MIN_CLUSTER_MEMBERS, WorldKeypoints, cluster_keypoints, merge_clusters,
 };
 pub use grid::Grid2;
-pub use ivf::{DEFAULT_IVF_SEED, IvfIndex, IvfParams, KMEANS_ITERATIONS, MAX_NLIST, TRAIN_ROWS_PER_LIST};
-pub use knn::{
-    AUTO_EXACT_MAX_ROWS, AUTO_NLIST_PER_SQRT_ROWS, AUTO_NPROBE, BruteForceIndex, IndexConfig, KnnIndex,
-    MapIndex, Neighbor, PAPER_KNN_K, auto_ivf_params, normalize,
+pub use index::{
+    AUTO_EXACT_MAX_ROWS, AUTO_NLIST_PER_SQRT_ROWS, AUTO_NPROBE, IndexConfig, MapIndex, auto_ivf_params,
 };
+pub use ivf::{DEFAULT_IVF_SEED, IvfIndex, IvfParams, KMEANS_ITERATIONS, MAX_NLIST, TRAIN_ROWS_PER_LIST};
+pub use knn::{BruteForceIndex, KnnIndex, Neighbor, PAPER_KNN_K, normalize};
 pub use metrics::{
     Metrics, MetricsConfig, PAPER_TSR_MAX_ANGLE_ERROR_DEG, PAPER_TSR_MAX_POSITION_ERROR_M, Percentiles,
     pose_errors,

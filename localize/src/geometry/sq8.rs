@@ -189,9 +189,35 @@ pub(crate) fn tile_scores_i8<const T: usize>(tile: &[i8], w: &[i16], scores: &mu
     }
 }
 
+/// [`tile_scores_i8`] for tiles of 32 codes: on AVX2 with `vpmaddwd` where the CPU has it
+/// ([`crate::simd::tile_scores_i8_avx2`]), else the plain loop. Both are exact integer sums, so
+/// they give the same scores.
+pub(crate) fn tile_scores_i8_best(tile: &[i8], w: &[i16], scores: &mut [i32; 32]) {
+    if !crate::simd::tile_scores_i8_avx2(tile, w, scores) {
+        tile_scores_i8::<32>(tile, w, scores);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_avx2_i8_kernel_gives_the_plain_sums() {
+        let values = crate::model::native::kernels::tests::values;
+        let codes: Vec<i8> = values(32 * 30, 13).iter().map(|v| (v * 127.0) as i8).collect();
+        let w: Vec<i16> = values(30, 14).iter().map(|v| (v * 32767.0) as i16).collect();
+        let (mut base, mut best) = ([0i32; 32], [0i32; 32]);
+        tile_scores_i8(&codes, &w, &mut base);
+        tile_scores_i8_best(&codes, &w, &mut best);
+        assert_eq!(base, best, "i8 tile scores on {}", crate::simd::isa());
+        // Against a plain sum over the pair layout.
+        for (r, &got) in base.iter().enumerate() {
+            let want: i32 =
+                (0..30).map(|d| i32::from(codes[(d / 2) * 64 + 2 * r + d % 2]) * i32::from(w[d])).sum();
+            assert_eq!(got, want, "row {r}");
+        }
+    }
 
     #[test]
     fn candidates_keep_the_best_by_score_then_index_whatever_the_cuts() {

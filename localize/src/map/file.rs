@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use super::{Map, MapConfig, MapKeypoint, MapStats, check_calibration};
+use super::{Map, MapConfig, MapKeypoint, MapStats};
 use crate::calibration::PixelCalibration;
 use crate::error::{LocalizeError, Result};
 use crate::method::{Method, ModelStamp};
@@ -227,7 +227,7 @@ pub(super) fn decode(bytes: &[u8], path: &Path) -> Result<Map> {
             h.models.len()
         )));
     }
-    check_calibration(&h.calibration).map_err(|e| bad(format!("header: {e}")))?;
+    h.calibration.validate().map_err(|e| bad(format!("header: {e}")))?;
     h.config.validate().map_err(|e| bad(format!("header: {e}")))?;
     if h.stats.clusters != h.keypoint_count {
         return Err(bad(format!(

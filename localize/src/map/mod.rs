@@ -99,7 +99,7 @@ impl MapBuilder {
     /// `config` ([`MapConfig::validate`]) or a calibration with a zero size or a non-finite or
     /// non-positive scale (`calibration.<field>`).
     pub fn new(method: Method, calibration: PixelCalibration, config: MapConfig) -> Result<Self> {
-        check_calibration(&calibration)?;
+        calibration.validate()?;
         let extractor = method.extractor(&calibration)?;
         Self::with_extractor(extractor, calibration, config)
     }
@@ -112,7 +112,7 @@ impl MapBuilder {
         config: MapConfig,
     ) -> Result<Self> {
         config.validate()?;
-        check_calibration(&calibration)?;
+        calibration.validate()?;
         Ok(Self {
             method: extractor.method(),
             calibration,
@@ -336,30 +336,6 @@ impl MapBuilder {
         // The builder's own state: frames were checked as they were added, parts validated.
         self.into_part().cluster_checked(&config)
     }
-}
-
-/// Checks a calibration's sizes and scales; errors name `calibration.<field>`.
-pub(crate) fn check_calibration(cal: &PixelCalibration) -> Result<()> {
-    if cal.width_px == 0 || cal.height_px == 0 {
-        return Err(LocalizeError::invalid(
-            "calibration.width_px",
-            format!("{}×{} px is empty", cal.width_px, cal.height_px),
-        ));
-    }
-    for (field, v) in [("m_per_px_x", cal.m_per_px_x), ("m_per_px_y", cal.m_per_px_y)] {
-        if !(v.is_finite() && v > 0.0) {
-            return Err(LocalizeError::invalid(
-                format!("calibration.{field}"),
-                format!("{v} is not finite and > 0"),
-            ));
-        }
-    }
-    for (field, v) in [("cx_px", cal.cx_px), ("cy_px", cal.cy_px)] {
-        if !v.is_finite() {
-            return Err(LocalizeError::invalid(format!("calibration.{field}"), format!("{v} is not finite")));
-        }
-    }
-    Ok(())
 }
 
 /// A built map: merged keypoints and their descriptors.

@@ -17,7 +17,7 @@ use sha2::{Digest, Sha256};
 use std::collections::HashSet;
 
 use super::file::{CHECKSUM_LEN, PREAMBLE_LEN, read_preamble, take, write_file_atomically};
-use super::{Map, MapConfig, MapKeypoint, MapStats, check_calibration};
+use super::{Map, MapConfig, MapKeypoint, MapStats};
 use crate::calibration::PixelCalibration;
 use crate::error::{LocalizeError, Result};
 use crate::geometry::{WorldKeypoints, cluster_keypoints, merge_clusters};
@@ -116,7 +116,7 @@ impl MapPart {
                 ),
             ));
         }
-        check_calibration(&self.calibration)
+        self.calibration.validate()
     }
 
     /// Appends `other`'s frames and keypoints after this part's, as if they had been added

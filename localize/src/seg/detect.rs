@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use super::class_map::{CLASS_BLACK, ClassMap};
 use super::components::{Component, label_components};
-use super::patch::{angle_of_metric_direction, check_calibration};
+use super::patch::angle_of_metric_direction;
 use crate::calibration::PixelCalibration;
 use crate::error::{LocalizeError, Result};
 use crate::types::Keypoint;
@@ -260,7 +260,7 @@ fn metric_moments(c: &Component, sx: f64, sy: f64) -> (f64, f64, f64) {
 /// finite and positive, or an invalid config.
 pub fn detect_blobs(map: &ClassMap, cal: &PixelCalibration, config: &SegConfig) -> Result<SegDetections> {
     config.validate()?;
-    check_calibration(cal, map.width(), map.height(), "class_map")?;
+    cal.check_image(map.width(), map.height(), "class_map")?;
     let (sx, sy) = (cal.m_per_px_x, cal.m_per_px_y);
     let (w, h) = (f64::from(map.width()), f64::from(map.height()));
     let labelled = label_components(map);

@@ -30,7 +30,7 @@ const HIST_GUARD: usize = 1;
 /// Writes the descriptor of the keypoint at `(x, y)` (octave-image pixels) with orientation
 /// `ori_deg` (OpenCV's `360 − angle`) and scale `scl` (half the octave-image size) into `dst`.
 ///
-/// The baseline copy; [`crate::simd::sift_descriptor`] runs it compiled for AVX2 where the CPU
+/// The baseline copy; [`descriptor_best`] runs it compiled for AVX2 where the CPU
 /// has it, which gives the same bits (its three floors per sample become one instruction each
 /// instead of a libm call).
 #[inline(always)]
@@ -226,6 +226,13 @@ impl RowSamples {
     }
 }
 
+crate::simd::dispatched!(
+    /// [`descriptor`] on the best copy for this CPU (the AVX2 copy floors with `vroundss` where
+    /// the baseline calls libm's `floorf`; same bits).
+    descriptor_best, descriptor_avx2, descriptor,
+    (img: &Plane, x: f32, y: f32, ori_deg: f32, scl: f32, dst: &mut [f32; DESCR_LEN])
+);
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -382,7 +389,7 @@ mod tests {
             let scl = 1.0 + (k % 7) as f32 * 1.3;
             let (mut a, mut b) = ([0f32; DESCR_LEN], [0f32; DESCR_LEN]);
             descriptor(&img, x, y, ori, scl, &mut a);
-            crate::simd::sift_descriptor(&img, x, y, ori, scl, &mut b);
+            descriptor_best(&img, x, y, ori, scl, &mut b);
             assert!(a.iter().zip(&b).all(|(p, q)| p.to_bits() == q.to_bits()), "keypoint {k}");
         }
     }

@@ -31,7 +31,7 @@ pub(crate) struct DetectParams {
 /// Finds all oriented keypoints of the pyramid. Coordinates, sizes and `octave` are those of
 /// OpenCV before its final rescaling: pixels of the pyramid's base image, and `octave` packs
 /// the octave index from 0 (base image) plus layer and sub-layer offset. The baseline copy of
-/// [`crate::simd::sift_find_keypoints`].
+/// [`find_keypoints_best`].
 #[inline(always)]
 pub(crate) fn find_keypoints(pyr: &GaussianPyramid, p: &DetectParams, out: &mut Vec<Keypoint>) {
     let n_layers = p.n_layers;
@@ -346,6 +346,12 @@ fn orientation_hist(
     }
     maxval
 }
+
+crate::simd::dispatched!(
+    /// [`find_keypoints`] on the best copy for this CPU.
+    find_keypoints_best, find_keypoints_avx2, find_keypoints,
+    (pyr: &GaussianPyramid, p: &DetectParams, out: &mut Vec<Keypoint>)
+);
 
 #[cfg(test)]
 mod tests {

@@ -217,7 +217,7 @@ impl Sift {
             sigma: c.sigma as f32,
         };
         let mut kps = Vec::new();
-        crate::simd::sift_find_keypoints(pyr, &params, &mut kps);
+        detect::find_keypoints_best(pyr, &params, &mut kps);
         filter_keypoints(&mut kps, c.n_features);
         // Back to input-image pixels and OpenCV's octave numbering.
         if pyr.first_octave < 0 {
@@ -250,7 +250,7 @@ impl Sift {
                 angle = 0.0;
             }
             let size = k.size_px * scale;
-            crate::simd::sift_descriptor(img, k.x_px * scale, k.y_px * scale, angle, size * 0.5, &mut desc);
+            describe::descriptor_best(img, k.x_px * scale, k.y_px * scale, angle, size * 0.5, &mut desc);
             kept.push(*k);
             data.extend_from_slice(&desc);
         }

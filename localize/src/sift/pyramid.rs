@@ -204,7 +204,7 @@ pub(crate) struct BlurScratch {
 /// Separable Gaussian blur with `BORDER_REFLECT_101`, horizontal pass first. The horizontal
 /// pass sums taps left to right, the vertical pass sums the centre tap and then symmetric
 /// pairs, as OpenCV's float row and symmetric column filters do. The baseline copy of
-/// [`crate::simd::sift_blur`].
+/// [`blur_best`].
 #[inline(always)]
 pub(crate) fn blur(src: &Plane, kernel: &[f32], scratch: &mut BlurScratch) -> Plane {
     let (w, h) = (src.width, src.height);
@@ -325,11 +325,11 @@ impl GaussianPyramid {
         let base = if double_size {
             let init = INPUT_SIGMA * INPUT_SIGMA * 4.0;
             let sig_diff = (sigma_f * sigma_f - init).max(MIN_INITIAL_VARIANCE).sqrt();
-            crate::simd::sift_blur(&upsample_2x(gray), &gaussian_kernel(f64::from(sig_diff)), &mut scratch)
+            blur_best(&upsample_2x(gray), &gaussian_kernel(f64::from(sig_diff)), &mut scratch)
         } else {
             let init = INPUT_SIGMA * INPUT_SIGMA;
             let sig_diff = (sigma_f * sigma_f - init).max(MIN_INITIAL_VARIANCE).sqrt();
-            crate::simd::sift_blur(gray, &gaussian_kernel(f64::from(sig_diff)), &mut scratch)
+            blur_best(gray, &gaussian_kernel(f64::from(sig_diff)), &mut scratch)
         };
         let first_octave = if double_size { -1 } else { 0 };
         let n_octaves = n_octaves.unwrap_or_else(|| detection_octaves(base.width, base.height, first_octave));
@@ -352,7 +352,7 @@ impl GaussianPyramid {
             let mut layers = Vec::with_capacity(n_layers + 3);
             layers.push(b);
             for kernel in &kernels {
-                let img = crate::simd::sift_blur(&layers[layers.len() - 1], kernel, &mut scratch);
+                let img = blur_best(&layers[layers.len() - 1], kernel, &mut scratch);
                 layers.push(img);
             }
             next_base = Some(downsample_nearest(&layers[n_layers]));
@@ -371,6 +371,12 @@ pub(crate) fn detection_octaves(base_width: usize, base_height: usize, first_oct
     let n = ((m as f64).ln() / 2f64.ln() - 2.0).round_ties_even() as i64 - i64::from(first_octave);
     n.max(0) as usize
 }
+
+crate::simd::dispatched!(
+    /// [`blur`] on the best copy for this CPU (eight lanes where the baseline compiles to four).
+    blur_best, blur_avx2, blur,
+    (src: &Plane, kernel: &[f32], scratch: &mut BlurScratch) -> Plane
+);
 
 #[cfg(test)]
 mod tests {
@@ -432,7 +438,7 @@ mod tests {
         for sigma in [0.7, 1.6, 2.3, 3.2, 6.0] {
             let k = gaussian_kernel(sigma);
             let (mut s1, mut s2) = (BlurScratch::default(), BlurScratch::default());
-            let (a, b) = (blur(&src, &k, &mut s1), crate::simd::sift_blur(&src, &k, &mut s2));
+            let (a, b) = (blur(&src, &k, &mut s1), blur_best(&src, &k, &mut s2));
             assert!(a.data.iter().zip(&b.data).all(|(p, q)| p.to_bits() == q.to_bits()), "sigma {sigma}");
         }
     }

@@ -11,6 +11,7 @@ use koala_synth::rng::{derive_seed, hash_unit, mix64};
 use rayon::prelude::*;
 
 use super::Progress;
+use crate::render_pool::RenderPool;
 use crate::synth::{PreparedRun, World};
 use crate::{Result, ScenarioError};
 
@@ -281,7 +282,9 @@ pub fn scenario_descriptors(
     Ok((DataSet { name: format!("{} {label}", scenario.name), source: "real", dim, rows, queries: q }, note))
 }
 
-/// Renders and describes frames in parallel, in order; the descriptors of all, row-major.
+/// Renders and describes frames in parallel, in order; the descriptors of all, row-major. The
+/// frames are rendered by the runner's and `koala synth`'s loop ([`RenderPool`]), one pool per
+/// run of consecutive frames.
 fn describe_frames(
     world: &World,
     extractor: &Extractor,
@@ -289,34 +292,25 @@ fn describe_frames(
     progress: &dyn Progress,
 ) -> Result<Vec<f32>> {
     let mut out = Vec::new();
-    for batch in frames.chunks(RENDER_BATCH) {
-        let chunk = batch.len().div_ceil(rayon::current_num_threads().max(1)).max(1);
-        let described: Vec<Vec<f32>> = batch
-            .par_chunks(chunk)
-            .map(|task| -> Result<Vec<f32>> {
-                let mut out = Vec::new();
-                let mut cache: Option<(bool, koala_synth::TileCache)> = None;
-                for (run, k) in task {
-                    let floor = world.floor_for(&run.plan);
-                    if cache.as_ref().is_none_or(|(w, _)| *w != run.plan.wear) {
-                        cache = Some((run.plan.wear, world.camera.tile_cache(Arc::clone(floor))));
-                    }
-                    let Some((_, tiles)) = cache.as_mut() else { continue };
-                    let frame = run.render_frame_with(&world.camera, tiles, *k, false);
-                    if let Some(view) = RgbImageView::new(frame.width_px, frame.height_px, &frame.rgb) {
-                        let (_, d) = extractor.extract(view).map_err(|e| ScenarioError::Localize {
-                            context: format!("bench knn: {} frame {k}", run.plan.name),
-                            source: e,
-                        })?;
-                        out.extend_from_slice(&d.data);
-                    }
-                    progress.inc();
+    for group in frames.chunk_by(|a, b| Arc::ptr_eq(&a.0, &b.0)) {
+        let run = &group[0].0;
+        let pool = RenderPool::new(&world.camera, world.floor_for(&run.plan));
+        let indices: Vec<u64> = group.iter().map(|(_, k)| *k).collect();
+        for batch in indices.chunks(RENDER_BATCH) {
+            let described = pool.map(batch, |tiles, k| -> Result<Vec<f32>> {
+                let frame = run.render_frame_with(&world.camera, tiles, k, false);
+                let mut d = Vec::new();
+                if let Some(view) = RgbImageView::new(frame.width_px, frame.height_px, &frame.rgb) {
+                    let (_, desc) = extractor.extract(view).map_err(|e| ScenarioError::Localize {
+                        context: format!("bench knn: {} frame {k}", run.plan.name),
+                        source: e,
+                    })?;
+                    d = desc.data;
                 }
-                Ok(out)
-            })
-            .collect::<Result<Vec<_>>>()?;
-        for d in described {
-            out.extend(d);
+                progress.inc();
+                Ok(d)
+            })?;
+            out.extend(described.into_iter().flatten());
         }
     }
     Ok(out)

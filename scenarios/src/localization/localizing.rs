@@ -8,9 +8,9 @@ use koala_synth::dataset::read_meta;
 use koala_synth::rng::derive_seed;
 use rayon::prelude::*;
 
+use super::checkpoint::Checkpoints;
 use super::source::{DatasetRun, FrameInfo, RunSource};
 use super::{Stage, localize_err, run_error};
-use crate::checkpoint::Checkpoints;
 use crate::error::{Result, ScenarioError};
 use crate::predictions::PredictionRow;
 use crate::scenario::Scenario;

@@ -13,9 +13,9 @@ use koala_synth::dataset::DatasetReader;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::checkpoint::Checkpoints;
 use super::source::{DatasetRun, RunSource};
 use super::{Stage, localize_err, run_error};
-use crate::checkpoint::Checkpoints;
 use crate::error::{Result, ScenarioError};
 use crate::synth::pose3;
 

@@ -16,6 +16,7 @@ use koala_synth::Calibration;
 
 use crate::error::ScenarioError;
 
+pub mod checkpoint;
 mod localizing;
 mod mapping;
 mod plots;

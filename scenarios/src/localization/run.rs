@@ -7,12 +7,12 @@ use koala_localize::{EstimateConfig, Localizer, Method};
 use koala_synth::SynthError;
 use koala_synth::dataset::{DatasetFormat, RunKind, read_meta};
 
+use super::checkpoint::{CheckpointKey, Checkpoints};
 use super::localizing::{TruthRow, localize_runs};
 use super::mapping::{MapOptions, build_maps, extractors_for, mapping_frames};
 use super::report::{MapSummary, Report, evaluate};
 use super::source::{DatasetRun, RenderedRun, RunSource};
 use super::{Stage, localize_err};
-use crate::checkpoint::{CheckpointKey, Checkpoints};
 use crate::error::{Result, ScenarioError};
 use crate::predictions::PredictionRow;
 use crate::scenario::{RunPlan, Scenario};
@@ -64,7 +64,7 @@ pub enum FrameSource<'a> {
 /// Both sources go through the same loops, so the maps, predictions and reports are the same
 /// whether the frames are rendered here or read from the datasets `koala synth` wrote.
 ///
-/// With `checkpoints`, a folder (see [`crate::checkpoint`]), every finished mapping run and
+/// With `checkpoints`, a folder (see [`super::checkpoint`]), every finished mapping run and
 /// evaluation run is kept there, and a run already kept is read back instead of computed: the
 /// same call after an interruption goes on where it stopped, with the same results as an
 /// uninterrupted one. A folder made by a run with another key (scenario, seeds, methods,

@@ -165,7 +165,7 @@ fn bayer_channel(x: usize, y: usize) -> usize {
 /// [`remap_into`] for this CPU).
 fn remap(tables: &Tables, rgb_raw: &[u8]) -> Vec<u8> {
     let mut out = vec![0_u8; tables.remap.len() * 3];
-    crate::simd::remap(&tables.remap, tables.raw_w, rgb_raw, &mut out);
+    remap_best(&tables.remap, tables.raw_w, rgb_raw, &mut out);
     out
 }
 
@@ -229,9 +229,36 @@ fn labels(
     (class, ids)
 }
 
+crate::simd::dispatched!(
+    /// [`remap_into`] (the undistortion remap) on the best copy for this CPU.
+    remap_best, remap_avx2, remap_into,
+    (taps: &[Tap], w: usize, rgb_raw: &[u8], out: &mut [u8])
+);
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::Rng;
+
+    /// The AVX2 copy of the undistortion remap gives the baseline loop's bits.
+    #[test]
+    fn the_dispatched_remap_gives_the_baseline_bits() {
+        let mut rng = crate::rng::stream_rng(8, "simd-test", &[]);
+        let (w, h) = (40_usize, 30_usize);
+        let raw: Vec<u8> = (0..w * h * 3).map(|_| rng.random::<u8>()).collect();
+        let taps: Vec<Tap> = (0..997)
+            .map(|k| Tap {
+                index: ((rng.random::<u32>() as usize % (h - 1)) * w + rng.random::<u32>() as usize % (w - 1))
+                    as u32,
+                wx: if k % 7 == 0 { 0.0 } else { rng.random::<f32>() },
+                wy: if k % 5 == 0 { 1.0 } else { rng.random::<f32>() },
+            })
+            .collect();
+        let (mut base, mut best) = (vec![0_u8; taps.len() * 3], vec![0_u8; taps.len() * 3]);
+        remap_into(&taps, w, &raw, &mut base);
+        remap_best(&taps, w, &raw, &mut best);
+        assert_eq!(base, best, "on {}", crate::simd::isa());
+    }
 
     #[test]
     fn bayer_pattern_is_rggb() {

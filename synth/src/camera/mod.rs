@@ -46,10 +46,7 @@ pub use self::config::{
     Effects, GeometryConfig, IspConfig, LedRingConfig, MAX_ANALOG_GAIN, OpticsConfig, SensorConfig,
     TimingConfig,
 };
-pub(crate) use self::develop::remap_into;
-pub(crate) use self::noise::{Adc, convert, gaussian_pairs};
 use self::pipeline::Tables;
-pub(crate) use self::pipeline::Tap;
 use crate::error::Result;
 use crate::floor::{Floor, TileCache};
 use crate::pose::Motion;

@@ -275,9 +275,9 @@ pub(crate) fn digitise(config: &CameraConfig, signal: &[f32], noise_seed: u64) -
         if noisy {
             fill_words(&mut core, &mut radii[..n]);
             fill_words(&mut core, &mut angles[..n]);
-            crate::simd::gaussian_pairs(&radii[..n], &angles[..n], &mut z_shot[..n], &mut z_read[..n]);
+            gaussian_pairs_best(&radii[..n], &angles[..n], &mut z_shot[..n], &mut z_read[..n]);
         }
-        crate::simd::convert(&adc, block, &z_shot[..n], &z_read[..n], out);
+        convert_best(&adc, block, &z_shot[..n], &z_read[..n], out);
         if adc.shot {
             // The dim photosites, in order (the exact stream's draws follow the frame's layout).
             for (i, &mean) in block.iter().enumerate() {
@@ -291,9 +291,66 @@ pub(crate) fn digitise(config: &CameraConfig, signal: &[f32], noise_seed: u64) -
     out
 }
 
+crate::simd::dispatched!(
+    /// [`gaussian_pairs`] on the best copy for this CPU (eight f32 lanes in the AVX2 copy).
+    gaussian_pairs_best, gaussian_pairs_avx2, gaussian_pairs,
+    (radii: &[u32], angles: &[u32], first: &mut [f32], second: &mut [f32])
+);
+
+crate::simd::dispatched!(
+    /// [`convert`] on the best copy for this CPU (four f64 lanes in the AVX2 copy).
+    convert_best, convert_avx2, convert,
+    (adc: &Adc, means: &[f32], z_shot: &[f32], z_read: &[f32], out: &mut [f32])
+);
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The AVX2 copy of the noise's Box–Muller transform gives the baseline loop's bits.
+    #[test]
+    fn the_dispatched_gaussians_give_the_baseline_bits() {
+        let mut rng = crate::rng::stream_rng(6, "simd-test", &[]);
+        let n = 4099;
+        let (mut radii, mut angles) = (vec![0_u32; n], vec![0_u32; n]);
+        rng.fill(&mut radii[..]);
+        rng.fill(&mut angles[..]);
+        radii[..4].copy_from_slice(&[0, u32::MAX, 255, 256]);
+        angles[..4].copy_from_slice(&[0, u32::MAX, 1 << 30, 3 << 30]);
+        let (mut a0, mut b0, mut a1, mut b1) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        gaussian_pairs(&radii, &angles, &mut a0, &mut b0);
+        gaussian_pairs_best(&radii, &angles, &mut a1, &mut b1);
+        let same = |x: &[f32], y: &[f32]| x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits());
+        assert!(same(&a0, &a1) && same(&b0, &b1), "on {}", crate::simd::isa());
+        assert!(a0.iter().chain(&b0).all(|z| z.is_finite() && z.abs() < 5.8));
+    }
+
+    /// The AVX2 copy of the ADC loop gives the baseline loop's bits, for every switch of the
+    /// effects it folds in, on means from 0 to past the full well.
+    #[test]
+    fn the_dispatched_adc_gives_the_baseline_bits() {
+        let mut rng = crate::rng::stream_rng(7, "simd-test", &[]);
+        let n = 2053;
+        let means: Vec<f32> =
+            (0..n).map(|k| if k % 9 == 0 { 0.0 } else { rng.random::<f32>() * 6000.0 }).collect();
+        let z_shot: Vec<f32> = (0..n).map(|_| (rng.random::<f32>() - 0.5) * 11.0).collect();
+        let z_read: Vec<f32> = (0..n).map(|_| (rng.random::<f32>() - 0.5) * 11.0).collect();
+        for bits in 0..16_u32 {
+            let mut config = crate::camera::CameraConfig::default();
+            let e = &mut config.effects;
+            (e.shot_noise, e.read_noise, e.saturation, e.quantisation) =
+                (bits & 1 != 0, bits & 2 != 0, bits & 4 != 0, bits & 8 != 0);
+            let adc = Adc::new(&config);
+            let (mut base, mut best) = (vec![0.0; n], vec![0.0; n]);
+            convert(&adc, &means, &z_shot, &z_read, &mut base);
+            convert_best(&adc, &means, &z_shot, &z_read, &mut best);
+            assert!(
+                base.iter().zip(&best).all(|(a, b)| a.to_bits() == b.to_bits()),
+                "effects {bits:04b} on {}",
+                crate::simd::isa()
+            );
+        }
+    }
 
     #[test]
     fn round_half_away_is_f64_round() {

@@ -43,7 +43,7 @@ impl MatrixRun {
 }
 
 /// The Worley part of the texture factor (grain brightness and seam) of each texel centre
-/// `xs[i]` of the run into `out[i]`: the safe loop that [`crate::simd::worley_run`]
+/// `xs[i]` of the run into `out[i]`: the safe loop that [`worley_run_best`]
 /// dispatches. [`apply_noise`] completes it.
 #[inline(always)]
 pub(crate) fn worley_run(run: &MatrixRun, xs: &[f64], out: &mut [f32]) {
@@ -119,6 +119,12 @@ fn worley(run: &MatrixRun, x: f64) -> f32 {
     value
 }
 
+crate::simd::dispatched!(
+    /// [`worley_run`] on the best copy for this CPU (four f64 lanes in the AVX2 copy).
+    worley_run_best, worley_run_avx2, worley_run,
+    (run: &MatrixRun, xs: &[f64], out: &mut [f32])
+);
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -143,7 +149,7 @@ mod tests {
                 let features = model.features_around(c, |a, b| model.feature(a, b));
                 let run = MatrixRun::new(&model, y, features);
                 let mut out = vec![0.0; e - i];
-                crate::simd::worley_run(&run, &xs[i..e], &mut out);
+                worley_run_best(&run, &xs[i..e], &mut out);
                 for (x, t) in xs[i..e].iter().zip(&mut out) {
                     let k = model.noise_cell([*x, y]);
                     let noise = model.noise_around(k, |a, b| model.noise_value(a, b));

@@ -13,6 +13,7 @@
 //! - Overlapping granules: the highest id is on top, in reflectance and in both masks.
 
 mod distributions;
+mod grain;
 mod matrix;
 mod model;
 mod raster;
@@ -25,12 +26,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SynthError};
 use crate::validate::check_range;
-pub(crate) use matrix::{MatrixRun, apply_noise, worley_run};
+pub(crate) use matrix::{MatrixRun, apply_noise};
 use model::Model;
 use shape::MAX_VERTICES;
 pub use tiles::TileCache;
 pub use view::{BayerPlanes, RowRays, TexelAffine, TileView};
-pub(crate) use view::{ViewGeom, add_samples, sample_limits};
 
 /// Largest |x| or |y| of a floor point a scenario or a render may ask for, metres (1000 km): far
 /// beyond any hall, and small enough that tile and cell indices never overflow.

@@ -7,7 +7,8 @@
 
 use rayon::prelude::*;
 
-use super::model::{Feature, Grain, Model};
+use super::grain::Grain;
+use super::model::{Feature, Model};
 use super::shape::{self, MAX_VERTICES};
 use super::wear::Mark;
 use super::{FloorClass, FloorRaster, FloorWindow};
@@ -187,7 +188,7 @@ fn render_rows(model: &Model, m: f64, xs: &[f64], ys: &[f64]) -> (Vec<[f32; 3]>,
                     e += 1;
                 }
                 let run = MatrixRun::new(model, y, model.features_around(c, |a, b| cache.feature(a, b)));
-                crate::simd::worley_run(&run, &xs[i..e], &mut t[i..e]);
+                super::matrix::worley_run_best(&run, &xs[i..e], &mut t[i..e]);
                 while i < e {
                     let k = model.noise_cell([xs[i], y]);
                     let mut n_end = i + 1;

@@ -7,8 +7,7 @@ use rand::Rng;
 
 use super::WearRecipe;
 use super::distributions::poisson;
-use super::model::Grain;
-use super::model::for_cells;
+use super::grain::{Grain, for_cells};
 use super::shape;
 use crate::rng::{derive_seed, hash_unit, mix64, stream_rng};
 

@@ -317,9 +317,64 @@ pub(crate) fn dense(x: &[f32], w: &[f32], bias: &[f32], out: &mut [f32]) {
     }
 }
 
+crate::simd::dispatched!(
+    /// [`conv`] on the best copy for this CPU.
+    conv_best, conv_avx2, conv,
+    (g: &ConvGeom, input: &[f32], packed: &[f32], bias: &[f32], out: &mut [f32], padded: &mut Vec<f32>)
+);
+
+crate::simd::dispatched!(
+    /// [`depthwise`] on the best copy for this CPU.
+    depthwise_best, depthwise_avx2, depthwise,
+    (g: &ConvGeom, input: &[f32], weights: &[f32], bias: &[f32], out: &mut [f32], padded: &mut Vec<f32>)
+);
+
+crate::simd::dispatched!(
+    /// [`max_pool`] on the best copy for this CPU.
+    max_pool_best, max_pool_avx2, max_pool,
+    (g: &ConvGeom, input: &[f32], out: &mut [f32], padded: &mut Vec<f32>)
+);
+
+crate::simd::dispatched!(
+    /// [`dense`] on the best copy for this CPU.
+    dense_best, dense_avx2, dense,
+    (x: &[f32], w: &[f32], bias: &[f32], out: &mut [f32])
+);
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+
+    #[test]
+    fn the_dispatched_copies_give_the_baseline_bits() {
+        let g = ConvGeom { cin: 8, h: 32, w: 40, cout: 12, kh: 3, kw: 3, stride: [1, 1], pads: [1, 1, 1, 1] };
+        let input = values(g.cin * g.h * g.w, 4);
+        let packed = pack_conv_weights(&g, &values(g.cout * g.cin * 9, 5));
+        let bias = values(g.cout, 6);
+        let n = g.cout * g.ho() * g.wo();
+        let isa = crate::simd::isa();
+        let (mut base, mut best) = (vec![0.0f32; n], vec![0.0f32; n]);
+        conv(&g, &input, &packed, &bias, &mut base, &mut Vec::new());
+        conv_best(&g, &input, &packed, &bias, &mut best, &mut Vec::new());
+        assert!(base.iter().zip(&best).all(|(a, b)| a.to_bits() == b.to_bits()), "conv on {isa}");
+
+        let dw = ConvGeom { cout: 8, stride: [2, 2], ..g };
+        let weights = values(8 * 9, 10);
+        let n = 8 * dw.ho() * dw.wo();
+        let (mut base, mut best) = (vec![0.0f32; n], vec![0.0f32; n]);
+        depthwise(&dw, &input, &weights, &bias, &mut base, &mut Vec::new());
+        depthwise_best(&dw, &input, &weights, &bias, &mut best, &mut Vec::new());
+        assert!(base.iter().zip(&best).all(|(a, b)| a.to_bits() == b.to_bits()), "depthwise on {isa}");
+        max_pool(&dw, &input, &mut base, &mut Vec::new());
+        max_pool_best(&dw, &input, &mut best, &mut Vec::new());
+        assert!(base.iter().zip(&best).all(|(a, b)| a.to_bits() == b.to_bits()), "max pool on {isa}");
+
+        let (x, w, b) = (values(300, 7), values(300 * 30, 8), values(30, 9));
+        let (mut base, mut best) = ([0.0f32; 30], [0.0f32; 30]);
+        dense(&x, &w, &b, &mut base);
+        dense_best(&x, &w, &b, &mut best);
+        assert!(base.iter().zip(&best).all(|(a, b)| a.to_bits() == b.to_bits()), "dense on {isa}");
+    }
 
     /// The convolution by its definition, one output at a time, summed in the kernel's order.
     fn reference(g: &ConvGeom, input: &[f32], oihw: &[f32], bias: &[f32]) -> Vec<f32> {

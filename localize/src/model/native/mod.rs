@@ -23,7 +23,6 @@ use crate::error::{LocalizeError, Result};
 pub(crate) use graph::Unsupported;
 use graph::{Graph, Op, Src};
 
-use crate::simd;
 pub use crate::simd::isa as native_isa;
 
 /// A planned graph, shared by every thread (each call has its own buffers).
@@ -95,7 +94,7 @@ impl NativeEngine {
             let result = match &step.op {
                 Op::Conv { geom, packed, bias } => {
                     let mut out = scratch.take(n);
-                    simd::conv(
+                    kernels::conv_best(
                         geom,
                         self.read(&values, step.inputs[0]),
                         packed,
@@ -112,7 +111,7 @@ impl NativeEngine {
                 }
                 Op::Depthwise { geom, weights, bias } => {
                     let mut out = scratch.take(n);
-                    simd::depthwise(
+                    kernels::depthwise_best(
                         geom,
                         self.read(&values, step.inputs[0]),
                         weights,
@@ -127,7 +126,7 @@ impl NativeEngine {
                     let mut tap = scratch.take(geom.cout * geom.h * geom.w);
                     let input = self.read(&values, step.inputs[0]);
                     for (t, weights) in packed.iter().enumerate() {
-                        simd::conv(geom, input, weights, bias, &mut tap, &mut scratch.padded);
+                        kernels::conv_best(geom, input, weights, bias, &mut tap, &mut scratch.padded);
                         scatter(&tap, geom, *kernel, [t / kernel[1], t % kernel[1]], &mut out);
                     }
                     scratch.give(tap);
@@ -135,7 +134,12 @@ impl NativeEngine {
                 }
                 Op::MaxPool { geom } => {
                     let mut out = scratch.take(n);
-                    simd::max_pool(geom, self.read(&values, step.inputs[0]), &mut out, &mut scratch.padded);
+                    kernels::max_pool_best(
+                        geom,
+                        self.read(&values, step.inputs[0]),
+                        &mut out,
+                        &mut scratch.padded,
+                    );
                     out
                 }
                 Op::Upsample { factor } => {
@@ -157,7 +161,7 @@ impl NativeEngine {
                 Op::Flatten => owned(&mut values, scratch),
                 Op::Gemm { w, bias } => {
                     let mut out = scratch.take(n);
-                    simd::dense(self.read(&values, step.inputs[0]), w, bias, &mut out);
+                    kernels::dense_best(self.read(&values, step.inputs[0]), w, bias, &mut out);
                     out
                 }
                 Op::ReduceL2 => {

@@ -145,23 +145,6 @@ impl<T> Patches<T> {
     }
 }
 
-/// Checks that `cal` describes an image of `width × height` with finite, positive pixel sizes.
-pub(crate) fn check_calibration(cal: &PixelCalibration, width: u32, height: u32, what: &str) -> Result<()> {
-    if cal.width_px != width {
-        return Err(LocalizeError::shape(format!("{what}.width"), cal.width_px as usize, width as usize));
-    }
-    if cal.height_px != height {
-        return Err(LocalizeError::shape(format!("{what}.height"), cal.height_px as usize, height as usize));
-    }
-    for (field, v) in [("calibration.m_per_px_x", cal.m_per_px_x), ("calibration.m_per_px_y", cal.m_per_px_y)]
-    {
-        if !(v.is_finite() && v > 0.0) {
-            return Err(LocalizeError::invalid(field, format!("must be finite and > 0, got {v}")));
-        }
-    }
-    Ok(())
-}
-
 /// The metric unit direction (image-aligned frame: u along columns, v along rows, downwards)
 /// of the pixel direction `(cos a, sin a)` (column, row) of an OpenCV keypoint angle `a`.
 pub fn metric_direction_of_angle(angle_deg: f32, cal: &PixelCalibration) -> [f64; 2] {
@@ -221,7 +204,7 @@ impl PatchFrame {
     /// calibration with non-positive pixel sizes.
     pub fn new(keypoint: &Keypoint, cal: &PixelCalibration, spec: &PatchSpec) -> Result<Self> {
         spec.validate()?;
-        check_calibration(cal, cal.width_px, cal.height_px, "calibration")?;
+        cal.check_image(cal.width_px, cal.height_px, "calibration")?;
         for (field, v) in [
             ("keypoint.x_px", keypoint.x_px),
             ("keypoint.y_px", keypoint.y_px),
@@ -373,7 +356,7 @@ fn disc_columns(size: usize) -> Vec<(usize, usize)> {
 }
 
 /// [`cut_one`] from a class map (one-hot red, green, blue, white planes): the baseline copy of
-/// [`crate::simd::cut_mask_patch`].
+/// [`cut_mask_patch_best`].
 #[inline(always)]
 pub(crate) fn cut_mask_patch(
     frame: &PatchFrame,
@@ -386,7 +369,7 @@ pub(crate) fn cut_mask_patch(
     cut_one(frame, columns, channels, out, &MaskSource { classes, size })
 }
 
-/// [`cut_one`] from an RGB frame: the baseline copy of [`crate::simd::cut_rgb_patch`].
+/// [`cut_one`] from an RGB frame: the baseline copy of [`cut_rgb_patch_best`].
 #[inline(always)]
 pub(crate) fn cut_rgb_patch(
     frame: &PatchFrame,
@@ -499,7 +482,7 @@ pub fn cut_patches(
             "image"
         }
     };
-    check_calibration(cal, w, h, what)?;
+    cal.check_image(w, h, what)?;
     let frames = keypoints
         .iter()
         .enumerate()
@@ -520,11 +503,9 @@ pub fn cut_patches(
     for (frame, out) in frames.iter().zip(data.chunks_exact_mut(per_patch.max(1))) {
         match source {
             PatchSource::Mask(map) => {
-                crate::simd::cut_mask_patch(frame, &columns, channels, out, map.classes(), (w, h))
+                cut_mask_patch_best(frame, &columns, channels, out, map.classes(), (w, h))
             }
-            PatchSource::Rgb(view) => {
-                crate::simd::cut_rgb_patch(frame, &columns, channels, out, view.data, (w, h))
-            }
+            PatchSource::Rgb(view) => cut_rgb_patch_best(frame, &columns, channels, out, view.data, (w, h)),
         }
     }
     Ok(Patches { len: frames.len(), channels, size: spec.size, data })
@@ -541,6 +522,19 @@ pub fn cut_patches_u8(
     let data = p.data.iter().map(|&v| (v * 255.0).round().clamp(0.0, 255.0) as u8).collect();
     Ok(Patches { len: p.len, channels: p.channels, size: p.size, data })
 }
+
+crate::simd::dispatched!(
+    /// [`cut_mask_patch`] on the best copy for this CPU (as
+    /// [`crate::sift::describe::descriptor_best`], for the bilinear sampler's floors).
+    cut_mask_patch_best, cut_mask_patch_avx2, cut_mask_patch,
+    (frame: &PatchFrame, columns: &[(usize, usize)], channels: usize, out: &mut [f32], classes: &[u8], size: (usize, usize))
+);
+
+crate::simd::dispatched!(
+    /// [`cut_rgb_patch`] on the best copy for this CPU (as [`cut_mask_patch_best`]).
+    cut_rgb_patch_best, cut_rgb_patch_avx2, cut_rgb_patch,
+    (frame: &PatchFrame, columns: &[(usize, usize)], channels: usize, out: &mut [f32], rgb: &[u8], size: (usize, usize))
+);
 
 #[cfg(test)]
 mod tests;

@@ -98,10 +98,10 @@ fn the_dispatched_patch_cutters_give_the_baseline_bits() {
             let size = (w as usize, h as usize);
             if input == PatchInput::Mask {
                 cut_mask_patch(&frame, &columns, channels, &mut base, &classes, size);
-                crate::simd::cut_mask_patch(&frame, &columns, channels, &mut best, &classes, size);
+                cut_mask_patch_best(&frame, &columns, channels, &mut best, &classes, size);
             } else {
                 cut_rgb_patch(&frame, &columns, channels, &mut base, &rgb, size);
-                crate::simd::cut_rgb_patch(&frame, &columns, channels, &mut best, &rgb, size);
+                cut_rgb_patch_best(&frame, &columns, channels, &mut best, &rgb, size);
             }
             assert!(
                 base.iter().zip(&best).all(|(a, b)| a.to_bits() == b.to_bits()),

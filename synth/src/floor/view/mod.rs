@@ -3,8 +3,10 @@
 //! The tile cache keeps each channel of every tile in one arena (a slot is a fixed-size range),
 //! so a view is the three arenas plus, per tile of the block, its slot's offset. The inner loop
 //! ([`add_samples`]) adds one bilinear sample per photosite of a stretch of a raw row; it has a
-//! baseline copy here and an AVX2 copy with hardware gathers in [`crate::simd`], and both give
+//! baseline copy here and an AVX2 copy with hardware gathers in [`gather`], and both give
 //! the same bits.
+
+mod gather;
 
 use super::shape::floor_i64;
 
@@ -103,8 +105,8 @@ impl TileView<'_> {
     ) {
         let span = self.span();
         let g = &self.geom;
-        crate::simd::add_samples(rays.even, acc_even, map, span, g, &self.bases, planes.even);
-        crate::simd::add_samples(rays.odd, acc_odd, map, span, g, &self.bases, planes.odd);
+        gather::add_samples_best(rays.even, acc_even, map, span, g, &self.bases, planes.even);
+        gather::add_samples_best(rays.odd, acc_odd, map, span, g, &self.bases, planes.odd);
     }
 
     /// Starts loading the texels [`Self::add_bayer_row_affine`] will read for these rays through
@@ -113,8 +115,8 @@ impl TileView<'_> {
     pub fn prefetch_bayer_row_affine(&self, rays: RowRays, map: &TexelAffine, planes: &BayerPlanes) {
         let span = self.span();
         let g = &self.geom;
-        crate::simd::prefetch_samples(rays.even, map, span, g, &self.bases, planes.even);
-        crate::simd::prefetch_samples(rays.odd, map, span, g, &self.bases, planes.odd);
+        gather::prefetch_samples(rays.even, map, span, g, &self.bases, planes.even);
+        gather::prefetch_samples(rays.odd, map, span, g, &self.bases, planes.odd);
     }
 
     /// First global texel of the view (the origin of its relative texel coordinates).

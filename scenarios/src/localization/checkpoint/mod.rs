@@ -21,8 +21,8 @@ use serde::Serialize;
 use serde_json::Value;
 use sha2::{Digest, Sha256};
 
+use super::MapOptions;
 use crate::error::{Result, ScenarioError};
-use crate::localization::MapOptions;
 use crate::outputs::write_atomic;
 use crate::predictions::PredictionRow;
 use crate::scenario::Scenario;
@@ -160,8 +160,7 @@ impl Checkpoints {
             .iter()
             .map(|&m| {
                 let path = self.part_path(run, m);
-                let part =
-                    MapPart::load(&path).map_err(|e| crate::localization::localize_err("checkpoint", e))?;
+                let part = MapPart::load(&path).map_err(|e| super::localize_err("checkpoint", e))?;
                 if part.provenance != want || part.method != m {
                     return Err(refused(&path));
                 }
@@ -176,8 +175,7 @@ impl Checkpoints {
         let provenance = self.provenance("map", run);
         for (part, &m) in parts.iter_mut().zip(&self.methods) {
             part.provenance.clone_from(&provenance);
-            part.save(&self.part_path(run, m))
-                .map_err(|e| crate::localization::localize_err("checkpoint", e))?;
+            part.save(&self.part_path(run, m)).map_err(|e| super::localize_err("checkpoint", e))?;
         }
         Ok(())
     }
