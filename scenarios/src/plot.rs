@@ -227,6 +227,23 @@ pub fn map_view(
     c.save(path)
 }
 
+/// The confidence curve of a run: TSR (%, up) against PSR − TSR (points, right), one blue dot
+/// per threshold on the RANSAC inliers joined in threshold order, the chosen threshold as a red
+/// dot. Both axes 0–100 on one scale, so the curve's two costs read alike.
+pub fn confidence_curve(path: &Path, points: &[[f64; 2]], chosen: Option<[f64; 2]>) -> Result<()> {
+    let mut c = Canvas::new([0.0, 0.0], [100.0, 100.0]);
+    for w in points.windows(2) {
+        c.line(w[0], w[1], PREDICTED, 2);
+    }
+    for p in points {
+        c.dot(*p, 3, PREDICTED);
+    }
+    if let Some(p) = chosen {
+        c.dot(p, 7, TRUTH);
+    }
+    c.save(path)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -261,5 +278,14 @@ mod tests {
         map_view(&m, &[], &[], None, fp).unwrap();
         let img = image::open(&m).unwrap().to_rgb8();
         assert_eq!(img.pixels().filter(|p| **p == PREDICTED).count(), 0);
+
+        let c = dir.path().join("c.png");
+        confidence_curve(&c, &[[60.0, 10.0], [20.0, 9.0], [0.5, 5.0]], Some([0.5, 5.0])).unwrap();
+        let img = image::open(&c).unwrap().to_rgb8();
+        let count = |c: Rgb<u8>| img.pixels().filter(|p| **p == c).count();
+        assert!(count(PREDICTED) > 200 && count(TRUTH) > 100, "{} {}", count(PREDICTED), count(TRUTH));
+        confidence_curve(&c, &[[0.0, 95.0]], None).unwrap();
+        let img = image::open(&c).unwrap().to_rgb8();
+        assert_eq!(img.pixels().filter(|p| **p == TRUTH).count(), 0);
     }
 }

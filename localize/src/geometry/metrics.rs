@@ -47,6 +47,14 @@ impl MetricsConfig {
         }
         Ok(())
     }
+
+    /// Whether `predicted` is a true success against `truth`: both errors within the limits
+    /// (inclusive). A non-finite pose never is. The one definition the metrics and the
+    /// confidence curve ([`super::ConfidenceCurve`]) share.
+    pub fn is_true_success(&self, predicted: &Pose2, truth: &Pose2) -> bool {
+        let (dp, da) = pose_errors(predicted, truth);
+        dp <= self.max_position_error_m && da <= self.max_angle_error_deg
+    }
 }
 
 /// Percentiles 50/90/99 (linear interpolation between order statistics, as numpy's default).
@@ -104,8 +112,8 @@ impl Metrics {
         for (pred, truth) in results {
             let Some(pred) = pred else { continue };
             predictions += 1;
-            let (dp, da) = pose_errors(pred, truth);
-            if dp <= cfg.max_position_error_m && da <= cfg.max_angle_error_deg {
+            if cfg.is_true_success(pred, truth) {
+                let (dp, da) = pose_errors(pred, truth);
                 pos.push(dp);
                 ang.push(da);
             }

@@ -32,6 +32,7 @@
 //! ```
 
 mod cluster;
+mod confidence;
 mod grid;
 mod index;
 mod ivf;
@@ -46,6 +47,7 @@ pub use cluster::{
     Cluster, ClusterConfig, MergedKeypoint, PAPER_CLUSTER_RADIUS_M, PAPER_MAX_COSINE_DISTANCE,
     PAPER_MIN_CLUSTER_MEMBERS, WorldKeypoints, cluster_keypoints, merge_clusters,
 };
+pub use confidence::{ConfidenceCurve, ConfidencePoint, MAX_WRONG_POINTS};
 pub use grid::Grid2;
 pub use index::{
     AUTO_EXACT_MAX_ROWS, AUTO_NLIST_PER_SQRT_ROWS, AUTO_NPROBE, IndexConfig, MapIndex, auto_ivf_params,

@@ -21,8 +21,9 @@ pub fn footprint(cal: &PixelCalibration, world_from_camera: &Pose2) -> [[f64; 2]
     })
 }
 
-/// Writes the plots of a run: one trajectory plot per evaluation run (`trajectory-RUN.png`)
-/// and a map view of the first localized frame (`map-view.png`). Returns the files written.
+/// Writes the plots of a run: one trajectory plot per evaluation run (`trajectory-RUN.png`),
+/// a map view of the first localized frame (`map-view.png`) and the confidence curve
+/// (`confidence.png`, see [`crate::plot::confidence_curve`]). Returns the files written.
 pub fn plot_run(out_dir: &Path, output: &RunOutput) -> Result<Vec<PathBuf>> {
     let mut written = Vec::new();
     let mut runs: Vec<&str> = output.truth.iter().map(|t| t.run.as_str()).collect();
@@ -62,5 +63,14 @@ pub fn plot_run(out_dir: &Path, output: &RunOutput) -> Result<Vec<PathBuf>> {
         )?;
         written.push(path);
     }
+    let curve = &output.report.confidence;
+    let point = |p: &koala_localize::geometry::ConfidencePoint| [p.wrong_points(), 100.0 * p.tsr];
+    let path = out_dir.join("confidence.png");
+    crate::plot::confidence_curve(
+        &path,
+        &curve.points.iter().map(point).collect::<Vec<_>>(),
+        curve.threshold.as_ref().map(point),
+    )?;
+    written.push(path);
     Ok(written)
 }

@@ -5,7 +5,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 
 use koala_localize::Pose2;
-use koala_localize::geometry::{Metrics, MetricsConfig};
+use koala_localize::geometry::{ConfidenceCurve, MAX_WRONG_POINTS, Metrics, MetricsConfig};
 use serde::{Deserialize, Serialize};
 
 use super::localize_err;
@@ -59,6 +59,10 @@ pub struct Report {
     pub groups: Vec<MetricsRow>,
     /// All frames pooled.
     pub overall: MetricsRow,
+    /// All frames pooled: TSR against PSR − TSR for each threshold on the RANSAC inliers
+    /// (absent from reports written before it existed).
+    #[serde(default)]
+    pub confidence: ConfidenceCurve,
 }
 
 fn metrics_row(name: &str, pairs: &[(Option<Pose2>, Pose2)], rows: &[&PredictionRow]) -> Result<MetricsRow> {
@@ -127,6 +131,9 @@ pub fn evaluate(
         all.0.push(pair);
         all.1.push(*row);
     }
+    let scored: Vec<_> = all.0.iter().zip(&all.1).map(|(&(p, t), r)| (p, t, r.inliers)).collect();
+    let confidence = ConfidenceCurve::from_results(&scored, &MetricsConfig::default())
+        .map_err(|e| localize_err("eval.confidence", e))?;
     let runs =
         order.iter().map(|name| metrics_row(name, &runs[name].0, &runs[name].1)).collect::<Result<_>>()?;
     let groups = groups.iter().map(|(name, (p, r))| metrics_row(name, p, r)).collect::<Result<_>>()?;
@@ -137,6 +144,7 @@ pub fn evaluate(
         runs,
         groups,
         overall: metrics_row("all", &all.0, &all.1)?,
+        confidence,
     })
 }
 
@@ -179,6 +187,51 @@ impl Report {
                 r.extract_ms,
                 r.knn_ms,
                 r.ransac_ms
+            );
+        }
+        s.push_str(&self.confidence_markdown());
+        s
+    }
+
+    /// The confidence section of [`Report::to_markdown`]: the threshold on the RANSAC inliers
+    /// that brings PSR − TSR within [`MAX_WRONG_POINTS`], what it costs, and a few points of the
+    /// curve. Empty without evaluated frames.
+    pub fn confidence_markdown(&self) -> String {
+        let c = &self.confidence;
+        let (Some(none), Some(t)) = (c.unthresholded(), c.threshold) else { return String::new() };
+        let mut s =
+            String::from("\nConfidence (all frames; a prediction's confidence is its RANSAC inlier count): ");
+        if t.min_inliers == none.min_inliers {
+            let _ = writeln!(s, "PSR − TSR is {:.1} points without a threshold.", none.wrong_points());
+            return s;
+        }
+        let _ = writeln!(
+            s,
+            "`[estimate] min_inliers = {}` brings PSR − TSR from {:.1} to {:.1} points (≤ {MAX_WRONG_POINTS}), \
+             at {:.1} points of TSR ({:.1} → {:.1} %).\n",
+            t.min_inliers,
+            none.wrong_points(),
+            t.wrong_points(),
+            100.0 * (none.tsr - t.tsr),
+            100.0 * none.tsr,
+            100.0 * t.tsr
+        );
+        s.push_str("| min inliers | TSR | PSR | PSR − TSR |\n|---:|---:|---:|---:|\n");
+        // No threshold, a few thresholds up to the chosen one, and one past it.
+        let upto = c.points.iter().position(|p| p.min_inliers == t.min_inliers).unwrap_or(0);
+        let mut shown: Vec<usize> = (0..=4).map(|k| k * upto / 4).collect();
+        shown.push((upto + 1).min(c.points.len() - 1));
+        shown.dedup();
+        for i in shown {
+            let p = &c.points[i];
+            let _ = writeln!(
+                s,
+                "| {}{} | {:.1} % | {:.1} % | {:.1} |",
+                p.min_inliers,
+                if i == upto { " (chosen)" } else { "" },
+                100.0 * p.tsr,
+                100.0 * p.psr,
+                p.wrong_points()
             );
         }
         s

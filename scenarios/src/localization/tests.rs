@@ -74,6 +74,39 @@ fn the_comparison_table_has_every_reports_area_groups() {
     assert!(lines[3].starts_with("| two |") && lines[3].ends_with("| 0.0 % | 100.0 % |"), "{table}");
 }
 
+#[test]
+fn the_report_gives_the_inlier_threshold_that_stops_wrong_answers() {
+    // Four right answers (30 inliers), three wrong ones (4 inliers, 1 m off), one failure.
+    let mut rows = Vec::new();
+    let mut truths = Vec::new();
+    for i in 0..8u64 {
+        let (predicted, inliers) = match i {
+            0..4 => (Some([0.0; 3]), 30),
+            4..7 => (Some([1.0, 0.0, 0.0]), 4),
+            _ => (None, 0),
+        };
+        rows.push(PredictionRow { index: i, inliers, ..row("r1", predicted) });
+        truths.push(TruthRow { index: i, ..truth("r1", "a") });
+    }
+    let report = evaluate("s", "m", None, &rows, &truths).unwrap();
+    let c = &report.confidence;
+    assert_eq!((report.overall.metrics.tsr, report.overall.metrics.psr), (0.5, 0.875));
+    let t = c.threshold.unwrap();
+    assert_eq!((t.min_inliers, t.tsr, t.psr), (30, 0.5, 0.5));
+    let md = report.to_markdown();
+    assert!(
+        md.contains("`[estimate] min_inliers = 30` brings PSR − TSR from 37.5 to 0.0 points (≤ 1), at 0.0 points of TSR"),
+        "{md}"
+    );
+    assert!(md.contains("| 30 (chosen) | 50.0 % | 50.0 % | 0.0 |"), "{md}");
+    // Reports written before the curve existed still read.
+    let mut json: serde_json::Value = serde_json::to_value(&report).unwrap();
+    json.as_object_mut().unwrap().remove("confidence");
+    let old: Report = serde_json::from_value(json).unwrap();
+    assert_eq!(old.confidence, Default::default());
+    assert!(!old.to_markdown().contains("Confidence"));
+}
+
 /// The in-memory front end and the dataset front end give the same frames, poses and images,
 /// and so the same maps (byte for byte) and predictions.
 #[test]
