@@ -94,6 +94,9 @@ pub struct MapArgs {
     /// Use every n-th mapping frame (≥ 1).
     #[arg(long, default_value_t = 1, value_parser = at_least_one)]
     pub frame_step: usize,
+    /// Motion-capture outlier removal on the mapping poses.
+    #[arg(long, value_enum, default_value_t = OutliersArg::WindowMean)]
+    pub outliers: OutliersArg,
 }
 
 /// `koala map` subcommands.
@@ -138,6 +141,28 @@ pub struct LocalizeArgs {
     pub estimate: EstimateArgs,
     #[command(flatten)]
     pub models: ModelArgs,
+}
+
+/// Motion-capture outlier removal on the mapping poses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum OutliersArg {
+    /// The paper's: a frame's position more than 0.8 σ from its 15-frame window's mean is
+    /// dropped (it also drops good poses at the track's ends and in U-turns).
+    WindowMean,
+    /// A motion-capture sample off the local motion of its neighbours (position or heading) is
+    /// an outlier, and so is every frame interpolated from one; on the frames' own poses where
+    /// a run has no motion-capture stream.
+    LocalMotion,
+}
+
+impl OutliersArg {
+    /// The library's setting.
+    pub fn config(self) -> koala_localize::geometry::OutlierConfig {
+        match self {
+            OutliersArg::WindowMean => koala_localize::geometry::OutlierConfig::paper(),
+            OutliersArg::LocalMotion => koala_localize::geometry::OutlierConfig::local_motion(),
+        }
+    }
 }
 
 /// The kNN index over a map's descriptors.
@@ -212,6 +237,9 @@ pub struct RunArgs {
     /// Use every n-th mapping frame (after the scenario's own stride; ≥ 1).
     #[arg(long, default_value_t = 1, value_parser = at_least_one)]
     pub frame_step: usize,
+    /// Motion-capture outlier removal on the mapping poses.
+    #[arg(long, value_enum, default_value_t = OutliersArg::WindowMean)]
+    pub outliers: OutliersArg,
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(long, value_parser = job_count)]
     pub jobs: Option<usize>,

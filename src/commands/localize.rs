@@ -150,6 +150,7 @@ pub fn map(args: &MapArgs, json: bool) -> anyhow::Result<()> {
     let bar = StageBar::new(json);
     let options = MapOptions {
         frame_step: args.frame_step,
+        outliers: args.outliers.config(),
         extractor: Some(extractor_options(&args.models, method, json)?),
         ..MapOptions::default()
     };
@@ -310,6 +311,7 @@ pub fn run(args: &RunArgs, json: bool) -> anyhow::Result<()> {
     let seg = methods.iter().copied().find(|m| m.uses_seg()).unwrap_or(methods[0]);
     let options = MapOptions {
         frame_step: args.frame_step,
+        outliers: args.outliers.config(),
         extractor: Some(extractor_options(&args.models, seg, json)?),
         ..MapOptions::default()
     };

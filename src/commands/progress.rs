@@ -7,6 +7,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
+use koala_localize::geometry::OutlierMethod;
 use koala_scenarios::localization::Stage;
 
 /// One unit of progress: a bar when stderr is a terminal, log lines when it is not.
@@ -196,6 +197,18 @@ impl StageBar {
                 eprintln!("{:>20} resumed from its checkpoint ({frames} frames)", format!("{what} {run}"));
             }
             Stage::Unposed { .. } => {}
+            Stage::Outliers { run, method, frames, position, heading } => {
+                let name = match method {
+                    OutlierMethod::WindowMean => "window mean",
+                    OutlierMethod::LocalMotion => "local motion",
+                };
+                eprintln!(
+                    "{:>20} outlier removal ({name}): {} of {frames} posed frames left out ({position} for their \
+                     position, {heading} for their heading)",
+                    format!("map {run}"),
+                    position + heading
+                );
+            }
             Stage::Clustering => {
                 if let Some(b) = bar.take() {
                     b.finish();

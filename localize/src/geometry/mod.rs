@@ -39,6 +39,7 @@ mod ivf;
 pub(crate) mod knn;
 mod metrics;
 mod mode;
+mod motion_outliers;
 mod outliers;
 mod ransac;
 pub(crate) mod sq8;
@@ -59,8 +60,12 @@ pub use metrics::{
     pose_errors,
 };
 pub use mode::{FOOTPRINT_DIAGONAL_M, ModeConfig, ModeResult, mode_of_matches};
+pub use motion_outliers::{
+    DEFAULT_HALF_WINDOW_S, LocalMotion, MIN_POSITION_M, MIN_YAW_RAD, NOISE_FACTOR, TrackSample, Verdict,
+};
 pub use outliers::{
-    DEFAULT_OUTLIER_WINDOW, OutlierConfig, PAPER_OUTLIER_ALPHA, remove_outliers, remove_outliers_xy,
+    DEFAULT_OUTLIER_WINDOW, OutlierConfig, OutlierMethod, PAPER_OUTLIER_ALPHA, remove_outliers,
+    remove_outliers_xy,
 };
 pub use ransac::{
     PAPER_RANSAC_MAX_TRIALS, PAPER_RANSAC_MIN_SAMPLES, PAPER_RANSAC_RESIDUAL_THRESHOLD_M, RansacConfig,

@@ -1,7 +1,9 @@
-//! Outlier removal on motion-capture positions with a sliding window (paper, Map Creation).
+//! Outlier removal on motion-capture positions: the paper's sliding-window test (Map Creation)
+//! and the local-motion test of [`super::motion_outliers`], chosen by [`OutlierConfig::method`].
 
 use serde::{Deserialize, Serialize};
 
+use super::motion_outliers::{DEFAULT_HALF_WINDOW_S, LocalMotion, TrackSample, Verdict};
 use crate::Pose2;
 use crate::error::{LocalizeError, Result};
 
@@ -11,9 +13,22 @@ pub const PAPER_OUTLIER_ALPHA: f64 = 0.8;
 /// Default window length, samples.
 pub const DEFAULT_OUTLIER_WINDOW: usize = 15;
 
-/// Sliding-window outlier removal settings.
+/// Which test removes motion-capture outliers.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OutlierMethod {
+    /// The paper's: a position more than α·σ from its window's mean is dropped. It drops good
+    /// poses wherever the window's mean is off the track (its ends, U-turns).
+    #[default]
+    WindowMean,
+    /// A position or heading off the local motion of its neighbours is dropped
+    /// ([`super::motion_outliers`]).
+    LocalMotion,
+}
+
+/// Outlier removal settings.
 ///
-/// For sample `i` the window is the `window` consecutive samples centred on `i`
+/// The paper's window-mean test ([`OutlierMethod::WindowMean`]): for sample `i` the window is the `window` consecutive samples centred on `i`
 /// (`i − window/2 ..= i − window/2 + window − 1`), shifted inwards at the ends of the track so
 /// that it always holds `window` samples (all samples when the track is shorter). The window
 /// includes sample `i` itself. With μ the mean position of the window and
@@ -23,21 +38,61 @@ pub const DEFAULT_OUTLIER_WINDOW: usize = 15;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OutlierConfig {
-    /// Window length, samples; at least 3. Default 15 (75 ms of 200 Hz mocap, or 15 frames).
+    /// The test. Default [`OutlierMethod::WindowMean`], the paper's.
+    pub method: OutlierMethod,
+    /// Window-mean test: window length, samples; at least 3. Default 15 (75 ms of 200 Hz
+    /// mocap, or 15 frames).
     pub window: usize,
-    /// Threshold factor α on the window's σ, dimensionless, > 0. Default 0.8 (the paper's).
+    /// Window-mean test: threshold factor α on the window's σ, dimensionless, > 0. Default 0.8
+    /// (the paper's).
     pub alpha: f64,
+    /// Local-motion test: the neighbours' time window on either side, seconds. Default
+    /// [`DEFAULT_HALF_WINDOW_S`].
+    pub half_window_s: f64,
 }
 
 impl Default for OutlierConfig {
     fn default() -> Self {
-        Self { window: DEFAULT_OUTLIER_WINDOW, alpha: PAPER_OUTLIER_ALPHA }
+        Self::paper()
     }
 }
 
 impl OutlierConfig {
+    /// The paper's window-mean test with its α.
+    pub fn paper() -> Self {
+        Self {
+            method: OutlierMethod::WindowMean,
+            window: DEFAULT_OUTLIER_WINDOW,
+            alpha: PAPER_OUTLIER_ALPHA,
+            half_window_s: DEFAULT_HALF_WINDOW_S,
+        }
+    }
+
+    /// The local-motion test with its defaults.
+    pub fn local_motion() -> Self {
+        Self { method: OutlierMethod::LocalMotion, ..Self::paper() }
+    }
+
+    /// The verdict on every sample of a recorded track, by [`Self::method`]. The window-mean
+    /// test uses the positions only and calls every dropped sample a [`Verdict::Position`]
+    /// outlier.
+    pub fn verdicts(&self, track: &[TrackSample]) -> Result<Vec<Verdict>> {
+        match self.method {
+            OutlierMethod::WindowMean => {
+                let xy: Vec<[f64; 2]> = track.iter().map(|s| [s.x_m, s.y_m]).collect();
+                let keep = remove_outliers_xy(&xy, self)?;
+                Ok(keep.into_iter().map(|k| if k { Verdict::Keep } else { Verdict::Position }).collect())
+            }
+            OutlierMethod::LocalMotion => {
+                self.validate()?;
+                LocalMotion { half_window_s: self.half_window_s }.verdicts(track)
+            }
+        }
+    }
+
     /// Checks the ranges; errors name `outliers.<field>`.
     pub fn validate(&self) -> Result<()> {
+        LocalMotion { half_window_s: self.half_window_s }.validate()?;
         if self.window < 3 {
             return Err(LocalizeError::invalid("outliers.window", format!("{} < 3 samples", self.window)));
         }

@@ -1,9 +1,10 @@
-//! Building maps: the one loop over mapping runs, whatever their [`RunSource`], with the
-//! paper's outlier removal on the recorded poses and every method's map built in one pass.
+//! Building maps: the one loop over mapping runs, whatever their [`RunSource`], with outlier
+//! removal on the recorded poses (the paper's, or against the local motion of the
+//! motion-capture stream) and every method's map built in one pass.
 
 use std::path::{Path, PathBuf};
 
-use koala_localize::geometry::{OutlierConfig, remove_outliers};
+use koala_localize::geometry::{OutlierConfig, OutlierMethod, TrackSample, Verdict};
 use koala_localize::{
     DescriptorSet, Extractor, ExtractorOptions, Features, Keypoint, Map, MapBuilder, MapConfig, MapFrame,
     MapPart, Method, PixelCalibration, Pose2, RgbImageView,
@@ -25,7 +26,9 @@ use crate::synth::pose3;
 pub struct MapOptions {
     /// Clustering and merging.
     pub map: MapConfig,
-    /// Outlier removal on the recorded mapping poses (the paper's sliding window, α = 0.8).
+    /// Outlier removal on the recorded mapping poses. Default the paper's sliding window
+    /// (α = 0.8) on the frames' poses; [`OutlierMethod::LocalMotion`] tests the
+    /// motion-capture stream where the run has one (see [`frame_verdicts`]).
     pub outliers: OutlierConfig,
     /// Use every n-th mapping frame (after the scenario's own stride). Default 1.
     pub frame_step: usize,
@@ -52,6 +55,40 @@ impl MapOptions {
     }
 }
 
+/// The outlier verdict on each frame, given as (time, recorded pose), of a run whose
+/// motion-capture stream is `mocap` (empty if it has none). The paper's window-mean test runs
+/// on the frames' poses. The local-motion test runs on the motion-capture stream where there is
+/// one, and a frame then takes the verdict of the two samples its recorded pose was
+/// interpolated from (the first one not kept, if any; past the stream's ends, its nearest
+/// sample's); without a stream it runs on the frames' poses.
+pub(crate) fn frame_verdicts(
+    frames: &[(f64, Pose2)],
+    mocap: &[TrackSample],
+    cfg: &OutlierConfig,
+) -> std::result::Result<Vec<Verdict>, koala_localize::LocalizeError> {
+    let track: Vec<TrackSample> = frames
+        .iter()
+        .map(|(t_s, p)| TrackSample {
+            t_s: *t_s,
+            x_m: p.translation.x,
+            y_m: p.translation.y,
+            yaw_rad: p.rotation.angle(),
+        })
+        .collect();
+    if cfg.method == OutlierMethod::WindowMean || mocap.is_empty() {
+        return cfg.verdicts(&track);
+    }
+    let stream = cfg.verdicts(mocap)?;
+    Ok(track
+        .iter()
+        .map(|f| {
+            let after = mocap.partition_point(|m| m.t_s <= f.t_s);
+            let around = [after.checked_sub(1), (after < mocap.len()).then_some(after)];
+            around.into_iter().flatten().map(|i| stream[i]).find(|v| !v.kept()).unwrap_or(Verdict::Keep)
+        })
+        .collect())
+}
+
 /// Frame ids in a map: the run's position in the high bits, the frame index in the low ones.
 fn frame_id(run: usize, index: u64) -> u64 {
     ((run as u64) << 40) | (index & ((1 << 40) - 1))
@@ -69,7 +106,7 @@ pub(crate) fn recorded_poses(
     needs: &str,
     context: &str,
 ) -> Result<(Vec<Pose2>, Vec<bool>)> {
-    let mut poses = Vec::new();
+    let mut timed = Vec::new();
     for frame in reader.poses() {
         let recorded = frame.world_from_camera_recorded.ok_or_else(|| {
             SynthError::dataset(
@@ -77,10 +114,15 @@ pub(crate) fn recorded_poses(
                 format!("frame {} has no recorded pose: {needs} needs poses", frame.index),
             )
         })?;
-        poses.push(pose3(recorded));
+        timed.push((frame.t_s, pose3(recorded)));
     }
-    let keep = remove_outliers(&poses, outliers).map_err(|e| localize_err(context, e))?;
-    Ok((poses, keep))
+    let mocap: Vec<TrackSample> = reader
+        .mocap()?
+        .iter()
+        .map(|m| TrackSample { t_s: m.t_s, x_m: m.x_m, y_m: m.y_m, yaw_rad: m.yaw_rad })
+        .collect();
+    let verdicts = frame_verdicts(&timed, &mocap, outliers).map_err(|e| localize_err(context, e))?;
+    Ok((timed.into_iter().map(|(_, p)| p).collect(), verdicts.into_iter().map(Verdict::kept).collect()))
 }
 
 /// Builds a map from mapping datasets on disk. Frames without a recorded pose are left out
@@ -211,12 +253,21 @@ pub(super) fn map_run(
     if posed.len() < frames.len() {
         progress(Stage::Unposed { run: source.name(), frames: (frames.len() - posed.len()) as u64 });
     }
-    let track: Vec<Pose2> = posed.iter().map(|(_, p)| *p).collect();
-    let keep = remove_outliers(&track, &options.outliers).map_err(|e| localize_err("map.outliers", e))?;
+    let timed: Vec<(f64, Pose2)> = posed.iter().map(|&(i, p)| (frames[i].t_s, p)).collect();
+    let verdicts = frame_verdicts(&timed, source.mocap(), &options.outliers)
+        .map_err(|e| localize_err("map.outliers", e))?;
+    let count = |v: Verdict| verdicts.iter().filter(|&&x| x == v).count() as u64;
+    progress(Stage::Outliers {
+        run: source.name(),
+        method: options.outliers.method,
+        frames: verdicts.len() as u64,
+        position: count(Verdict::Position),
+        heading: count(Verdict::Heading),
+    });
     let kept: Vec<(usize, Pose2)> = posed
         .into_iter()
-        .zip(keep)
-        .filter_map(|(f, k)| k.then_some(f))
+        .zip(verdicts)
+        .filter_map(|(f, v)| v.kept().then_some(f))
         .step_by(options.frame_step.max(1))
         .collect();
     let positions: Vec<usize> = kept.iter().map(|(i, _)| *i).collect();

@@ -88,6 +88,20 @@ pub enum Stage<'a> {
         /// How many frames are left out.
         frames: u64,
     },
+    /// Outlier removal on a mapping run's recorded poses is done: of its posed `frames`,
+    /// `position` and `heading` are left out of the map as outliers.
+    Outliers {
+        /// The run.
+        run: &'a str,
+        /// The test used.
+        method: koala_localize::geometry::OutlierMethod,
+        /// Frames with a recorded pose.
+        frames: u64,
+        /// Left out for their position (off the local motion, or far from their window's mean).
+        position: u64,
+        /// Left out for their heading (off the local motion).
+        heading: u64,
+    },
     /// What a whole run (`koala run`) holds, before any work: its runs, how many of them are
     /// read back from checkpoints, and about how many frames are left to extract.
     Plan {

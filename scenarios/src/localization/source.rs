@@ -5,6 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
+use koala_localize::geometry::TrackSample;
 use koala_localize::{PixelCalibration, Pose2};
 use koala_synth::dataset::{DatasetReader, decode_frame};
 use rayon::prelude::*;
@@ -47,6 +48,9 @@ pub(crate) struct RunInfo {
     origin: PathBuf,
     /// Every frame, in order.
     frames: Vec<FrameInfo>,
+    /// The motion-capture stream the recorded poses were interpolated from, in time order
+    /// (from time 0, as datasets keep it); empty when the source has none.
+    mocap: Vec<TrackSample>,
 }
 
 /// A run's frames, from wherever they come.
@@ -74,10 +78,16 @@ pub(crate) trait RunSource {
     fn origin(&self) -> &Path {
         &self.info().origin
     }
+    /// The motion-capture stream, in time order; empty when the source has none.
+    fn mocap(&self) -> &[TrackSample] {
+        &self.info().mocap
+    }
+
     /// Every frame, in order.
     fn frames(&self) -> &[FrameInfo] {
         &self.info().frames
     }
+
     /// Hands `sink` the images of the frames at `positions` (indices into
     /// [`RunSource::frames`], increasing), [`BATCH_FRAMES`] at a time and in order; each batch
     /// is decoded or rendered in parallel.
@@ -121,6 +131,11 @@ impl DatasetRun {
             calibration: pixel_calibration(&meta.calibration),
             origin: path.to_owned(),
             frames,
+            mocap: reader
+                .mocap()?
+                .iter()
+                .map(|m| TrackSample { t_s: m.t_s, x_m: m.x_m, y_m: m.y_m, yaw_rad: m.yaw_rad })
+                .collect(),
         };
         Ok(Self { reader, info })
     }
@@ -210,6 +225,13 @@ impl<'a> RenderedRun<'a> {
             calibration: pixel_calibration(&camera.calibration()),
             origin: PathBuf::from(format!("scenario `{}`, run `{}`", scenario.name, plan.name)),
             frames,
+            // As `koala synth` writes it: from the dataset's time 0.
+            mocap: run
+                .mocap
+                .iter()
+                .filter(|m| m.t_s >= 0.0)
+                .map(|m| TrackSample { t_s: m.t_s, x_m: m.x_m, y_m: m.y_m, yaw_rad: m.yaw_rad })
+                .collect(),
         };
         Ok(Self { world, run, info })
     }

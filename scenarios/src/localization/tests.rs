@@ -220,3 +220,51 @@ fn rendered_runs_and_their_datasets_give_the_same_maps_and_predictions() {
     let (m, d) = (&memory.report.overall.metrics, &disk.report.overall.metrics);
     assert_eq!((m.frames, m.tsr, m.psr), (d.frames, d.tsr, d.psr));
 }
+
+/// On `ci-small`'s mapping run (its simulated motion capture: 0.4 mm noise, 3 cm jumps, flipped
+/// headings), which frames each outlier test leaves out, against which frames' recorded poses
+/// are truly off (by the exact poses the simulator knows). No image is rendered.
+#[test]
+fn the_local_motion_test_leaves_out_the_spoilt_frames_and_keeps_the_rest() {
+    use koala_localize::geometry::{OutlierConfig, pose_errors};
+    use koala_synth::dataset::RunKind;
+
+    use super::mapping::frame_verdicts;
+    use super::source::{RenderedRun, RunSource};
+    use crate::synth::World;
+
+    let scenario = crate::load("ci-small").unwrap();
+    let world = World::new(&scenario).unwrap();
+    let plan = scenario.runs().unwrap().into_iter().find(|p| p.kind == RunKind::Mapping).unwrap();
+    let run = RenderedRun::new(&scenario, &world, &plan).unwrap();
+    let frames: Vec<_> = run.frames().iter().filter_map(|f| Some((f.t_s, f.recorded?, f.exact?))).collect();
+    let timed: Vec<(f64, koala_localize::Pose2)> = frames.iter().map(|f| (f.0, f.1)).collect();
+    // Spoilt: the recorded pose is off by more than 5 mm or 5° (noise and the clock offset's
+    // lag stay under about 2 mm and 0.5°).
+    let spoilt: Vec<bool> = frames
+        .iter()
+        .map(|f| {
+            let (dp, da) = pose_errors(&f.1, &f.2);
+            dp > 0.005 || da > 5.0
+        })
+        .collect();
+    let n_spoilt = spoilt.iter().filter(|s| **s).count();
+    assert!(n_spoilt >= 3, "only {n_spoilt} spoilt frames: the check needs some");
+    let outcome = |cfg: &OutlierConfig| {
+        let v = frame_verdicts(&timed, run.mocap(), cfg).unwrap();
+        let missed = (0..v.len()).filter(|&i| spoilt[i] && v[i].kept()).count();
+        let lost = (0..v.len()).filter(|&i| !spoilt[i] && !v[i].kept()).count();
+        (missed, lost)
+    };
+    let (missed, lost) = outcome(&OutlierConfig::local_motion());
+    assert_eq!(missed, 0, "local motion kept {missed} of {n_spoilt} spoilt frames");
+    assert!(lost * 200 <= frames.len(), "local motion lost {lost} of {} good frames", frames.len());
+    // The paper's test keeps the flipped headings: it looks at positions only.
+    let (missed_paper, _) = outcome(&OutlierConfig::paper());
+    assert!(missed_paper > 0, "the window mean caught every spoilt frame");
+    eprintln!(
+        "ci-small mapping: {} posed frames, {n_spoilt} spoilt; local motion missed {missed}, lost {lost}; \
+         window mean missed {missed_paper}",
+        frames.len()
+    );
+}
