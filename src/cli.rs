@@ -95,7 +95,7 @@ pub struct MapArgs {
     #[arg(long, default_value_t = 1, value_parser = at_least_one)]
     pub frame_step: usize,
     /// Motion-capture outlier removal on the mapping poses.
-    #[arg(long, value_enum, default_value_t = OutliersArg::WindowMean)]
+    #[arg(long, value_enum, default_value_t = OutliersArg::LocalMotion)]
     pub outliers: OutliersArg,
 }
 
@@ -149,9 +149,9 @@ pub enum OutliersArg {
     /// The paper's: a frame's position more than 0.8 σ from its 15-frame window's mean is
     /// dropped (it also drops good poses at the track's ends and in U-turns).
     WindowMean,
-    /// A motion-capture sample off the local motion of its neighbours (position or heading) is
-    /// an outlier, and so is every frame interpolated from one; on the frames' own poses where
-    /// a run has no motion-capture stream.
+    /// The default: a motion-capture sample off the local motion of its neighbours (position
+    /// or heading) is an outlier, and so is every frame interpolated from one; on the frames'
+    /// own poses where a run has no motion-capture stream.
     LocalMotion,
 }
 
@@ -238,7 +238,7 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 1, value_parser = at_least_one)]
     pub frame_step: usize,
     /// Motion-capture outlier removal on the mapping poses.
-    #[arg(long, value_enum, default_value_t = OutliersArg::WindowMean)]
+    #[arg(long, value_enum, default_value_t = OutliersArg::LocalMotion)]
     pub outliers: OutliersArg,
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(long, value_parser = job_count)]

@@ -18,11 +18,12 @@ pub const DEFAULT_OUTLIER_WINDOW: usize = 15;
 #[serde(rename_all = "kebab-case")]
 pub enum OutlierMethod {
     /// The paper's: a position more than α·σ from its window's mean is dropped. It drops good
-    /// poses wherever the window's mean is off the track (its ends, U-turns).
-    #[default]
+    /// poses wherever the window's mean is off the track (its ends, U-turns), and cannot see a
+    /// flipped heading.
     WindowMean,
-    /// A position or heading off the local motion of its neighbours is dropped
+    /// The default: a position or heading off the local motion of its neighbours is dropped
     /// ([`super::motion_outliers`]).
+    #[default]
     LocalMotion,
 }
 
@@ -38,7 +39,8 @@ pub enum OutlierMethod {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OutlierConfig {
-    /// The test. Default [`OutlierMethod::WindowMean`], the paper's.
+    /// The test. Default [`OutlierMethod::LocalMotion`]; [`OutlierMethod::WindowMean`] is the
+    /// paper's.
     pub method: OutlierMethod,
     /// Window-mean test: window length, samples; at least 3. Default 15 (75 ms of 200 Hz
     /// mocap, or 15 frames).
@@ -53,7 +55,7 @@ pub struct OutlierConfig {
 
 impl Default for OutlierConfig {
     fn default() -> Self {
-        Self::paper()
+        Self::local_motion()
     }
 }
 

@@ -26,9 +26,9 @@ use crate::synth::pose3;
 pub struct MapOptions {
     /// Clustering and merging.
     pub map: MapConfig,
-    /// Outlier removal on the recorded mapping poses. Default the paper's sliding window
-    /// (α = 0.8) on the frames' poses; [`OutlierMethod::LocalMotion`] tests the
-    /// motion-capture stream where the run has one (see [`frame_verdicts`]).
+    /// Outlier removal on the recorded mapping poses. Default [`OutlierMethod::LocalMotion`],
+    /// on the motion-capture stream where the run has one (see [`frame_verdicts`]); the paper's
+    /// sliding window (α = 0.8) on the frames' poses is [`OutlierConfig::paper`].
     pub outliers: OutlierConfig,
     /// Use every n-th mapping frame (after the scenario's own stride). Default 1.
     pub frame_step: usize,

@@ -260,11 +260,11 @@ fn the_local_motion_test_leaves_out_the_spoilt_frames_and_keeps_the_rest() {
     assert_eq!(missed, 0, "local motion kept {missed} of {n_spoilt} spoilt frames");
     assert!(lost * 200 <= frames.len(), "local motion lost {lost} of {} good frames", frames.len());
     // The paper's test keeps the flipped headings: it looks at positions only.
-    let (missed_paper, _) = outcome(&OutlierConfig::paper());
+    let (missed_paper, lost_paper) = outcome(&OutlierConfig::paper());
     assert!(missed_paper > 0, "the window mean caught every spoilt frame");
     eprintln!(
         "ci-small mapping: {} posed frames, {n_spoilt} spoilt; local motion missed {missed}, lost {lost}; \
-         window mean missed {missed_paper}",
+         window mean missed {missed_paper}, lost {lost_paper}",
         frames.len()
     );
 }
