@@ -245,9 +245,21 @@ fn map_localize_eval_on_datasets_and_bad_inputs() {
     let m1 = data.join("map-1.mcap");
     let eval = data.join("eval.mcap");
     let s = |p: &Path| p.to_str().unwrap().to_owned();
-    let out = koala(&["map", "--dataset", &s(&m0), &s(&m1), "--method", "censure-sift", "--out", &s(&map)]);
+    // Every 18th frame: one frame of each mapping run, and a cluster needs 4 frames.
+    let out = koala(&[
+        "map",
+        "--dataset",
+        &s(&m0),
+        &s(&m1),
+        "--method",
+        "censure-sift",
+        "--frame-step",
+        "18",
+        "--out",
+        &s(&map),
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    // tiny.toml's map has no clusters: written, but with a warning (issue 14, item 9).
+    // A map without clusters: written, but with a warning (issue 14, item 9).
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("warning:") && stderr.contains("the map has no clusters"), "{stderr}");
     let preds = dir.path().join("predictions.csv");

@@ -17,6 +17,7 @@
 #![deny(missing_docs)]
 
 pub mod bench;
+pub mod chart;
 mod error;
 pub mod knn_bench;
 pub mod localization;

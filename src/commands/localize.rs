@@ -358,12 +358,13 @@ pub fn run(args: &RunArgs, json: bool) -> anyhow::Result<()> {
         let table = Report::comparison_markdown(&reports);
         write_atomic(&out.join("summary.json"), serde_json::to_string_pretty(&reports)?.as_bytes())?;
         write_atomic(&out.join("summary.md"), table.as_bytes())?;
+        write_atomic(&out.join("summary.svg"), koala_scenarios::chart::tsr_chart_svg(&reports).as_bytes())?;
         if json {
             println!("{}", serde_json::to_string_pretty(&reports)?);
         } else {
             print!("{table}");
             eprintln!(
-                "reports -> {}/METHOD/report.json, summary -> {}",
+                "reports -> {}/METHOD/report.json, summary -> {} (+ .json, the TSR chart .svg)",
                 out.display(),
                 out.join("summary.md").display()
             );
