@@ -9,7 +9,8 @@
 //! support AVX2, which is the one condition that makes calling a `#[target_feature]` function
 //! sound. FMA is deliberately not enabled: Rust never fuses a product and a sum on its own, so
 //! both copies do the same IEEE operations in the same order and give the same bits, on any
-//! x86-64 CPU (each owner's tests compare the two copies).
+//! x86-64 CPU (the owners' tests compare the two copies; SIFT's keypoint search and CenSure's
+//! filters are checked instead against committed OpenCV output, on whichever copy runs).
 //!
 //! The IVF-SQ8 kernel is the exception: it is written here with AVX2 intrinsics
 //! ([`tile_scores_i8_avx2`]); its loads rely on the slice lengths it checks on entry.

@@ -46,7 +46,11 @@ pub fn tsr_chart_svg(reports: &[Report]) -> String {
     let scenario = reports.first().map(|r| r.scenario.as_str()).unwrap_or("");
     let n = reports.len().max(1) as f64;
     let group_w = n * BAR_W + GAP_W;
-    let width = LEFT + areas.len() as f64 * group_w + 20.0;
+    // Wide enough for the bars, the title and the longest legend entry (about 7 px a letter).
+    let text_w = |t: &str| 7.0 * t.chars().count() as f64;
+    let legend_w = reports.iter().map(|r| LEFT + 18.0 + text_w(&r.method)).fold(0.0, f64::max);
+    let title_w = LEFT + text_w(scenario) + 200.0;
+    let width = (LEFT + areas.len() as f64 * group_w + 20.0).max(legend_w + 20.0).max(title_w);
     let legend_top = TOP + PLOT_H + 40.0;
     let height = legend_top + reports.len() as f64 * LEGEND_ROW_H + 10.0;
     let y_of = |v: f64| TOP + PLOT_H * (1.0 - v.clamp(0.0, 1.0));

@@ -7,7 +7,8 @@
 //! A dispatched loop is compiled twice: for the baseline target, and inside a function with
 //! AVX2 enabled, which the compiler vectorises wider. Both copies do the same IEEE
 //! single-precision operations in the same order (no FMA: Rust never fuses on its own) and give
-//! the same bits on any x86-64 CPU (each owner's tests compare them). [`force_baseline`] (the
+//! the same bits on any x86-64 CPU (each owner's tests compare them; the matrix runs are
+//! compared with the point query, `floor::matrix::tests`). [`force_baseline`] (the
 //! CLI's `KOALA_NATIVE_SIMD=off`) forces the baseline copies, as it does for koala-localize's
 //! loops.
 //!

@@ -42,10 +42,12 @@ pub struct ConfidenceCurve {
     pub frames: usize,
     /// One point per distinct threshold, by rising `min_inliers`: 0 (no threshold, the run's own
     /// metrics when it ran without one), then each inlier count a prediction has, each point
-    /// refusing the predictions below it.
+    /// refusing the predictions below it; and, where even the most confident predictions leave
+    /// PSR − TSR above [`MAX_WRONG_POINTS`], one past the most inliers, refusing every answer.
     pub points: Vec<ConfidencePoint>,
     /// The first point with PSR − TSR ≤ [`MAX_WRONG_POINTS`] (the cheapest threshold that
-    /// reaches it; `None` when no frames were evaluated).
+    /// reaches it, chosen on the same frames it is scored on); `None` only when no frames were
+    /// evaluated.
     pub threshold: Option<ConfidencePoint>,
 }
 
@@ -77,11 +79,14 @@ impl ConfidenceCurve {
             points.push(ConfidencePoint { min_inliers: t, tsr: rate(right), psr: rate(kept) });
         }
         points.reverse();
-        let threshold = if frames == 0 {
-            None
-        } else {
-            points.iter().copied().find(|p| p.wrong_points() <= MAX_WRONG_POINTS + 1e-9)
-        };
+        // Where even the most confident answers are wrong, only refusing every answer gets
+        // there: one more point, past the most inliers any prediction has.
+        let reached = |p: &ConfidencePoint| p.wrong_points() <= MAX_WRONG_POINTS + 1e-9;
+        if frames > 0 && !points.iter().any(reached) {
+            let most = predicted.first().map_or(0, |p| p.0);
+            points.push(ConfidencePoint { min_inliers: most + 1, tsr: 0.0, psr: 0.0 });
+        }
+        let threshold = points.iter().copied().find(reached).filter(|_| frames > 0);
         Ok(Self { frames, points, threshold })
     }
 
@@ -136,6 +141,16 @@ mod tests {
             assert!(w[1].min_inliers > w[0].min_inliers);
             assert!(w[1].tsr <= w[0].tsr && w[1].psr <= w[0].psr);
         }
+    }
+
+    #[test]
+    fn where_the_most_confident_answer_is_wrong_only_refusing_all_gets_there() {
+        let truth = pose(0.0);
+        let results = vec![(Some(pose(1.0)), truth, 50), (Some(pose(0.0)), truth, 10), (None, truth, 0)];
+        let c = ConfidenceCurve::from_results(&results, &MetricsConfig::default()).unwrap();
+        let t = c.threshold.unwrap();
+        assert_eq!((t.min_inliers, t.tsr, t.psr), (51, 0.0, 0.0));
+        assert_eq!(c.points.last(), Some(&t));
     }
 
     #[test]

@@ -11,6 +11,11 @@
 //! than [`NOISE_FACTOR`] times the track's median miss (and by at least [`MIN_POSITION_M`] or
 //! [`MIN_YAW_RAD`]) is an outlier. The worst outliers are taken out and the rest refitted
 //! without them, round by round, so that a good sample next to a jump is not condemned by it.
+//! A neighbour more than four half windows away is not used (a dropout ends the track there).
+//!
+//! It finds outliers shorter than about its window: jumps and flips of a few samples, as the
+//! simulated motion capture makes them. Inside a sustained fault (a marker set swapped for
+//! seconds) the samples agree with each other and are kept; only its edges are flagged.
 
 use serde::{Deserialize, Serialize};
 
@@ -28,6 +33,8 @@ pub const MIN_YAW_RAD: f64 = 0.3;
 pub const DEFAULT_HALF_WINDOW_S: f64 = 0.035;
 /// Rounds of removing the worst outliers and refitting the rest.
 const MAX_ROUNDS: usize = 16;
+/// The farthest a neighbour may be, in half windows, however few the nearer ones.
+const MAX_REACH_WINDOWS: f64 = 4.0;
 /// Neighbours a side used at least, whatever the time window (two frames of a 60 Hz track).
 const MIN_NEIGHBOURS_A_SIDE: usize = 2;
 
@@ -162,7 +169,12 @@ impl LocalMotion {
                 if !usable[j] {
                     continue;
                 }
-                if n >= MIN_NEIGHBOURS_A_SIDE && (s[j].t_s - t).abs() > self.half_window_s {
+                let dt = (s[j].t_s - t).abs();
+                // Past a gap (a dropout) the track is taken to end: a fit through far samples
+                // would condemn good ones.
+                if dt > MAX_REACH_WINDOWS * self.half_window_s
+                    || (n >= MIN_NEIGHBOURS_A_SIDE && dt > self.half_window_s)
+                {
                     break;
                 }
                 near.push(j);
@@ -181,7 +193,14 @@ fn miss(s: &[TrackSample], i: usize, near: &[usize]) -> (f64, f64) {
     let t0 = s[i].t_s;
     let scale = near.iter().map(|&j| (s[j].t_s - t0).abs()).fold(0.0, f64::max).max(1e-12);
     let taus: Vec<f64> = near.iter().map(|&j| (s[j].t_s - t0) / scale).collect();
-    let yaw0 = s[near[0]].yaw_rad;
+    // Headings are measured from the neighbours' circular mean, so that one flipped neighbour
+    // (off by π) is one bad point of the fit, not the reference of all (a window must turn by
+    // less than π).
+    let (sin, cos) = near.iter().fold((0.0, 0.0), |(s0, c0), &j| {
+        let (sj, cj) = s[j].yaw_rad.sin_cos();
+        (s0 + sj, c0 + cj)
+    });
+    let yaw0 = if sin == 0.0 && cos == 0.0 { s[near[0]].yaw_rad } else { sin.atan2(cos) };
     let x: Vec<f64> = near.iter().map(|&j| s[j].x_m).collect();
     let y: Vec<f64> = near.iter().map(|&j| s[j].y_m).collect();
     let yaw: Vec<f64> = near.iter().map(|&j| wrap(s[j].yaw_rad - yaw0)).collect();
@@ -343,6 +362,29 @@ mod tests {
         let keep = super::super::remove_outliers_xy(&xy, &super::super::OutlierConfig::paper()).unwrap();
         let good_dropped = (0..track.len()).filter(|&i| !bad[i] && !keep[i]).count();
         assert!(good_dropped > 10, "the window mean dropped only {good_dropped} good samples");
+    }
+
+    #[test]
+    fn a_dropout_ends_the_track_and_a_flip_beside_a_flip_is_still_found() {
+        // The lane track at 200 Hz, exact, with a 0.5 s dropout: the samples at
+        // its edges are not fitted through the far side. Two adjacent flipped headings are both
+        // found (each is the other's neighbour).
+        let (track, _) = lanes(200.0, 0.0, 3);
+        let mut cut: Vec<TrackSample> =
+            track.iter().copied().filter(|s| !(0.4..0.9).contains(&s.t_s)).collect();
+        let v = LocalMotion::default().verdicts(&cut).unwrap();
+        let spoilt = |i: usize| {
+            let k = track.iter().position(|s| s.t_s == cut[i].t_s).unwrap();
+            k % 97 == 50 || k % 211 == 100
+        };
+        let wrong: Vec<usize> = (0..cut.len()).filter(|&i| v[i].kept() == spoilt(i)).collect();
+        assert!(wrong.is_empty(), "wrong verdicts at {wrong:?}");
+        for i in [300, 301] {
+            cut[i].yaw_rad = wrap(cut[i].yaw_rad + std::f64::consts::PI);
+        }
+        let v = LocalMotion::default().verdicts(&cut).unwrap();
+        assert_eq!((v[300], v[301]), (Verdict::Heading, Verdict::Heading));
+        assert!(v[299].kept() && v[302].kept());
     }
 
     #[test]

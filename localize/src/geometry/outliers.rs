@@ -108,7 +108,9 @@ impl OutlierConfig {
     }
 }
 
-/// Which positions (x, y in metres, in track order) to keep: `true` = keep.
+/// The paper's window-mean test ([`OutlierMethod::WindowMean`], whatever `cfg.method` says):
+/// which positions (x, y in metres, in track order) to keep, `true` = keep.
+/// [`OutlierConfig::verdicts`] runs the test `cfg.method` names.
 ///
 /// Non-finite positions are always dropped and are left out of every window's statistics.
 pub fn remove_outliers_xy(positions_m: &[[f64; 2]], cfg: &OutlierConfig) -> Result<Vec<bool>> {
@@ -144,7 +146,8 @@ pub fn remove_outliers_xy(positions_m: &[[f64; 2]], cfg: &OutlierConfig) -> Resu
     Ok(keep)
 }
 
-/// [`remove_outliers_xy`] on the translations of `poses` (the yaw is not used).
+/// [`remove_outliers_xy`] (the paper's test) on the translations of `poses` (the yaw is not
+/// used).
 pub fn remove_outliers(poses: &[Pose2], cfg: &OutlierConfig) -> Result<Vec<bool>> {
     let xy: Vec<[f64; 2]> = poses.iter().map(|p| [p.translation.x, p.translation.y]).collect();
     remove_outliers_xy(&xy, cfg)

@@ -60,7 +60,8 @@ impl MapOptions {
 /// on the frames' poses. The local-motion test runs on the motion-capture stream where there is
 /// one, and a frame then takes the verdict of the two samples its recorded pose was
 /// interpolated from (the first one not kept, if any; past the stream's ends, its nearest
-/// sample's); without a stream it runs on the frames' poses.
+/// sample's); without a stream, or with one whose times do not cover the frames' (within
+/// [`STREAM_SLACK_S`]), it runs on the frames' poses.
 pub(crate) fn frame_verdicts(
     frames: &[(f64, Pose2)],
     mocap: &[TrackSample],
@@ -75,7 +76,13 @@ pub(crate) fn frame_verdicts(
             yaw_rad: p.rotation.angle(),
         })
         .collect();
-    if cfg.method == OutlierMethod::WindowMean || mocap.is_empty() {
+    // A stream on another time base than the frames (a TUM file in epoch seconds) would give
+    // every frame the verdict of its end: then the frames' own poses are tested instead.
+    let within = |t: f64| {
+        mocap.first().is_some_and(|m| t >= m.t_s - STREAM_SLACK_S)
+            && mocap.last().is_some_and(|m| t <= m.t_s + STREAM_SLACK_S)
+    };
+    if cfg.method == OutlierMethod::WindowMean || !track.iter().all(|f| within(f.t_s)) {
         return cfg.verdicts(&track);
     }
     let stream = cfg.verdicts(mocap)?;
@@ -83,11 +90,23 @@ pub(crate) fn frame_verdicts(
         .iter()
         .map(|f| {
             let after = mocap.partition_point(|m| m.t_s <= f.t_s);
-            let around = [after.checked_sub(1), (after < mocap.len()).then_some(after)];
-            around.into_iter().flatten().map(|i| stream[i]).find(|v| !v.kept()).unwrap_or(Verdict::Keep)
+            // The samples the pose was interpolated from: the one at or before the frame and
+            // the one after it, unless the frame lies on a sample (the next has no weight).
+            let on_sample = after > 0 && mocap[after - 1].t_s == f.t_s;
+            let next = (!on_sample && after < mocap.len()).then_some(after);
+            [after.checked_sub(1), next]
+                .into_iter()
+                .flatten()
+                .map(|i| stream[i])
+                .find(|v| !v.kept())
+                .unwrap_or(Verdict::Keep)
         })
         .collect())
 }
+
+/// How far, seconds, a frame may lie outside its run's motion-capture stream for the stream
+/// to be taken as the frames' clock (a stream starts and ends within a sample or two of them).
+const STREAM_SLACK_S: f64 = 0.1;
 
 /// Frame ids in a map: the run's position in the high bits, the frame index in the low ones.
 fn frame_id(run: usize, index: u64) -> u64 {
