@@ -11,11 +11,12 @@
 use super::{TexelAffine, ViewGeom, add_samples, sample_limits};
 
 /// Whether the AVX2 gather copies run for this view: the CPU has AVX2, and the slices meet the
-/// copies' safety conditions (a tile, and a plane whose indices fit an i32).
+/// copies' safety conditions (a tile, a tile list and a plane whose indices fit an i32).
 #[inline]
 fn gathers_fit(g: &ViewGeom, bases: &[u32], plane: &[f32]) -> bool {
     crate::simd::avx2()
         && !bases.is_empty()
+        && bases.len() <= i32::MAX as usize
         && plane.len() >= g.stride as usize + 2
         && plane.len() <= i32::MAX as usize
 }
@@ -76,10 +77,14 @@ mod x86 {
 
     /// The clamped texel index (lower-left neighbour) and the fractions of eight rays: the
     /// safe loop's arithmetic, lane for lane.
+    ///
+    /// # Safety
+    /// AVX2 present; `last` is `sample_limits(g, bases, plane)`, so that `last.0 < bases.len()`
+    /// (the tile gather's bound), with `bases.len() <= i32::MAX` (its signed index).
     #[target_feature(enable = "avx2")]
     #[inline]
     #[allow(clippy::too_many_arguments)]
-    fn indices(
+    unsafe fn indices(
         x: __m256,
         y: __m256,
         map: &TexelAffine,
@@ -107,7 +112,8 @@ mod x86 {
             _mm256_srl_epi32(ku, shift),
         );
         let cell = _mm256_min_epu32(cell, _mm256_set1_epi32(last.0 as i32));
-        // SAFETY: every lane of `cell` is ≤ last.0 = bases.len() − 1.
+        // SAFETY: every lane of `cell` is ≤ last.0 < bases.len() ≤ i32::MAX (the caller's
+        // contract), so each gathered u32 lies in `bases`.
         let base = unsafe { _mm256_i32gather_epi32::<4>(bases.as_ptr().cast::<i32>(), cell) };
         let offset = _mm256_add_epi32(
             _mm256_mullo_epi32(_mm256_and_si256(kv, mask), _mm256_set1_epi32(g.stride as i32)),
@@ -139,7 +145,9 @@ mod x86 {
             let (x, y) = unsafe {
                 (_mm256_loadu_ps(rays[0].as_ptr().add(i)), _mm256_loadu_ps(rays[1].as_ptr().add(i)))
             };
-            let (index, _, _) = indices(x, y, map, span, g, bases, last);
+            // SAFETY: AVX2 and the slices' bounds are this function's contract, and `last` comes
+            // from `sample_limits` on these slices.
+            let (index, _, _) = unsafe { indices(x, y, map, span, g, bases, last) };
             // SAFETY: `lanes` holds exactly eight u32.
             unsafe { _mm256_storeu_si256(lanes.as_mut_ptr().cast(), index) };
             for &k in &lanes {
@@ -158,8 +166,8 @@ mod x86 {
     /// Eight photosites at a time with gathers, then the tail as the safe loop does it.
     ///
     /// # Safety
-    /// The CPU must support AVX2. `bases` must not be empty, and `plane.len()` must lie in
-    /// `[stride + 2, i32::MAX]`.
+    /// The CPU must support AVX2. `bases` must not be empty and hold at most `i32::MAX`
+    /// entries, and `plane.len()` must lie in `[stride + 2, i32::MAX]` ([`super::gathers_fit`]).
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn add_samples_avx2(
         rays: [&[f32]; 2],
@@ -180,7 +188,8 @@ mod x86 {
         while i + 8 <= n {
             // SAFETY: i + 8 ≤ n ≤ the length of `xs`, `ys` and `acc`.
             let (x, y) = unsafe { (_mm256_loadu_ps(xs.add(i)), _mm256_loadu_ps(ys.add(i))) };
-            let (index, fx, fy) = indices(x, y, map, span, g, bases, last);
+            // SAFETY: as in `prefetch_samples_avx2`.
+            let (index, fx, fy) = unsafe { indices(x, y, map, span, g, bases, last) };
             let right = _mm256_add_epi32(index, one);
             let below = _mm256_add_epi32(index, stride);
             let below_right = _mm256_add_epi32(below, one);
