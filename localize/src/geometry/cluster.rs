@@ -235,16 +235,11 @@ fn cosine_distance(a: &[f32], b: &[f32], norm_a: f32, norm_b: f32) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::test_util::gauss;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
     const DIM: usize = 30;
-
-    fn gauss(rng: &mut ChaCha8Rng) -> f64 {
-        let u1: f64 = rng.random::<f64>().max(1e-300);
-        let u2: f64 = rng.random();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
 
     fn unit(v: Vec<f64>) -> Vec<f64> {
         let n = v.iter().map(|x| x * x).sum::<f64>().sqrt();

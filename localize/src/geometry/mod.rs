@@ -72,3 +72,17 @@ pub use ransac::{
     RansacResult, fit_euclidean, ransac_euclidean,
 };
 pub use sq8::{Codes, RERANK_MIN, RERANK_PER_K, rerank_candidates};
+
+/// What the geometry tests share.
+#[cfg(test)]
+pub(crate) mod test_util {
+    use rand::Rng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// A standard normal draw (Box–Muller, the cosine half), two uniforms from `rng`.
+    pub(crate) fn gauss(rng: &mut ChaCha8Rng) -> f64 {
+        let u1: f64 = rng.random::<f64>().max(1e-300);
+        let u2: f64 = rng.random();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+}

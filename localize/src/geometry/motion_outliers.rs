@@ -284,14 +284,9 @@ fn wrap(a: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::test_util::gauss;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
-
-    fn gauss(rng: &mut ChaCha8Rng) -> f64 {
-        let u1: f64 = rng.random::<f64>().max(1e-300);
-        let u2: f64 = rng.random();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
 
     /// Lanes 18 mm apart joined by U-turns of 9 mm radius, driven at 0.2 m/s, sampled at
     /// `rate_hz`, with `noise_m` of position noise, 3 cm jumps on every 97th sample and a

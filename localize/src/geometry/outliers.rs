@@ -156,6 +156,7 @@ pub fn remove_outliers(poses: &[Pose2], cfg: &OutlierConfig) -> Result<Vec<bool>
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::test_util::gauss;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -182,12 +183,6 @@ mod tests {
             pts.push(p);
         }
         (pts, bad)
-    }
-
-    fn gauss(rng: &mut ChaCha8Rng) -> f64 {
-        let u1: f64 = rng.random::<f64>().max(1e-300);
-        let u2: f64 = rng.random();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
     }
 
     /// Fractions (outliers dropped, good kept).

@@ -226,13 +226,8 @@ pub fn ransac_euclidean(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::test_util::gauss;
     use rand::{Rng, SeedableRng};
-
-    fn gauss(rng: &mut ChaCha8Rng) -> f64 {
-        let u1: f64 = rng.random::<f64>().max(1e-300);
-        let u2: f64 = rng.random();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
 
     type Problem = (Pose2, Vec<[f64; 2]>, Vec<[f64; 2]>, Vec<bool>);
 
