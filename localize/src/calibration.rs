@@ -81,7 +81,8 @@ impl PixelCalibration {
         self.check_scales()
     }
 
-    fn check_scales(&self) -> Result<()> {
+    /// The scales and principal point of [`Self::validate`], whatever the image size.
+    pub(crate) fn check_scales(&self) -> Result<()> {
         for (field, v) in [("m_per_px_x", self.m_per_px_x), ("m_per_px_y", self.m_per_px_y)] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(LocalizeError::invalid(

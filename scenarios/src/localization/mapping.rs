@@ -15,7 +15,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::checkpoint::Checkpoints;
-use super::source::{DatasetRun, RunSource};
+use super::source::{DatasetRun, RunSource, mocap_track};
 use super::{Stage, localize_err, run_error};
 use crate::error::{Result, ScenarioError};
 use crate::synth::pose3;
@@ -135,12 +135,8 @@ pub(crate) fn recorded_poses(
         })?;
         timed.push((frame.t_s, pose3(recorded)));
     }
-    let mocap: Vec<TrackSample> = reader
-        .mocap()?
-        .iter()
-        .map(|m| TrackSample { t_s: m.t_s, x_m: m.x_m, y_m: m.y_m, yaw_rad: m.yaw_rad })
-        .collect();
-    let verdicts = frame_verdicts(&timed, &mocap, outliers).map_err(|e| localize_err(context, e))?;
+    let verdicts =
+        frame_verdicts(&timed, &mocap_track(reader)?, outliers).map_err(|e| localize_err(context, e))?;
     Ok((timed.into_iter().map(|(_, p)| p).collect(), verdicts.into_iter().map(Verdict::kept).collect()))
 }
 

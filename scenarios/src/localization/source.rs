@@ -104,6 +104,15 @@ pub(crate) struct DatasetRun {
     info: RunInfo,
 }
 
+/// A dataset's motion-capture stream as the outlier test takes it (empty when it has none).
+pub(crate) fn mocap_track(reader: &DatasetReader) -> Result<Vec<TrackSample>> {
+    Ok(reader
+        .mocap()?
+        .iter()
+        .map(|m| TrackSample { t_s: m.t_s, x_m: m.x_m, y_m: m.y_m, yaw_rad: m.yaw_rad })
+        .collect())
+}
+
 impl DatasetRun {
     /// Opens a dataset; its poses are read here, its images only by
     /// [`RunSource::for_each_batch`].
@@ -131,11 +140,7 @@ impl DatasetRun {
             calibration: pixel_calibration(&meta.calibration),
             origin: path.to_owned(),
             frames,
-            mocap: reader
-                .mocap()?
-                .iter()
-                .map(|m| TrackSample { t_s: m.t_s, x_m: m.x_m, y_m: m.y_m, yaw_rad: m.yaw_rad })
-                .collect(),
+            mocap: mocap_track(&reader)?,
         };
         Ok(Self { reader, info })
     }

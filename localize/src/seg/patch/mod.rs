@@ -204,7 +204,7 @@ impl PatchFrame {
     /// calibration with non-positive pixel sizes.
     pub fn new(keypoint: &Keypoint, cal: &PixelCalibration, spec: &PatchSpec) -> Result<Self> {
         spec.validate()?;
-        cal.check_image(cal.width_px, cal.height_px, "calibration")?;
+        cal.check_scales()?;
         for (field, v) in [
             ("keypoint.x_px", keypoint.x_px),
             ("keypoint.y_px", keypoint.y_px),
