@@ -29,7 +29,8 @@ pub enum OutlierMethod {
 
 /// Outlier removal settings.
 ///
-/// The paper's window-mean test ([`OutlierMethod::WindowMean`]): for sample `i` the window is the `window` consecutive samples centred on `i`
+/// The paper's window-mean test ([`OutlierMethod::WindowMean`]): for sample `i` the window is
+/// the `window` consecutive samples centred on `i`
 /// (`i − window/2 ..= i − window/2 + window − 1`), shifted inwards at the ends of the track so
 /// that it always holds `window` samples (all samples when the track is shorter). The window
 /// includes sample `i` itself. With μ the mean position of the window and
