@@ -20,6 +20,7 @@ mod failure;
 mod gray;
 mod learned;
 mod map;
+mod mapped;
 mod method;
 mod simd;
 mod types;
@@ -34,7 +35,11 @@ pub use calibration::{PixelCalibration, Pose2};
 pub use error::LocalizeError;
 pub use estimate::{EstimateConfig, FailureReason, Localizer, MAX_K, Prediction, StageTiming};
 pub use learned::{SIM_DIM, SegDetector, SimDescriber};
-pub use map::{Map, MapBuilder, MapConfig, MapFrame, MapKeypoint, MapPart, MapStats};
+pub use map::{
+    AnyMap, COMPACT_MAP_FILE_VERSION, COMPACT_MIN_NPROBE, COMPACT_NPROBE_DIVISOR, CompactMap, MAP_FILE_MAGIC,
+    MAP_FILE_VERSION, Map, MapBuilder, MapConfig, MapFrame, MapKeypoint, MapPart, MapStats,
+    compact_ivf_params,
+};
 pub use method::{Extraction, Extractor, ExtractorOptions, Features, MODELS_DIR_ENV, Method, ModelStamp};
 pub use simd::force_baseline as force_baseline_simd;
 pub use types::{Describer, DescriptorKind, DescriptorSet, Detector, Keypoint, RgbImageView};

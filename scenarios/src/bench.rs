@@ -286,7 +286,7 @@ pub fn run_bench(options: &BenchOptions) -> Result<BenchReport> {
                     ransac.push(ms(p.timing.ransac));
                 }
             });
-            let index = match localizer.index().config() {
+            let index = match localizer.index_config() {
                 IndexConfig::Ivf(p) => format!("IVF, {} lists, {} probed", p.nlist, p.nprobe),
                 _ => "exact".to_owned(),
             };

@@ -5,7 +5,10 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use koala_localize::geometry::{IndexConfig, IvfParams};
 use koala_localize::model::{BACKEND_ENV, RuntimeOptions, native_refusal, runtime_notice};
-use koala_localize::{EstimateConfig, ExtractorOptions, Localizer, Map, MapConfig, Method};
+use koala_localize::{
+    AnyMap, CompactMap, EstimateConfig, ExtractorOptions, Localizer, Map, MapConfig, Method,
+    compact_ivf_params,
+};
 use koala_scenarios::localization::{
     FrameSource, MapOptions, MapSummary, Report, build_map_from_datasets, build_shard, evaluate,
     localize_datasets, merge_shards, plot_run, read_predictions, run_scenario_many, stored_estimate,
@@ -16,7 +19,8 @@ use koala_scenarios::outputs::{OutputLock, check_distinct, check_output};
 
 use super::progress::StageBar;
 use crate::cli::{
-    EstimateArgs, EvalArgs, IndexArg, LocalizeArgs, MapArgs, MapCommand, MergeArgs, ModelArgs, RunArgs,
+    CompactArgs, EstimateArgs, EvalArgs, IndexArg, LocalizeArgs, MapArgs, MapCommand, MergeArgs, ModelArgs,
+    RunArgs,
 };
 
 /// The extractor options of the CLI: `--models`, else `$KOALA_MODELS`, else `./models` when it
@@ -139,8 +143,10 @@ fn summary(map: &Map) -> MapSummary {
 }
 
 pub fn map(args: &MapArgs, json: bool) -> anyhow::Result<()> {
-    if let Some(MapCommand::Merge(merge)) = &args.command {
-        return map_merge(merge, json);
+    match &args.command {
+        Some(MapCommand::Merge(merge)) => return map_merge(merge, json),
+        Some(MapCommand::Compact(compact)) => return map_compact(compact, json),
+        None => {}
     }
     let method = args.method;
     let out = args.out.as_deref().context("--out is required")?;
@@ -185,6 +191,50 @@ fn map_merge(args: &MergeArgs, json: bool) -> anyhow::Result<()> {
     save_map(&map, &args.out, json)
 }
 
+/// `koala map compact`: the compact, memory-mappable form of a full map.
+fn map_compact(args: &CompactArgs, json: bool) -> anyhow::Result<()> {
+    check_output(&args.out, "--out", &[args.map.as_path()])?;
+    let map = Map::load(&args.map)?;
+    let mut params = compact_ivf_params(map.len());
+    if let Some(nlist) = args.nlist {
+        params.nlist = nlist;
+        params.nprobe = compact_ivf_params(map.len()).nprobe.min(nlist);
+    }
+    if let Some(nprobe) = args.nprobe {
+        params.nprobe = nprobe;
+    }
+    params.validate().context("--nlist/--nprobe")?;
+    let compact =
+        CompactMap::from_map(&map, params).with_context(|| format!("compacting {}", args.map.display()))?;
+    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    compact.save(&args.out).with_context(|| format!("writing {}", args.out.display()))?;
+    let bytes = std::fs::metadata(&args.out).map(|m| m.len()).unwrap_or(0);
+    let (full, n) = (std::fs::metadata(&args.map).map(|m| m.len()).unwrap_or(0), map.len().max(1) as f64);
+    let p = compact.index().params();
+    if json {
+        let v = serde_json::json!({
+            "keypoints": map.len(), "bytes": bytes, "full_bytes": full,
+            "bytes_per_keypoint": bytes as f64 / n, "nlist": p.nlist, "nprobe": p.nprobe, "out": args.out,
+        });
+        println!("{v}");
+    } else {
+        eprintln!(
+            "compact map {}: {} keypoints, {:.1} MB ({:.1} bytes a keypoint, full map {:.1}), IVF-SQ8 {} lists, {} probed -> {}",
+            map.method,
+            map.len(),
+            bytes as f64 / 1e6,
+            bytes as f64 / n,
+            full as f64 / n,
+            p.nlist,
+            p.nprobe,
+            args.out.display()
+        );
+    }
+    Ok(())
+}
+
 /// Saves a built map and says what it holds (a warning when it has no clusters).
 fn save_map(map: &Map, out: &Path, json: bool) -> anyhow::Result<()> {
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -225,19 +275,20 @@ pub fn localize(args: &LocalizeArgs, json: bool) -> anyhow::Result<()> {
     check_distinct("--dataset", &datasets)?;
     let inputs: Vec<&Path> = std::iter::once(args.map.as_path()).chain(datasets).collect();
     check_output(&args.out, "--out", &inputs)?;
+    // A full map or a compact one (`koala map compact`), by the file's format version.
     let map = match &args.method {
-        Some(method) => Map::load_for(&args.map, *method)?,
-        None => Map::load(&args.map)?,
+        Some(method) => AnyMap::open_for(&args.map, *method)?,
+        None => AnyMap::open(&args.map)?,
     };
-    let options = extractor_options(&args.models, map.method, json)?;
-    let extractor = map.method.extractor_with(&map.calibration, &options)?;
+    let options = extractor_options(&args.models, map.method(), json)?;
+    let extractor = map.method().extractor_with(map.calibration(), &options)?;
     // The scenario's own settings, as `koala run` uses them; the flags override them.
     let mut estimate = stored_estimate(&args.dataset)?.unwrap_or_default();
     if let Some(k) = args.k {
         estimate.k = k;
     }
     apply_estimate_args(&args.estimate, &mut estimate)?;
-    let localizer = Localizer::with_extractor(map, estimate, extractor)?;
+    let localizer = Localizer::with_any(map, estimate, extractor)?;
     let bar = StageBar::new(json);
     let rows = localize_datasets(&localizer, &args.dataset, &|s| bar.update(s))?;
     bar.finish();
@@ -338,9 +389,9 @@ pub fn run(args: &RunArgs, json: bool) -> anyhow::Result<()> {
         .with_context(|| format!("running scenario `{}` with {}", scenario.name, names.join(", ")))?;
     bar.finish();
     for output in &outputs {
-        let dir = if several { out.join(output.localizer.map().method.name()) } else { out.clone() };
+        let dir = if several { out.join(output.map().method.name()) } else { out.clone() };
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-        output.localizer.map().save(&dir.join("map.koalamap"))?;
+        output.map().save(&dir.join("map.koalamap"))?;
         write_predictions(&dir.join("predictions.csv"), &output.predictions)?;
         for plot in plot_run(&dir, output)? {
             if !json {

@@ -26,6 +26,7 @@ use serde::{Deserialize, Serialize};
 use super::knn::{KnnIndex, Neighbor, TopK, max_score, normalize, to_tiles};
 use super::sq8::{Candidates, Codes, Sq8, rerank_candidates};
 use crate::error::{LocalizeError, Result};
+use crate::mapped::Slab;
 
 /// Default seed of the k-means training sample and initialisation.
 pub const DEFAULT_IVF_SEED: u64 = 0x6b6f_616c_6169_7666;
@@ -118,7 +119,7 @@ pub struct IvfIndex {
     /// Slot range of list `l`: `list_starts[l]..list_starts[l + 1]` (multiples of `IVF_TILE`).
     list_starts: Vec<usize>,
     /// Row index of every slot (`PAD` in padding slots); rows of a list in ascending order.
-    ids: Vec<u32>,
+    ids: Slab<u32>,
     /// Normalised rows by slot, in tiles of `IVF_TILE` (`dim × IVF_TILE` floats each); empty
     /// with i8 codes.
     tiles: Vec<f32>,
@@ -163,6 +164,12 @@ impl IvfIndex {
             list_starts.push(list_starts[list_starts.len() - 1] + c.div_ceil(IVF_TILE) * IVF_TILE);
         }
         let slots = list_starts[nlist];
+        if u32::try_from(slots).is_err() {
+            return Err(LocalizeError::invalid(
+                "knn.data",
+                format!("{slots} slots with padding: at most 2^32 - 1"),
+            ));
+        }
         let mut ids = vec![PAD; slots];
         let mut fill: Vec<usize> = list_starts[..nlist].to_vec();
         for (i, &l) in labels.iter().enumerate() {
@@ -186,7 +193,113 @@ impl IvfIndex {
                 (tiles, None)
             }
         };
-        Ok(Self { dim, len, nlist, params, centroids, centroid_tiles, list_starts, ids, tiles, sq8 })
+        Ok(Self {
+            dim,
+            len,
+            nlist,
+            params,
+            centroids,
+            centroid_tiles,
+            list_starts,
+            ids: ids.into(),
+            tiles,
+            sq8,
+        })
+    }
+
+    /// An IVF-SQ8 index from its parts as a compact map stores them (see [`IvfParts`]), with
+    /// no f32 rows: candidates are re-ranked by their decoded codes. Errors (a message for the
+    /// caller to attach the file to) when the parts do not fit together: list starts that are
+    /// not ascending multiples of the tile or do not end at the slot count, a row index out of
+    /// range, a code or centroid count that does not match. With `check_rows`, also that
+    /// every row is in exactly one slot (this reads every id).
+    pub(crate) fn from_parts(
+        parts: IvfParts,
+        dim: usize,
+        len: usize,
+        params: IvfParams,
+        check_rows: bool,
+    ) -> std::result::Result<Self, String> {
+        let IvfParts { centroids, list_starts, ids, inv_scale, codes } = parts;
+        if dim == 0 || inv_scale.len() != dim {
+            return Err(format!("index: {} scales for dimension {dim}", inv_scale.len()));
+        }
+        let nlist = list_starts.len().checked_sub(1).ok_or("index: no list starts")?;
+        if nlist != params.nlist.min(len) || centroids.len() != nlist * dim {
+            return Err(format!(
+                "index: {nlist} lists and {} centroid values for nlist {} over {len} rows",
+                centroids.len(),
+                params.nlist
+            ));
+        }
+        if list_starts[0] != 0
+            || list_starts.windows(2).any(|w| w[1] < w[0] || !w[1].is_multiple_of(IVF_TILE))
+        {
+            return Err("index: list starts are not ascending multiples of 32 from 0".into());
+        }
+        let slots = list_starts[nlist];
+        if ids.len() != slots || codes.len() != slots * Sq8::padded_dim(dim) {
+            return Err(format!("index: {} ids and {} code bytes for {slots} slots", ids.len(), codes.len()));
+        }
+        if !inv_scale.iter().all(|v| v.is_finite() && *v > 0.0) || !centroids.iter().all(|v| v.is_finite()) {
+            return Err("index: a scale or centroid is not finite".into());
+        }
+        if check_rows {
+            let mut seen = vec![false; len];
+            for &id in ids.iter().filter(|&&id| id != PAD) {
+                match seen.get_mut(id as usize) {
+                    Some(s) if !*s => *s = true,
+                    Some(_) => return Err(format!("index: row {id} is in two slots")),
+                    None => return Err(format!("index: row {id} is out of range ({len} rows)")),
+                }
+            }
+            if let Some(missing) = seen.iter().position(|s| !s) {
+                return Err(format!("index: row {missing} is in no list"));
+            }
+        } else if ids.iter().any(|&id| id != PAD && id as usize >= len) {
+            return Err(format!("index: a row index is out of range ({len} rows)"));
+        }
+        let centroid_tiles = to_tiles::<IVF_TILE>(&centroids, dim);
+        let padded = Sq8::padded_dim(dim);
+        let sq8 = Sq8 { inv_scale, padded, tiles: codes, rows: None };
+        let params = params.with_codes(Codes::I8);
+        Ok(Self {
+            dim,
+            len,
+            nlist,
+            params,
+            centroids,
+            centroid_tiles,
+            list_starts,
+            ids,
+            tiles: Vec::new(),
+            sq8: Some(Box::new(sq8)),
+        })
+    }
+
+    /// The parts a compact map stores: `None` unless the index has i8 codes.
+    pub(crate) fn parts(&self) -> Option<IvfPartsRef<'_>> {
+        let sq8 = self.sq8.as_deref()?;
+        Some(IvfPartsRef {
+            centroids: &self.centroids,
+            list_starts: &self.list_starts,
+            ids: &self.ids,
+            inv_scale: &sq8.inv_scale,
+            codes: &sq8.tiles,
+        })
+    }
+
+    /// Drops the f32 rows of an index with i8 codes (a no-op otherwise): candidates are then
+    /// re-ranked by their decoded codes, as a compact map's ([`crate::CompactMap`]).
+    pub fn drop_rows(&mut self) {
+        if let Some(sq8) = self.sq8.as_deref_mut() {
+            sq8.rows = None;
+        }
+    }
+
+    /// Whether rows are re-ranked against f32 copies (false for a compact map's index).
+    pub fn has_rows(&self) -> bool {
+        self.sq8.as_ref().is_none_or(|s| s.rows.is_some())
     }
 
     /// The settings the index was built with.
@@ -216,6 +329,11 @@ impl IvfIndex {
 
     fn list(&self, l: usize) -> &[u32] {
         &self.ids[self.list_starts[l]..self.list_starts[l + 1]]
+    }
+
+    /// Slots of every list, padding included.
+    pub fn slots(&self) -> usize {
+        self.ids.len()
     }
 
     /// Like [`KnnIndex::search`] with `nprobe` lists per query instead of the built setting
@@ -282,6 +400,7 @@ impl IvfIndex {
         let dim = self.dim;
         let mut top = TopK::new(k);
         let mut tile_score = [0.0f32; IVF_TILE];
+        let ids: &[u32] = &self.ids;
         for t0 in self.probed_tiles(order) {
             crate::geometry::knn::tile_scores_best(
                 &self.tiles[t0 * dim..(t0 + IVF_TILE) * dim],
@@ -292,7 +411,7 @@ impl IvfIndex {
             if max_score(&tile_score) < top.floor() {
                 continue;
             }
-            for (&id, &s) in self.ids[t0..t0 + IVF_TILE].iter().zip(&tile_score) {
+            for (&id, &s) in ids[t0..t0 + IVF_TILE].iter().zip(&tile_score) {
                 if id != PAD {
                     top.push(id, s);
                 }
@@ -301,27 +420,33 @@ impl IvfIndex {
         top.into_neighbors()
     }
 
-    /// Scans the probed lists' i8 codes for [`rerank_candidates`] candidates, then re-ranks
-    /// them exactly.
+    /// Scans the probed lists' i8 codes for [`rerank_candidates`] candidates (by slot), then
+    /// re-ranks them exactly (or by their decoded codes, without f32 rows).
     fn scan_i8(&self, sq8: &Sq8, q: &[f32], k: usize, order: &[u32], w: &mut Vec<i16>) -> Vec<Neighbor> {
         sq8.weights(q, w);
         let mut candidates = Candidates::new(rerank_candidates(k));
         let mut tile_score = [0i32; IVF_TILE];
+        let ids: &[u32] = &self.ids;
+        let codes: &[i8] = &sq8.tiles;
         for t0 in self.probed_tiles(order) {
-            crate::geometry::sq8::tile_scores_i8_best(sq8.tile::<IVF_TILE>(t0), w, &mut tile_score);
+            crate::geometry::sq8::tile_scores_i8_best(
+                Sq8::tile::<IVF_TILE>(codes, sq8.padded, t0),
+                w,
+                &mut tile_score,
+            );
             // Scores are integers; as f32 they keep their order (ties stay ties or merge, and
             // merged ties go to the lower index, deterministically).
             let best = tile_score.iter().copied().max().unwrap_or(i32::MIN) as f32;
             if best < candidates.floor() {
                 continue;
             }
-            for (&id, &s) in self.ids[t0..t0 + IVF_TILE].iter().zip(&tile_score) {
+            for (slot, (&id, &s)) in (t0 as u32..).zip(ids[t0..t0 + IVF_TILE].iter().zip(&tile_score)) {
                 if id != PAD {
-                    candidates.push(id, s as f32);
+                    candidates.push(slot, s as f32);
                 }
             }
         }
-        sq8.rerank(q, candidates, k)
+        sq8.rerank::<IVF_TILE>(q, candidates, ids, k)
     }
 }
 
@@ -337,6 +462,29 @@ impl KnnIndex for IvfIndex {
     fn search(&self, queries: &[f32], k: usize) -> Result<Vec<Vec<Neighbor>>> {
         self.search_nprobe(queries, k, self.nprobe())
     }
+}
+
+/// What a compact map stores of an IVF-SQ8 index, owned or mapped.
+pub(crate) struct IvfParts {
+    /// Unit centroids, row-major (`nlist × dim`).
+    pub(crate) centroids: Vec<f32>,
+    /// Slot ranges of the lists (`nlist + 1` ascending multiples of 32).
+    pub(crate) list_starts: Vec<usize>,
+    /// Row index of every slot (`u32::MAX` in padding).
+    pub(crate) ids: Slab<u32>,
+    /// `1 / s_d` per dimension.
+    pub(crate) inv_scale: Vec<f32>,
+    /// The codes by slot, in the tile layout of [`Sq8`].
+    pub(crate) codes: Slab<i8>,
+}
+
+/// [`IvfParts`] borrowed from an index, for writing.
+pub(crate) struct IvfPartsRef<'a> {
+    pub(crate) centroids: &'a [f32],
+    pub(crate) list_starts: &'a [usize],
+    pub(crate) ids: &'a [u32],
+    pub(crate) inv_scale: &'a [f32],
+    pub(crate) codes: &'a [i8],
 }
 
 /// Scores of a normalised query against every centroid (tiles of `IVF_TILE`, padded).

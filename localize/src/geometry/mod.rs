@@ -53,6 +53,7 @@ pub use grid::Grid2;
 pub use index::{
     AUTO_EXACT_MAX_ROWS, AUTO_NLIST_PER_SQRT_ROWS, AUTO_NPROBE, IndexConfig, MapIndex, auto_ivf_params,
 };
+pub(crate) use ivf::IvfParts;
 pub use ivf::{DEFAULT_IVF_SEED, IvfIndex, IvfParams, KMEANS_ITERATIONS, MAX_NLIST, TRAIN_ROWS_PER_LIST};
 pub use knn::{BruteForceIndex, KnnIndex, Neighbor, PAPER_KNN_K, normalize};
 pub use metrics::{

@@ -17,6 +17,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::knn::TopK;
+use crate::mapped::Slab;
 
 /// Candidates re-ranked per neighbour asked for.
 pub const RERANK_PER_K: usize = 4;
@@ -51,14 +52,15 @@ impl Codes {
 #[derive(Clone, Debug)]
 pub(crate) struct Sq8 {
     /// `1 / s_d` per dimension.
-    inv_scale: Vec<f32>,
+    pub(crate) inv_scale: Vec<f32>,
     /// Bytes of one slot's code: the dimension rounded up to even.
-    padded: usize,
+    pub(crate) padded: usize,
     /// Codes by slot, in tiles of `T` slots: for each pair of dimensions `(2p, 2p + 1)`, the
     /// `T` slots' two bytes in slot order (`padded × T` bytes a tile).
-    tiles: Vec<i8>,
-    /// The normalised rows, row-major by row index (for re-ranking).
-    rows: Vec<f32>,
+    pub(crate) tiles: Slab<i8>,
+    /// The normalised rows, row-major by row index (for re-ranking); `None` in a compact map,
+    /// which re-ranks by the decoded codes.
+    pub(crate) rows: Option<Vec<f32>>,
 }
 
 impl Sq8 {
@@ -87,13 +89,23 @@ impl Sq8 {
                 }
             }
         }
-        Self { inv_scale: scale.iter().map(|s| 1.0 / s).collect(), padded, tiles, rows }
+        Self {
+            inv_scale: scale.iter().map(|s| 1.0 / s).collect(),
+            padded,
+            tiles: tiles.into(),
+            rows: Some(rows),
+        }
+    }
+
+    /// Bytes of one slot's code (the dimension rounded up to even).
+    pub(crate) fn padded_dim(dim: usize) -> usize {
+        dim.next_multiple_of(2)
     }
 
     /// The codes of the `T` slots from `slot` on (a tile start).
     #[inline]
-    pub(crate) fn tile<const T: usize>(&self, slot: usize) -> &[i8] {
-        &self.tiles[slot * self.padded..(slot + T) * self.padded]
+    pub(crate) fn tile<const T: usize>(tiles: &[i8], padded: usize, slot: usize) -> &[i8] {
+        &tiles[slot * padded..(slot + T) * padded]
     }
 
     /// The integer weights of a normalised query (`padded` of them, the pad 0).
@@ -108,16 +120,36 @@ impl Sq8 {
         out.resize(self.padded, 0);
     }
 
-    /// The best `k` of the candidates by exact score against the f32 rows (sequential sum
-    /// over the dimensions, as the exact index), as (index, cosine distance).
-    pub(crate) fn rerank(&self, q: &[f32], candidates: Candidates, k: usize) -> Vec<super::Neighbor> {
+    /// The best `k` of the candidates (by slot; `ids[slot]` is the row) by exact score against
+    /// the f32 rows (sequential sum over the dimensions, as the exact index), or without rows
+    /// by the score of the decoded code, as (row index, cosine distance).
+    pub(crate) fn rerank<const T: usize>(
+        &self,
+        q: &[f32],
+        candidates: Candidates,
+        ids: &[u32],
+        k: usize,
+    ) -> Vec<super::Neighbor> {
         let dim = q.len();
         let mut top = TopK::new(k);
-        for (id, _) in candidates.into_best() {
-            let row = &self.rows[id as usize * dim..(id as usize + 1) * dim];
+        let tiles: &[i8] = &self.tiles;
+        for (slot, _) in candidates.into_best() {
+            let id = ids[slot as usize];
             let mut s = 0.0f32;
-            for (x, qd) in row.iter().zip(q) {
-                s += x * qd;
+            match &self.rows {
+                Some(rows) => {
+                    for (x, qd) in rows[id as usize * dim..(id as usize + 1) * dim].iter().zip(q) {
+                        s += x * qd;
+                    }
+                }
+                None => {
+                    let (tile, r) = (slot as usize / T, slot as usize % T);
+                    let base = tile * T * self.padded;
+                    for (d, (qd, inv)) in q.iter().zip(&self.inv_scale).enumerate() {
+                        let c = tiles[base + (d / 2) * 2 * T + 2 * r + d % 2];
+                        s += f32::from(c) * inv * qd;
+                    }
+                }
             }
             top.push(id, s);
         }

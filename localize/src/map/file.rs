@@ -18,9 +18,9 @@ pub const MAP_FILE_MAGIC: &[u8; 8] = b"KOALAMAP";
 pub const MAP_FILE_VERSION: u32 = 1;
 
 /// Magic, version, header length.
-pub(super) const PREAMBLE_LEN: usize = 8 + 4 + 8;
+pub(crate) const PREAMBLE_LEN: usize = 8 + 4 + 8;
 /// SHA-256.
-pub(super) const CHECKSUM_LEN: usize = 32;
+pub(crate) const CHECKSUM_LEN: usize = 32;
 /// Bytes per keypoint besides its descriptor: position, member count, spread.
 const KEYPOINT_RECORD_LEN: usize = 16 + 4 + 8;
 /// Headers larger than this are refused before parsing (a real one is about 1 KiB).
@@ -92,12 +92,20 @@ pub(super) fn save(map: &Map, path: &Path) -> Result<()> {
 /// Writes `bytes` to `path` atomically: a temporary file beside it, synced, renamed over it,
 /// and the folder synced. Errors are [`LocalizeError::MapFile`] naming `path`.
 pub(super) fn write_file_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_atomically(path, |f| f.write_all(bytes))
+}
+
+/// [`write_file_atomically`] with the bytes streamed by `write` into the temporary file.
+pub(crate) fn write_atomically(
+    path: &Path,
+    write: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>,
+) -> Result<()> {
     let io = |e: std::io::Error, what: &str| LocalizeError::map_file(path, format!("{what}: {e}"));
     let tmp = temp_path(path);
     remove_stale_temporaries(path);
     let write = || -> Result<()> {
         let mut f = std::fs::File::create(&tmp).map_err(|e| io(e, "cannot create temporary file"))?;
-        f.write_all(bytes).map_err(|e| io(e, "cannot write temporary file"))?;
+        write(&mut f).map_err(|e| io(e, "cannot write temporary file"))?;
         f.sync_all().map_err(|e| io(e, "cannot sync temporary file"))?;
         std::fs::rename(&tmp, path).map_err(|e| io(e, "cannot rename temporary file over it"))
     };
@@ -149,7 +157,7 @@ pub(super) fn load(path: &Path) -> Result<Map> {
 
 /// Checks a koala file's preamble (magic `what`'s `magic`, format `version`, a header length
 /// that fits, room for the SHA-256) and returns where its JSON header ends. Errors name `path`.
-pub(super) fn read_preamble(
+pub(crate) fn read_preamble(
     bytes: &[u8],
     path: &Path,
     magic: &[u8; 8],
@@ -165,6 +173,11 @@ pub(super) fn read_preamble(
         return Err(bad(format!("truncated: {} bytes, at least {min_len} needed", bytes.len())));
     }
     let found = u32::from_le_bytes(take::<4>(bytes, 8));
+    if magic == MAP_FILE_MAGIC && version == MAP_FILE_VERSION && found == super::COMPACT_MAP_FILE_VERSION {
+        return Err(bad(
+            "a compact map (format version 2): it localizes (`koala localize`, `AnyMap::open`) but is not a full map".into(),
+        ));
+    }
     if found != version {
         return Err(bad(format!("unknown {what} format version {found} (this build reads {version})")));
     }

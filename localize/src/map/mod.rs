@@ -12,6 +12,7 @@
 //!
 //! The file format is described in [`Map::save`].
 
+mod compact;
 mod file;
 mod part;
 #[cfg(test)]
@@ -29,6 +30,11 @@ use crate::geometry::{ClusterConfig, normalize};
 use crate::method::{Extractor, Method, ModelStamp};
 use crate::types::{DescriptorSet, Keypoint, RgbImageView};
 
+pub use compact::{
+    AnyMap, COMPACT_MAP_FILE_VERSION, COMPACT_MIN_NPROBE, COMPACT_NPROBE_DIVISOR, CompactMap,
+    compact_ivf_params,
+};
+pub use file::{MAP_FILE_MAGIC, MAP_FILE_VERSION};
 pub use part::MapPart;
 
 /// Map-building tunables.

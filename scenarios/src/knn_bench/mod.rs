@@ -409,7 +409,7 @@ fn bench_set(
             codes_list.push(codes);
         }
     }
-    let searches = 1 + probes.len() * codes_list.len();
+    let searches = 1 + probes.len() * (codes_list.len() + usize::from(codes_list.contains(&Codes::I8)));
     progress.start(&format!("{} {n}×{dim}", set.name), (nq * searches) as u64);
     let t = Instant::now();
     let exact = BruteForceIndex::new(&set.rows, dim).map_err(loc)?;
@@ -428,32 +428,41 @@ fn bench_set(
     }];
     for &codes in &codes_list {
         let t = Instant::now();
-        let ivf = IvfIndex::new(&set.rows, dim, IvfParams::new(nlist, 1).with_codes(codes)).map_err(loc)?;
+        let mut ivf =
+            IvfIndex::new(&set.rows, dim, IvfParams::new(nlist, 1).with_codes(codes)).map_err(loc)?;
         let build_s = t.elapsed().as_secs_f64();
-        for &nprobe in &probes {
-            let (got, lat) =
-                timed_queries(single, &set.queries, dim, progress, |q| ivf.search_nprobe(q, k, nprobe))
-                    .map_err(loc)?;
-            let batch_us =
-                timed_batch(single, set, || ivf.search_nprobe(&set.queries, k, nprobe)).map_err(loc)?;
-            let (recall, top1) = recall(&got, &truth);
-            let median = percentile(&lat, 0.5);
-            let is_auto = codes == Codes::F32
-                && n > AUTO_EXACT_MAX_ROWS
-                && ivf.nlist() == auto.nlist
-                && nprobe == auto.nprobe;
-            rows.push(Row {
-                build_s,
-                median_us: median,
-                p95_us: percentile(&lat, 0.95),
-                batch_us,
-                speedup: exact_median / median.max(1e-9),
-                recall,
-                top1,
-                nlist: Some(ivf.nlist()),
-                nprobe: Some(nprobe),
-                ..base(if codes == Codes::I8 { "ivf-sq8" } else { "ivf" }, is_auto)
-            });
+        // i8 codes are measured twice: re-ranked exactly against the f32 rows, then as a
+        // compact map keeps them (no f32 rows, re-ranked by the decoded codes).
+        let variants: &[&str] = if codes == Codes::I8 { &["ivf-sq8", "compact-map"] } else { &["ivf"] };
+        for (v, &name) in variants.iter().enumerate() {
+            if v == 1 {
+                ivf.drop_rows();
+            }
+            for &nprobe in &probes {
+                let (got, lat) =
+                    timed_queries(single, &set.queries, dim, progress, |q| ivf.search_nprobe(q, k, nprobe))
+                        .map_err(loc)?;
+                let batch_us =
+                    timed_batch(single, set, || ivf.search_nprobe(&set.queries, k, nprobe)).map_err(loc)?;
+                let (recall, top1) = recall(&got, &truth);
+                let median = percentile(&lat, 0.5);
+                let is_auto = codes == Codes::F32
+                    && n > AUTO_EXACT_MAX_ROWS
+                    && ivf.nlist() == auto.nlist
+                    && nprobe == auto.nprobe;
+                rows.push(Row {
+                    build_s,
+                    median_us: median,
+                    p95_us: percentile(&lat, 0.95),
+                    batch_us,
+                    speedup: exact_median / median.max(1e-9),
+                    recall,
+                    top1,
+                    nlist: Some(ivf.nlist()),
+                    nprobe: Some(nprobe),
+                    ..base(name, is_auto)
+                });
+            }
         }
     }
     progress.finish();

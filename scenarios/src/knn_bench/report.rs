@@ -31,7 +31,8 @@ pub fn to_markdown(report: &KnnReport) -> String {
          Build on {} threads; latency per query (one query per call) on 1 thread, median and p95 over \
          the queries; batch µs/q: all queries in one call on one thread, per query (a frame's keypoints \
          are searched so). `ivf L/P`: IVF-Flat with L lists, P probed; `ivf-sq8 L/P`: the same lists with i8 codes, \
-         the {rerank} best approximate scores re-ranked exactly. `usearch-hnsw-T ef E`: usearch's HNSW \
+         the {rerank} best approximate scores re-ranked exactly; `compact-map L/P`: the same index as a \
+         compact map keeps it, without f32 rows, re-ranked by the decoded codes. `usearch-hnsw-T ef E`: usearch's HNSW \
          over T (f32 or i8) vectors, searched with expansion E. recall@{k}: the mean fraction of the \
          exact {k} nearest (cosine, ties to the lower index) that the index returns; top-1: the \
          fraction of queries whose exact nearest row comes first; speed-up: exact median over this \

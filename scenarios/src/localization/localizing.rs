@@ -126,15 +126,11 @@ pub(crate) fn localize_runs(
 ) -> Result<(Vec<Vec<PredictionRow>>, Vec<TruthRow>)> {
     let first =
         localizers.first().ok_or_else(|| ScenarioError::input("maps", "no map to localize against"))?;
-    let cal = first.map().calibration.clone();
-    if let Some(other) = localizers.iter().find(|l| l.map().calibration != cal) {
+    let cal = first.calibration().clone();
+    if let Some(other) = localizers.iter().find(|l| *l.calibration() != cal) {
         return Err(ScenarioError::input(
             "maps",
-            format!(
-                "the `{}` and `{}` maps have different calibrations",
-                first.map().method,
-                other.map().method
-            ),
+            format!("the `{}` and `{}` maps have different calibrations", first.method(), other.method()),
         ));
     }
     let mut rows: Vec<Vec<PredictionRow>> = vec![Vec::new(); localizers.len()];

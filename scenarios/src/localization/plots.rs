@@ -42,7 +42,7 @@ pub fn plot_run(out_dir: &Path, output: &RunOutput) -> Result<Vec<PathBuf>> {
         crate::plot::trajectory(&path, &truth, &predicted)?;
         written.push(path);
     }
-    let map = output.localizer.map();
+    let map = output.map();
     let shown = output
         .truth
         .iter()

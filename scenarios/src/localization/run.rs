@@ -30,6 +30,13 @@ pub struct RunOutput {
     pub truth: Vec<TruthRow>,
 }
 
+impl RunOutput {
+    /// The map the run built (the runner builds full maps, never compact ones).
+    pub fn map(&self) -> &koala_localize::Map {
+        self.localizer.map().expect("the scenario runner builds full maps")
+    }
+}
+
 /// The whole experiment in memory: synthesise the scenario's mapping runs, build the map,
 /// synthesise and localize its evaluation runs, and evaluate against the exact truth. No
 /// dataset is written.
@@ -117,7 +124,7 @@ pub fn run_scenario_many(
         .into_iter()
         .zip(rows)
         .map(|(localizer, predictions)| {
-            let map = localizer.map();
+            let map = localizer.map().expect("the runner's localizers hold the full maps it built");
             let summary = MapSummary {
                 method: map.method.name().to_owned(),
                 frames: map.stats.frames,

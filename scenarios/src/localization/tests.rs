@@ -185,7 +185,7 @@ fn rendered_runs_and_their_datasets_give_the_same_maps_and_predictions() {
     };
     let (memory, disk) = (run(FrameSource::Synthesize), run(FrameSource::Datasets(dir.path())));
     // The same clusters and descriptors; positions to within the stored poses' rounding.
-    let (a, b) = (memory.localizer.map(), disk.localizer.map());
+    let (a, b) = (memory.map(), disk.map());
     assert_eq!(
         (a.stats.frames, a.stats.keypoints, a.stats.clusters),
         (b.stats.frames, b.stats.keypoints, b.stats.clusters)

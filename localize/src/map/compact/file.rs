@@ -1,0 +1,338 @@
+//! The compact map file (format version 2; layout in [`CompactMap::save`]).
+
+use std::io::{Read, Write};
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use super::CompactMap;
+use crate::calibration::PixelCalibration;
+use crate::error::{LocalizeError, Result};
+use crate::geometry::{IvfIndex, IvfParams, IvfParts, KnnIndex};
+use crate::map::file::{CHECKSUM_LEN, PREAMBLE_LEN, read_preamble, write_atomically};
+use crate::map::{MAP_FILE_MAGIC, MapConfig, MapStats};
+use crate::mapped::{MappedFile, Slab};
+use crate::method::{Method, ModelStamp};
+use crate::types::DescriptorKind;
+
+/// The format version of a compact map file (a full map is version 1).
+pub const COMPACT_MAP_FILE_VERSION: u32 = 2;
+/// Every section starts at a multiple of this.
+const ALIGN: usize = 64;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Header {
+    method: Method,
+    descriptor_kind: DescriptorKind,
+    dim: usize,
+    calibration: PixelCalibration,
+    keypoint_count: u64,
+    stats: MapStats,
+    config: MapConfig,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    models: Vec<ModelStamp>,
+    origin_m: [f64; 2],
+    index: IvfParams,
+    lists: u64,
+    slots: u64,
+}
+
+/// Byte ranges of the sections, in file order.
+struct Layout {
+    /// (start, length) of positions, members, spreads, centroids, list starts, scales, ids,
+    /// codes.
+    sections: [(usize, usize); 8],
+    /// Where the checksum starts.
+    end: usize,
+}
+
+impl Layout {
+    /// The layout for a header of `header_len` bytes and these counts; `None` on overflow.
+    fn new(header_len: usize, n: u64, dim: usize, lists: u64, slots: u64) -> Option<Self> {
+        let (n, lists, slots) =
+            (usize::try_from(n).ok()?, usize::try_from(lists).ok()?, usize::try_from(slots).ok()?);
+        let padded = dim.checked_next_multiple_of(2)?;
+        let lengths = [
+            n.checked_mul(8)?,
+            n.checked_mul(4)?,
+            n.checked_mul(4)?,
+            lists.checked_mul(dim)?.checked_mul(4)?,
+            lists.checked_add(1)?.checked_mul(8)?,
+            dim.checked_mul(4)?,
+            slots.checked_mul(4)?,
+            slots.checked_mul(padded)?,
+        ];
+        let mut at = PREAMBLE_LEN.checked_add(header_len)?;
+        let mut sections = [(0, 0); 8];
+        for (s, len) in sections.iter_mut().zip(lengths) {
+            let start = at.checked_next_multiple_of(ALIGN)?;
+            *s = (start, len);
+            at = start.checked_add(len)?;
+        }
+        Some(Self { sections, end: at })
+    }
+}
+
+fn header_of(map: &CompactMap) -> Header {
+    Header {
+        method: map.method,
+        descriptor_kind: map.method.descriptor_kind(),
+        dim: map.index.dim(),
+        calibration: map.calibration.clone(),
+        keypoint_count: map.len() as u64,
+        stats: map.stats.clone(),
+        config: map.config.clone(),
+        models: map.models.clone(),
+        origin_m: map.origin_m,
+        index: map.index.params(),
+        lists: map.index.nlist() as u64,
+        slots: map.index.slots() as u64,
+    }
+}
+
+fn header_bytes(map: &CompactMap) -> Result<Vec<u8>> {
+    serde_json::to_vec(&header_of(map))
+        .map_err(|e| LocalizeError::invalid("map", format!("header does not serialise: {e}")))
+}
+
+fn little_endian_only(path: &Path) -> Result<()> {
+    if cfg!(target_endian = "big") {
+        return Err(LocalizeError::map_file(
+            path,
+            "compact maps are little-endian and read in place: not on this host",
+        ));
+    }
+    Ok(())
+}
+
+pub(super) fn file_len(map: &CompactMap) -> Result<u64> {
+    let h = header_of(map);
+    let header = header_bytes(map)?;
+    let layout = Layout::new(header.len(), h.keypoint_count, h.dim, h.lists, h.slots)
+        .ok_or_else(|| LocalizeError::invalid("map", "sizes overflow"))?;
+    Ok((layout.end + CHECKSUM_LEN) as u64)
+}
+
+/// Hashes everything written through it.
+struct Hashing<W: Write> {
+    inner: W,
+    hasher: Sha256,
+    at: usize,
+}
+
+impl<W: Write> Hashing<W> {
+    fn put(&mut self, bytes: &[u8]) -> std::io::Result<()> {
+        self.hasher.update(bytes);
+        self.at += bytes.len();
+        self.inner.write_all(bytes)
+    }
+
+    fn pad_to(&mut self, at: usize) -> std::io::Result<()> {
+        let zeros = [0u8; ALIGN];
+        while self.at < at {
+            let n = (at - self.at).min(ALIGN);
+            self.put(&zeros[..n])?;
+        }
+        Ok(())
+    }
+}
+
+pub(super) fn save(map: &CompactMap, path: &Path) -> Result<()> {
+    little_endian_only(path)?;
+    let h = header_of(map);
+    let header = header_bytes(map)?;
+    let layout = Layout::new(header.len(), h.keypoint_count, h.dim, h.lists, h.slots)
+        .ok_or_else(|| LocalizeError::map_file(path, "sizes overflow"))?;
+    let parts = map.index.parts().ok_or_else(|| LocalizeError::invalid("map.index", "not i8 codes"))?;
+    let starts: Vec<u64> = parts.list_starts.iter().map(|&s| s as u64).collect();
+    let sections: [&[u8]; 8] = [
+        bytemuck::cast_slice(&map.positions),
+        bytemuck::cast_slice(&map.member_count),
+        bytemuck::cast_slice(&map.spread_m),
+        bytemuck::cast_slice(parts.centroids),
+        bytemuck::cast_slice(&starts),
+        bytemuck::cast_slice(parts.inv_scale),
+        bytemuck::cast_slice(parts.ids),
+        bytemuck::cast_slice(parts.codes),
+    ];
+    write_atomically(path, |f| {
+        let mut w =
+            Hashing { inner: std::io::BufWriter::with_capacity(1 << 20, f), hasher: Sha256::new(), at: 0 };
+        w.put(MAP_FILE_MAGIC)?;
+        w.put(&COMPACT_MAP_FILE_VERSION.to_le_bytes())?;
+        w.put(&(header.len() as u64).to_le_bytes())?;
+        w.put(&header)?;
+        for (&(start, len), bytes) in layout.sections.iter().zip(sections) {
+            debug_assert_eq!(len, bytes.len());
+            w.pad_to(start)?;
+            w.put(bytes)?;
+        }
+        let digest = w.hasher.finalize();
+        w.inner.write_all(&digest)?;
+        w.inner.flush()
+    })
+}
+
+/// Whether `path` starts as a compact map file (magic and version 2); any read error is the
+/// caller's to report through its own loader, except a missing or unreadable file.
+pub(super) fn is_compact(path: &Path) -> Result<bool> {
+    let mut head = [0u8; 12];
+    let mut f =
+        std::fs::File::open(path).map_err(|e| LocalizeError::map_file(path, format!("cannot read: {e}")))?;
+    let mut got = 0;
+    while got < head.len() {
+        match f.read(&mut head[got..]) {
+            Ok(0) => break,
+            Ok(n) => got += n,
+            Err(e) => return Err(LocalizeError::map_file(path, format!("cannot read: {e}"))),
+        }
+    }
+    Ok(got == 12 && &head[..8] == MAP_FILE_MAGIC && head[8..12] == COMPACT_MAP_FILE_VERSION.to_le_bytes())
+}
+
+pub(super) fn open(path: &Path) -> Result<CompactMap> {
+    little_endian_only(path)?;
+    let file = MappedFile::open(path)?;
+    decode(&file, path)
+}
+
+fn decode(file: &MappedFile, path: &Path) -> Result<CompactMap> {
+    let bad = |reason: String| LocalizeError::map_file(path, reason);
+    let bytes = file.bytes();
+    let header_end = read_preamble(bytes, path, MAP_FILE_MAGIC, COMPACT_MAP_FILE_VERSION, "map")?;
+    let header: std::result::Result<Header, _> = serde_json::from_slice(&bytes[PREAMBLE_LEN..header_end]);
+    let layout = match &header {
+        Ok(h) => {
+            let layout = Layout::new(header_end - PREAMBLE_LEN, h.keypoint_count, h.dim, h.lists, h.slots)
+                .ok_or_else(|| bad(format!("header counts overflow: {} keypoints", h.keypoint_count)))?;
+            let expected =
+                layout.end.checked_add(CHECKSUM_LEN).ok_or_else(|| bad("header counts overflow".into()))?;
+            if expected > bytes.len() {
+                return Err(bad(format!(
+                    "truncated: {} bytes, the header describes {expected}",
+                    bytes.len()
+                )));
+            }
+            if expected < bytes.len() {
+                return Err(bad(format!(
+                    "{} trailing bytes after the data the header describes",
+                    bytes.len() - expected
+                )));
+            }
+            Some(layout)
+        }
+        Err(_) => None,
+    };
+    let body_end = bytes.len() - CHECKSUM_LEN;
+    if Sha256::digest(&bytes[..body_end]).as_slice() != &bytes[body_end..] {
+        return Err(bad("checksum mismatch: the file is corrupt".into()));
+    }
+    let h = header.map_err(|e| bad(format!("malformed header: {e}")))?;
+    let layout = layout.expect("a parsed header has a layout");
+    check_header(&h).map_err(|e| bad(format!("header: {e}")))?;
+    let n = h.keypoint_count as usize;
+    let slab = |i: usize, what: &str| -> Result<(usize, usize)> {
+        let (start, len) = layout.sections[i];
+        if start + len > body_end {
+            return Err(bad(format!("{what}: past the data")));
+        }
+        Ok((start, len))
+    };
+    let map_err = |e: String| bad(e);
+    let (s, _) = slab(0, "positions")?;
+    let positions = Slab::<f32>::mapped(file, s, 2 * n, "positions").map_err(map_err)?;
+    let (s, _) = slab(1, "member counts")?;
+    let member_count = Slab::<u32>::mapped(file, s, n, "member counts").map_err(map_err)?;
+    let (s, _) = slab(2, "spreads")?;
+    let spread_m = Slab::<f32>::mapped(file, s, n, "spreads").map_err(map_err)?;
+    let read_f32 = |i: usize, count: usize, what: &str| -> Result<Vec<f32>> {
+        let (s, _) = slab(i, what)?;
+        Ok(Slab::<f32>::mapped(file, s, count, what).map_err(map_err)?.to_vec())
+    };
+    let lists = h.lists as usize;
+    let centroids = read_f32(3, lists * h.dim, "centroids")?;
+    let (s, _) = slab(4, "list starts")?;
+    let list_starts: Vec<usize> = Slab::<u64>::mapped(file, s, lists + 1, "list starts")
+        .map_err(map_err)?
+        .iter()
+        .map(|&v| usize::try_from(v).unwrap_or(usize::MAX))
+        .collect();
+    let inv_scale = read_f32(5, h.dim, "scales")?;
+    let slots = h.slots as usize;
+    let (s, _) = slab(6, "slot rows")?;
+    let ids = Slab::<u32>::mapped(file, s, slots, "slot rows").map_err(map_err)?;
+    let (s, _) = slab(7, "codes")?;
+    let codes = Slab::<i8>::mapped(file, s, slots * h.dim.next_multiple_of(2), "codes").map_err(map_err)?;
+    if let Some(i) = positions.iter().position(|v| !v.is_finite()) {
+        return Err(bad(format!("keypoint {}: position is not finite", i / 2)));
+    }
+    if let Some(i) = spread_m.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
+        return Err(bad(format!("keypoint {i}: spread is not finite and non-negative")));
+    }
+    let parts = IvfParts { centroids, list_starts, ids, inv_scale, codes };
+    let index = IvfIndex::from_parts(parts, h.dim, n, h.index, true).map_err(map_err)?;
+    Ok(CompactMap {
+        method: h.method,
+        calibration: h.calibration,
+        stats: h.stats,
+        config: h.config,
+        models: h.models,
+        origin_m: h.origin_m,
+        positions,
+        member_count,
+        spread_m,
+        index,
+    })
+}
+
+/// The header's own consistency (method, kind, dimension, models, calibration, settings,
+/// counts).
+fn check_header(h: &Header) -> std::result::Result<(), String> {
+    if h.descriptor_kind != h.method.descriptor_kind() {
+        return Err(format!(
+            "descriptor kind {:?} does not belong to method `{}`",
+            h.descriptor_kind, h.method
+        ));
+    }
+    if h.dim != h.descriptor_kind.dim() {
+        return Err(format!(
+            "dimension {} is not {:?}'s {}",
+            h.dim,
+            h.descriptor_kind,
+            h.descriptor_kind.dim()
+        ));
+    }
+    if h.method.model_files().len() != h.models.len() {
+        return Err(format!(
+            "method `{}` runs {} models, the header records {}",
+            h.method,
+            h.method.model_files().len(),
+            h.models.len()
+        ));
+    }
+    h.calibration.validate().map_err(|e| e.to_string())?;
+    h.config.validate().map_err(|e| e.to_string())?;
+    h.index.validate().map_err(|e| e.to_string())?;
+    if h.stats.clusters != h.keypoint_count {
+        return Err(format!("stats.clusters {} != keypoint_count {}", h.stats.clusters, h.keypoint_count));
+    }
+    if !h.origin_m.iter().all(|v| v.is_finite()) {
+        return Err("origin_m is not finite".into());
+    }
+    if h.lists != (h.index.nlist as u64).min(h.keypoint_count) {
+        return Err(format!(
+            "lists {} for nlist {} over {} keypoints",
+            h.lists, h.index.nlist, h.keypoint_count
+        ));
+    }
+    Ok(())
+}
+
+/// (positions, slot rows) section starts for these counts, for the tests' forgeries.
+#[cfg(test)]
+pub(super) fn test_layout(header_len: usize, n: u64, dim: usize, lists: u64, slots: u64) -> (usize, usize) {
+    let l = Layout::new(header_len, n, dim, lists, slots).expect("layout");
+    (l.sections[0].0, l.sections[6].0)
+}
