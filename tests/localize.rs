@@ -219,6 +219,24 @@ fn run_several_methods_on_datasets_equals_each_method_alone_in_memory() {
     let err = koala_err(&["localize", "--map", &map, "--dataset", &eval, "--out", "x.csv", "--index", "ivf"]);
     assert!(err.contains("--nlist"), "{err}");
 
+    // A compact map (`koala map compact`) localizes through the same command. With every list
+    // probed only its i8 codes (re-ranked by their decoded scores) differ from exact search.
+    let compact = s(&dir.path().join("compact.koalamap"));
+    koala_ok(&["map", "compact", "--map", &map, "--out", &compact, "--nlist", "4", "--nprobe", "4"]);
+    let compact_csv = s(&dir.path().join("compact.csv"));
+    koala_ok(&["localize", "--map", &compact, "--dataset", &eval, "--k", "1", "--out", &compact_csv]);
+    let localized = |rows: &[String]| rows.iter().filter(|l| l.split(',').nth(3) == Some("1")).count();
+    let from_compact = predictions_without_timing(Path::new(&compact_csv));
+    assert_eq!(from_compact.len(), exact.len());
+    assert!(10 * localized(&from_compact) >= 9 * localized(&exact), "{from_compact:?}");
+    let err = koala_err(&[
+        "localize", "--map", &compact, "--dataset", &eval, "--out", "x.csv", "--nlist", "5", "--nprobe", "2",
+    ]);
+    assert!(err.contains("index.nlist") && err.contains("nlist 4"), "{err}");
+    // The full map's readers name a compact map for what it is.
+    let err = koala_err(&["map", "compact", "--map", &compact, "--out", &s(&dir.path().join("again.koalamap"))]);
+    assert!(err.contains("compact map"), "{err}");
+
     // Datasets of another scenario, a missing run, a repeated or unknown method.
     let other = dir.path().join("other.toml");
     std::fs::write(&other, std::fs::read_to_string(&scenario).unwrap().replace("seed = 13", "seed = 14"))

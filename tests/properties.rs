@@ -165,6 +165,8 @@ fn check(name: &str, valid: &[u8], cases: u32, read: impl Fn(&[u8])) {
 struct Fixture {
     _dir: tempfile::TempDir,
     mcap: PathBuf,
+    /// The map in the compact format (`koala map compact`).
+    compact: PathBuf,
     folder: PathBuf,
     map: PathBuf,
 }
@@ -186,7 +188,9 @@ fn fixture() -> &'static Fixture {
         let mut args = vec!["map", "--method", "sift-sift", "--out", map.to_str().unwrap(), "--dataset"];
         args.extend(datasets.iter().map(String::as_str));
         koala_ok(&args);
-        Fixture { mcap: mcap_dir.join("eval.mcap"), folder: folder_dir.join("eval"), map, _dir: dir }
+        let compact = dir.path().join("compact.koalamap");
+        koala_ok(&["map", "compact", "--map", map.to_str().unwrap(), "--out", compact.to_str().unwrap()]);
+        Fixture { mcap: mcap_dir.join("eval.mcap"), folder: folder_dir.join("eval"), map, compact, _dir: dir }
     })
 }
 
@@ -296,6 +300,27 @@ fn map_file_mutations_are_an_error_or_a_finite_map() {
         with_file("m.koalamap", &sealed, |p| {
             if let Ok(map) = koala_localize::Map::load(p) {
                 assert!(map.descriptors.data.iter().all(|v| v.is_finite()));
+            }
+        });
+    });
+}
+
+#[test]
+fn compact_map_mutations_are_an_error_or_a_map_that_queries() {
+    use koala_localize::geometry::KnnIndex;
+    let valid = std::fs::read(&fixture().compact).unwrap();
+    check("compact map file", &valid, 128, |bytes| {
+        let sealed = resealed(bytes);
+        with_file("c.koalamap", &sealed, |p| {
+            if let Ok(koala_localize::AnyMap::Compact(map)) = koala_localize::AnyMap::open(p) {
+                // Whatever passed the checks must query and read back without a panic.
+                let dim = map.index().dim();
+                let q: Vec<f32> = (0..2 * dim).map(|i| ((i * 7) % 5) as f32 - 2.0).collect();
+                for list in map.index().search(&q, 20).unwrap() {
+                    for (j, d) in list {
+                        assert!(map.position(j as usize).iter().all(|v| v.is_finite()) && d.is_finite());
+                    }
+                }
             }
         });
     });

@@ -184,7 +184,7 @@ impl Localizer {
     pub fn with_any(map: AnyMap, config: EstimateConfig, extractor: Extractor) -> Result<Self> {
         match map {
             AnyMap::Full(m) => Self::with_extractor(m, config, extractor),
-            AnyMap::Compact(m) => Self::with_compact(m, config, extractor),
+            AnyMap::Compact(m) => Self::with_compact(*m, config, extractor),
         }
     }
 

@@ -198,7 +198,7 @@ pub enum AnyMap {
     /// A full map.
     Full(Map),
     /// A compact map (memory-mapped).
-    Compact(CompactMap),
+    Compact(Box<CompactMap>),
 }
 
 impl AnyMap {
@@ -206,7 +206,7 @@ impl AnyMap {
     /// [`CompactMap::open`].
     pub fn open(path: &Path) -> Result<Self> {
         if file::is_compact(path)? {
-            CompactMap::open(path).map(AnyMap::Compact)
+            CompactMap::open(path).map(|m| AnyMap::Compact(Box::new(m)))
         } else {
             Map::load(path).map(AnyMap::Full)
         }
