@@ -230,11 +230,22 @@ fn run_several_methods_on_datasets_equals_each_method_alone_in_memory() {
     assert_eq!(from_compact.len(), exact.len());
     assert!(10 * localized(&from_compact) >= 9 * localized(&exact), "{from_compact:?}");
     let err = koala_err(&[
-        "localize", "--map", &compact, "--dataset", &eval, "--out", "x.csv", "--nlist", "5", "--nprobe", "2",
+        "localize",
+        "--map",
+        &compact,
+        "--dataset",
+        &eval,
+        "--out",
+        "x.csv",
+        "--nlist",
+        "5",
+        "--nprobe",
+        "2",
     ]);
     assert!(err.contains("index.nlist") && err.contains("nlist 4"), "{err}");
     // The full map's readers name a compact map for what it is.
-    let err = koala_err(&["map", "compact", "--map", &compact, "--out", &s(&dir.path().join("again.koalamap"))]);
+    let err =
+        koala_err(&["map", "compact", "--map", &compact, "--out", &s(&dir.path().join("again.koalamap"))]);
     assert!(err.contains("compact map"), "{err}");
 
     // Datasets of another scenario, a missing run, a repeated or unknown method.
