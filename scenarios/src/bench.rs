@@ -14,9 +14,9 @@ use std::time::{Duration, Instant};
 use koala_localize::geometry::{IndexConfig, normalize};
 use koala_localize::model::{BackendChoice, RuntimeOptions, native_isa};
 use koala_localize::{
-    DescriptorKind, DescriptorSet, EstimateConfig, ExtractorOptions, Localizer, Map, MapBuilder, MapConfig,
-    MapFrame, MapKeypoint, MapStats, Method, ModelStamp, PixelCalibration, Pose2, RgbImageView, SegDetector,
-    SimDescriber,
+    CompactMap, DescriptorKind, DescriptorSet, EstimateConfig, ExtractorOptions, Localizer, Map, MapBuilder,
+    MapConfig, MapFrame, MapKeypoint, MapStats, Method, ModelStamp, PixelCalibration, Pose2, RgbImageView,
+    SegDetector, SimDescriber, compact_ivf_params,
 };
 use koala_synth::camera::StageTimes;
 use koala_synth::dataset::RunKind;
@@ -275,8 +275,10 @@ pub fn run_bench(options: &BenchOptions) -> Result<BenchReport> {
     match &auto_extractor {
         Ok(extractor) => {
             let map = random_map(options.map_points, &cal, extractor.models());
+            let t = Instant::now();
             let localizer = Localizer::with_extractor(map, EstimateConfig::default(), extractor.clone())
                 .map_err(loc("bench: map"))?;
+            let full_ready = t.elapsed();
             let (mut knn, mut ransac) = (Vec::new(), Vec::new());
             one.install(|| {
                 for (i, f) in frames.iter().enumerate() {
@@ -296,6 +298,9 @@ pub fn run_bench(options: &BenchOptions) -> Result<BenchReport> {
             if let Some((backend, extract)) = &best_extract {
                 rows.push(row("localize one frame, seg-sim-3 end to end", backend, extract + knn + ransac));
             }
+            let compact = compact_rows(&localizer, &frames, extractor, full_ready, &one)?;
+            rows.push(compact.0);
+            notes.push(compact.1);
         }
         Err(e) => notes.push(format!("kNN and RANSAC not measured: {e}")),
     }
@@ -403,6 +408,54 @@ fn random_map(n: usize, cal: &PixelCalibration, models: Vec<ModelStamp>) -> Map 
         config: MapConfig::default(),
         models,
     }
+}
+
+/// The kNN row of the same map in its compact form ([`CompactMap`]: written, opened
+/// memory-mapped, searched with its stored index), and a note comparing how long each form
+/// takes from file to the first query.
+fn compact_rows(
+    full: &Localizer,
+    frames: &[Frame],
+    extractor: &koala_localize::Extractor,
+    full_ready: Duration,
+    one: &rayon::ThreadPool,
+) -> Result<(Row, String)> {
+    let loc = |e| ScenarioError::Localize { context: "bench: compact map".into(), source: e };
+    let map = full.map().expect("the bench builds a full map");
+    let compact = CompactMap::from_map(map, compact_ivf_params(map.len())).map_err(loc)?;
+    let path = std::env::temp_dir().join(format!("koala-bench-{}.koalamap", std::process::id()));
+    compact.save(&path).map_err(loc)?;
+    let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+    let t = Instant::now();
+    let opened = CompactMap::open(&path);
+    let _ = std::fs::remove_file(&path);
+    let localizer =
+        Localizer::with_compact(opened.map_err(loc)?, EstimateConfig::default(), extractor.clone())
+            .map_err(loc)?;
+    let ready = t.elapsed();
+    let mut knn = Vec::new();
+    one.install(|| {
+        for (i, f) in frames.iter().enumerate() {
+            let Ok((kps, desc)) = extractor.extract(f.view()) else { continue };
+            knn.push(ms(localizer.localize_features(&kps, &desc, Duration::ZERO, i as u64).timing.knn));
+        }
+    });
+    let index = match localizer.index_config() {
+        IndexConfig::Ivf(p) => format!("{} lists, {} probed", p.nlist, p.nprobe),
+        _ => "exact".to_owned(),
+    };
+    let name = format!("kNN, k = 20, {} map points, compact map ({index})", map.len());
+    let note = format!(
+        "the {} map points as a compact map: {:.1} bytes a point on disk ({:.1} in the full map's file); \
+         from nothing to a map ready to query took {:.0} ms for the full map in memory (its index built) \
+         and {:.0} ms for the compact file (opened memory-mapped, checksum verified, its index stored)",
+        map.len(),
+        bytes as f64 / map.len().max(1) as f64,
+        (28 + 4 * map.descriptors.kind.dim()) as f64,
+        ms(full_ready),
+        ms(ready)
+    );
+    Ok((row(&name, "-", median(knn)), note))
 }
 
 /// The mean of two OpenCV measurements, key by key (keys missing from either are dropped).
