@@ -124,7 +124,7 @@ pub struct CompactArgs {
     /// Lists of the index (default: 2 √n for n keypoints).
     #[arg(long, value_parser = at_least_one)]
     pub nlist: Option<usize>,
-    /// Lists probed a query by default (default: max(48, nlist / 64); `koala localize
+    /// Lists probed a query by default (default: max(64, nlist / 48); `koala localize
     /// --index ivf --nlist N --nprobe P` with the stored N overrides it per run).
     #[arg(long, value_parser = at_least_one)]
     pub nprobe: Option<usize>,

@@ -298,7 +298,7 @@ fn bench_times_every_stage_of_the_path() {
         assert!((r["budget_ratio"].as_f64().unwrap() - t / (1000.0 / 60.0)).abs() < 1e-9, "{r}");
     }
     // The same map as a compact file, opened memory-mapped and searched with its stored index.
-    assert!(has("kNN, k = 20, 2000 map points, compact map (89 lists, 48 probed)", "-"), "{rows:?}");
+    assert!(has("kNN, k = 20, 2000 map points, compact map (89 lists, 64 probed)", "-"), "{rows:?}");
     let md = std::fs::read_to_string(out.join("bench.md")).unwrap();
     assert!(md.contains("| seg-sim-3 extraction | native |"), "{md}");
     assert!(md.contains("as a compact map") && md.contains("bytes a point on disk"), "{md}");

@@ -143,11 +143,18 @@ impl Sq8 {
                     }
                 }
                 None => {
+                    // The decoded row, normalised as the rows it stands for were: its length
+                    // differs from 1 by the quantisation, row to row.
                     let (tile, r) = (slot as usize / T, slot as usize % T);
                     let base = tile * T * self.padded;
+                    let mut norm2 = 0.0f32;
                     for (d, (qd, inv)) in q.iter().zip(&self.inv_scale).enumerate() {
-                        let c = tiles[base + (d / 2) * 2 * T + 2 * r + d % 2];
-                        s += f32::from(c) * inv * qd;
+                        let x = f32::from(tiles[base + (d / 2) * 2 * T + 2 * r + d % 2]) * inv;
+                        s += x * qd;
+                        norm2 += x * x;
+                    }
+                    if norm2 > 0.0 {
+                        s /= norm2.sqrt();
                     }
                 }
             }

@@ -30,14 +30,15 @@ use crate::method::{Method, ModelStamp};
 pub use file::COMPACT_MAP_FILE_VERSION;
 
 /// Probes of a compact map's index at least ([`compact_ivf_params`]).
-pub const COMPACT_MIN_NPROBE: usize = 48;
+pub const COMPACT_MIN_NPROBE: usize = 64;
 /// A compact map's index probes at least one list in this many ([`compact_ivf_params`]).
-pub const COMPACT_NPROBE_DIVISOR: usize = 64;
+pub const COMPACT_NPROBE_DIVISOR: usize = 48;
 
 /// The index a compact map of `rows` keypoints gets by default: `nlist = round(2 √rows)` (as
-/// [`crate::geometry::auto_ivf_params`]), i8 codes, and `nprobe = max(48, ⌈nlist / 64⌉)` (at
+/// [`crate::geometry::auto_ivf_params`]), i8 codes, and `nprobe = max(64, ⌈nlist / 48⌉)` (at
 /// most `nlist`), which scales the probes with the lists: the auto setting's fixed 24 probes
-/// fall to recall@20 0.865 at 5·10⁶ SIM-3 rows (`docs/bench-knn-sim3.md`).
+/// fall to recall@20 0.857 at 5·10⁶ SIM-3 rows, these give 0.970 at 279 483 real rows (64 of
+/// 1057 lists) and about 0.956 at 5·10⁶ (94 of 4472; `docs/compact-maps.md`).
 pub fn compact_ivf_params(rows: usize) -> IvfParams {
     let nlist = ((AUTO_NLIST_PER_SQRT_ROWS * (rows as f64).sqrt()).round() as usize).clamp(1, MAX_NLIST);
     let nprobe = COMPACT_MIN_NPROBE.max(nlist.div_ceil(COMPACT_NPROBE_DIVISOR)).min(nlist);

@@ -69,7 +69,8 @@ fn a_compact_map_round_trips_memory_mapped_and_searches_as_in_memory() {
     let path = dir.path().join("c.koalamap");
     let map = sim_map(4000, 1);
     let params = compact_ivf_params(map.len());
-    assert_eq!((params.nlist, params.nprobe, params.codes), (126, 48, Codes::I8));
+    assert_eq!((params.nlist, params.nprobe, params.codes), (126, 64, Codes::I8));
+    assert_eq!(compact_ivf_params(5_000_000).nprobe, 94);
     let compact = CompactMap::from_map(&map, params).unwrap();
     assert!(!compact.is_mapped());
     compact.save(&path).unwrap();
