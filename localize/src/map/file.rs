@@ -218,36 +218,17 @@ pub(super) fn decode(bytes: &[u8], path: &Path) -> Result<Map> {
         return Err(bad("checksum mismatch: the file is corrupt".into()));
     }
     let h = header.map_err(|e| bad(format!("malformed header: {e}")))?;
-    if h.descriptor_kind != h.method.descriptor_kind() {
-        return Err(bad(format!(
-            "descriptor kind {:?} does not belong to method `{}`",
-            h.descriptor_kind, h.method
-        )));
-    }
-    if h.dim != h.descriptor_kind.dim() {
-        return Err(bad(format!(
-            "dimension {} is not {:?}'s {}",
-            h.dim,
-            h.descriptor_kind,
-            h.descriptor_kind.dim()
-        )));
-    }
-    if h.method.model_files().len() != h.models.len() {
-        return Err(bad(format!(
-            "header: method `{}` runs {} models, the header records {}",
-            h.method,
-            h.method.model_files().len(),
-            h.models.len()
-        )));
-    }
-    h.calibration.validate().map_err(|e| bad(format!("header: {e}")))?;
-    h.config.validate().map_err(|e| bad(format!("header: {e}")))?;
-    if h.stats.clusters != h.keypoint_count {
-        return Err(bad(format!(
-            "header: stats.clusters {} != keypoint_count {}",
-            h.stats.clusters, h.keypoint_count
-        )));
-    }
+    check_header(&HeaderCore {
+        method: h.method,
+        descriptor_kind: h.descriptor_kind,
+        dim: h.dim,
+        calibration: &h.calibration,
+        keypoint_count: h.keypoint_count,
+        stats: &h.stats,
+        config: &h.config,
+        models: &h.models,
+    })
+    .map_err(|e| bad(format!("header: {e}")))?;
     // The size check above passed, so every count fits in usize and in the file.
     let n = h.keypoint_count as usize;
     let mut at = header_end;
@@ -286,6 +267,52 @@ pub(super) fn decode(bytes: &[u8], path: &Path) -> Result<Map> {
         config: h.config,
         models: h.models,
     })
+}
+
+/// What the headers of both map formats hold and must agree on.
+pub(crate) struct HeaderCore<'a> {
+    pub(crate) method: Method,
+    pub(crate) descriptor_kind: DescriptorKind,
+    pub(crate) dim: usize,
+    pub(crate) calibration: &'a PixelCalibration,
+    pub(crate) keypoint_count: u64,
+    pub(crate) stats: &'a MapStats,
+    pub(crate) config: &'a MapConfig,
+    pub(crate) models: &'a [ModelStamp],
+}
+
+/// A map header's own consistency: the descriptor kind and dimension of its method, a stamp
+/// for each model the method runs, a valid calibration and settings, as many clusters as
+/// keypoints. The error is the reason, for the caller to name the file.
+pub(crate) fn check_header(h: &HeaderCore<'_>) -> std::result::Result<(), String> {
+    if h.descriptor_kind != h.method.descriptor_kind() {
+        return Err(format!(
+            "descriptor kind {:?} does not belong to method `{}`",
+            h.descriptor_kind, h.method
+        ));
+    }
+    if h.dim != h.descriptor_kind.dim() {
+        return Err(format!(
+            "dimension {} is not {:?}'s {}",
+            h.dim,
+            h.descriptor_kind,
+            h.descriptor_kind.dim()
+        ));
+    }
+    if h.method.model_files().len() != h.models.len() {
+        return Err(format!(
+            "method `{}` runs {} models, the header records {}",
+            h.method,
+            h.method.model_files().len(),
+            h.models.len()
+        ));
+    }
+    h.calibration.validate().map_err(|e| e.to_string())?;
+    h.config.validate().map_err(|e| e.to_string())?;
+    if h.stats.clusters != h.keypoint_count {
+        return Err(format!("stats.clusters {} != keypoint_count {}", h.stats.clusters, h.keypoint_count));
+    }
+    Ok(())
 }
 
 /// Data bytes for the header's counts, `None` on overflow.

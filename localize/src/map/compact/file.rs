@@ -10,7 +10,9 @@ use super::CompactMap;
 use crate::calibration::PixelCalibration;
 use crate::error::{LocalizeError, Result};
 use crate::geometry::{IvfIndex, IvfParams, IvfParts, KnnIndex};
-use crate::map::file::{CHECKSUM_LEN, PREAMBLE_LEN, read_preamble, write_atomically};
+use crate::map::file::{
+    CHECKSUM_LEN, HeaderCore, PREAMBLE_LEN, check_header, read_preamble, write_atomically,
+};
 use crate::map::{MAP_FILE_MAGIC, MapConfig, MapStats};
 use crate::mapped::{MappedFile, Slab};
 use crate::method::{Method, ModelStamp};
@@ -231,7 +233,7 @@ fn decode(file: &MappedFile, path: &Path) -> Result<CompactMap> {
     }
     let h = header.map_err(|e| bad(format!("malformed header: {e}")))?;
     let layout = layout.expect("a parsed header has a layout");
-    check_header(&h).map_err(|e| bad(format!("header: {e}")))?;
+    check_compact_header(&h).map_err(|e| bad(format!("header: {e}")))?;
     let n = h.keypoint_count as usize;
     let slab = |i: usize, what: &str| -> Result<(usize, usize)> {
         let (start, len) = layout.sections[i];
@@ -287,37 +289,20 @@ fn decode(file: &MappedFile, path: &Path) -> Result<CompactMap> {
     })
 }
 
-/// The header's own consistency (method, kind, dimension, models, calibration, settings,
-/// counts).
-fn check_header(h: &Header) -> std::result::Result<(), String> {
-    if h.descriptor_kind != h.method.descriptor_kind() {
-        return Err(format!(
-            "descriptor kind {:?} does not belong to method `{}`",
-            h.descriptor_kind, h.method
-        ));
-    }
-    if h.dim != h.descriptor_kind.dim() {
-        return Err(format!(
-            "dimension {} is not {:?}'s {}",
-            h.dim,
-            h.descriptor_kind,
-            h.descriptor_kind.dim()
-        ));
-    }
-    if h.method.model_files().len() != h.models.len() {
-        return Err(format!(
-            "method `{}` runs {} models, the header records {}",
-            h.method,
-            h.method.model_files().len(),
-            h.models.len()
-        ));
-    }
-    h.calibration.validate().map_err(|e| e.to_string())?;
-    h.config.validate().map_err(|e| e.to_string())?;
+/// The header's own consistency: what a full map's must hold ([`check_header`]), a valid index
+/// setting, a finite origin, and the lists an index over these rows has.
+fn check_compact_header(h: &Header) -> std::result::Result<(), String> {
+    check_header(&HeaderCore {
+        method: h.method,
+        descriptor_kind: h.descriptor_kind,
+        dim: h.dim,
+        calibration: &h.calibration,
+        keypoint_count: h.keypoint_count,
+        stats: &h.stats,
+        config: &h.config,
+        models: &h.models,
+    })?;
     h.index.validate().map_err(|e| e.to_string())?;
-    if h.stats.clusters != h.keypoint_count {
-        return Err(format!("stats.clusters {} != keypoint_count {}", h.stats.clusters, h.keypoint_count));
-    }
     if !h.origin_m.iter().all(|v| v.is_finite()) {
         return Err("origin_m is not finite".into());
     }
