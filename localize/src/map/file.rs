@@ -26,20 +26,20 @@ const KEYPOINT_RECORD_LEN: usize = 16 + 4 + 8;
 /// Headers larger than this are refused before parsing (a real one is about 1 KiB).
 const MAX_HEADER_LEN: u64 = 1 << 20;
 
-/// The JSON header.
+/// The JSON header (a compact map's header holds it too, as `map`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct Header {
-    method: Method,
-    descriptor_kind: DescriptorKind,
-    dim: usize,
-    calibration: PixelCalibration,
-    keypoint_count: u64,
-    stats: MapStats,
-    config: MapConfig,
+pub(crate) struct Header {
+    pub(crate) method: Method,
+    pub(crate) descriptor_kind: DescriptorKind,
+    pub(crate) dim: usize,
+    pub(crate) calibration: PixelCalibration,
+    pub(crate) keypoint_count: u64,
+    pub(crate) stats: MapStats,
+    pub(crate) config: MapConfig,
     /// The models the map's method ran (name and SHA-256): absent for the SIFT methods.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    models: Vec<ModelStamp>,
+    pub(crate) models: Vec<ModelStamp>,
 }
 
 pub(super) fn encode(map: &Map) -> Result<Vec<u8>> {
@@ -218,17 +218,7 @@ pub(super) fn decode(bytes: &[u8], path: &Path) -> Result<Map> {
         return Err(bad("checksum mismatch: the file is corrupt".into()));
     }
     let h = header.map_err(|e| bad(format!("malformed header: {e}")))?;
-    check_header(&HeaderCore {
-        method: h.method,
-        descriptor_kind: h.descriptor_kind,
-        dim: h.dim,
-        calibration: &h.calibration,
-        keypoint_count: h.keypoint_count,
-        stats: &h.stats,
-        config: &h.config,
-        models: &h.models,
-    })
-    .map_err(|e| bad(format!("header: {e}")))?;
+    h.check().map_err(|e| bad(format!("header: {e}")))?;
     // The size check above passed, so every count fits in usize and in the file.
     let n = h.keypoint_count as usize;
     let mut at = header_end;
@@ -269,50 +259,44 @@ pub(super) fn decode(bytes: &[u8], path: &Path) -> Result<Map> {
     })
 }
 
-/// What the headers of both map formats hold and must agree on.
-pub(crate) struct HeaderCore<'a> {
-    pub(crate) method: Method,
-    pub(crate) descriptor_kind: DescriptorKind,
-    pub(crate) dim: usize,
-    pub(crate) calibration: &'a PixelCalibration,
-    pub(crate) keypoint_count: u64,
-    pub(crate) stats: &'a MapStats,
-    pub(crate) config: &'a MapConfig,
-    pub(crate) models: &'a [ModelStamp],
-}
-
 /// A map header's own consistency: the descriptor kind and dimension of its method, a stamp
 /// for each model the method runs, a valid calibration and settings, as many clusters as
 /// keypoints. The error is the reason, for the caller to name the file.
-pub(crate) fn check_header(h: &HeaderCore<'_>) -> std::result::Result<(), String> {
-    if h.descriptor_kind != h.method.descriptor_kind() {
-        return Err(format!(
-            "descriptor kind {:?} does not belong to method `{}`",
-            h.descriptor_kind, h.method
-        ));
+impl Header {
+    pub(crate) fn check(&self) -> std::result::Result<(), String> {
+        let h = self;
+        if h.descriptor_kind != h.method.descriptor_kind() {
+            return Err(format!(
+                "descriptor kind {:?} does not belong to method `{}`",
+                h.descriptor_kind, h.method
+            ));
+        }
+        if h.dim != h.descriptor_kind.dim() {
+            return Err(format!(
+                "dimension {} is not {:?}'s {}",
+                h.dim,
+                h.descriptor_kind,
+                h.descriptor_kind.dim()
+            ));
+        }
+        if h.method.model_files().len() != h.models.len() {
+            return Err(format!(
+                "method `{}` runs {} models, the header records {}",
+                h.method,
+                h.method.model_files().len(),
+                h.models.len()
+            ));
+        }
+        h.calibration.validate().map_err(|e| e.to_string())?;
+        h.config.validate().map_err(|e| e.to_string())?;
+        if h.stats.clusters != h.keypoint_count {
+            return Err(format!(
+                "stats.clusters {} != keypoint_count {}",
+                h.stats.clusters, h.keypoint_count
+            ));
+        }
+        Ok(())
     }
-    if h.dim != h.descriptor_kind.dim() {
-        return Err(format!(
-            "dimension {} is not {:?}'s {}",
-            h.dim,
-            h.descriptor_kind,
-            h.descriptor_kind.dim()
-        ));
-    }
-    if h.method.model_files().len() != h.models.len() {
-        return Err(format!(
-            "method `{}` runs {} models, the header records {}",
-            h.method,
-            h.method.model_files().len(),
-            h.models.len()
-        ));
-    }
-    h.calibration.validate().map_err(|e| e.to_string())?;
-    h.config.validate().map_err(|e| e.to_string())?;
-    if h.stats.clusters != h.keypoint_count {
-        return Err(format!("stats.clusters {} != keypoint_count {}", h.stats.clusters, h.keypoint_count));
-    }
-    Ok(())
 }
 
 /// Data bytes for the header's counts, `None` on overflow.

@@ -7,34 +7,22 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use super::CompactMap;
-use crate::calibration::PixelCalibration;
 use crate::error::{LocalizeError, Result};
 use crate::geometry::{IvfIndex, IvfParams, IvfParts, KnnIndex};
-use crate::map::file::{
-    CHECKSUM_LEN, HeaderCore, PREAMBLE_LEN, check_header, read_preamble, write_atomically,
-};
-use crate::map::{MAP_FILE_MAGIC, MapConfig, MapStats};
+use crate::map::MAP_FILE_MAGIC;
+use crate::map::file::{CHECKSUM_LEN, Header as MapHeader, PREAMBLE_LEN, read_preamble, write_atomically};
 use crate::mapped::{MappedFile, Slab};
-use crate::method::{Method, ModelStamp};
-use crate::types::DescriptorKind;
 
 /// The format version of a compact map file (a full map is version 1).
 pub const COMPACT_MAP_FILE_VERSION: u32 = 2;
 /// Every section starts at a multiple of this.
 const ALIGN: usize = 64;
 
+/// The JSON header: the full map's, and the compact layout's counts.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct Header {
-    method: Method,
-    descriptor_kind: DescriptorKind,
-    dim: usize,
-    calibration: PixelCalibration,
-    keypoint_count: u64,
-    stats: MapStats,
-    config: MapConfig,
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    models: Vec<ModelStamp>,
+    map: MapHeader,
     origin_m: [f64; 2],
     index: IvfParams,
     lists: u64,
@@ -79,14 +67,16 @@ impl Layout {
 
 fn header_of(map: &CompactMap) -> Header {
     Header {
-        method: map.method,
-        descriptor_kind: map.method.descriptor_kind(),
-        dim: map.index.dim(),
-        calibration: map.calibration.clone(),
-        keypoint_count: map.len() as u64,
-        stats: map.stats.clone(),
-        config: map.config.clone(),
-        models: map.models.clone(),
+        map: MapHeader {
+            method: map.method,
+            descriptor_kind: map.method.descriptor_kind(),
+            dim: map.index.dim(),
+            calibration: map.calibration.clone(),
+            keypoint_count: map.len() as u64,
+            stats: map.stats.clone(),
+            config: map.config.clone(),
+            models: map.models.clone(),
+        },
         origin_m: map.origin_m,
         index: map.index.params(),
         lists: map.index.nlist() as u64,
@@ -112,7 +102,7 @@ fn little_endian_only(path: &Path) -> Result<()> {
 pub(super) fn file_len(map: &CompactMap) -> Result<u64> {
     let h = header_of(map);
     let header = header_bytes(map)?;
-    let layout = Layout::new(header.len(), h.keypoint_count, h.dim, h.lists, h.slots)
+    let layout = Layout::new(header.len(), h.map.keypoint_count, h.map.dim, h.lists, h.slots)
         .ok_or_else(|| LocalizeError::invalid("map", "sizes overflow"))?;
     Ok((layout.end + CHECKSUM_LEN) as u64)
 }
@@ -145,7 +135,7 @@ pub(super) fn save(map: &CompactMap, path: &Path) -> Result<()> {
     little_endian_only(path)?;
     let h = header_of(map);
     let header = header_bytes(map)?;
-    let layout = Layout::new(header.len(), h.keypoint_count, h.dim, h.lists, h.slots)
+    let layout = Layout::new(header.len(), h.map.keypoint_count, h.map.dim, h.lists, h.slots)
         .ok_or_else(|| LocalizeError::map_file(path, "sizes overflow"))?;
     let parts = map.index.parts().ok_or_else(|| LocalizeError::invalid("map.index", "not i8 codes"))?;
     let starts: Vec<u64> = parts.list_starts.iter().map(|&s| s as u64).collect();
@@ -207,8 +197,11 @@ fn decode(file: &MappedFile, path: &Path) -> Result<CompactMap> {
     let header: std::result::Result<Header, _> = serde_json::from_slice(&bytes[PREAMBLE_LEN..header_end]);
     let layout = match &header {
         Ok(h) => {
-            let layout = Layout::new(header_end - PREAMBLE_LEN, h.keypoint_count, h.dim, h.lists, h.slots)
-                .ok_or_else(|| bad(format!("header counts overflow: {} keypoints", h.keypoint_count)))?;
+            let layout =
+                Layout::new(header_end - PREAMBLE_LEN, h.map.keypoint_count, h.map.dim, h.lists, h.slots)
+                    .ok_or_else(|| {
+                        bad(format!("header counts overflow: {} keypoints", h.map.keypoint_count))
+                    })?;
             let expected =
                 layout.end.checked_add(CHECKSUM_LEN).ok_or_else(|| bad("header counts overflow".into()))?;
             if expected > bytes.len() {
@@ -234,7 +227,7 @@ fn decode(file: &MappedFile, path: &Path) -> Result<CompactMap> {
     let h = header.map_err(|e| bad(format!("malformed header: {e}")))?;
     let layout = layout.expect("a parsed header has a layout");
     check_compact_header(&h).map_err(|e| bad(format!("header: {e}")))?;
-    let n = h.keypoint_count as usize;
+    let n = h.map.keypoint_count as usize;
     let slab = |i: usize, what: &str| -> Result<(usize, usize)> {
         let (start, len) = layout.sections[i];
         if start + len > body_end {
@@ -254,19 +247,20 @@ fn decode(file: &MappedFile, path: &Path) -> Result<CompactMap> {
         Ok(Slab::<f32>::mapped(file, s, count, what).map_err(map_err)?.to_vec())
     };
     let lists = h.lists as usize;
-    let centroids = read_f32(3, lists * h.dim, "centroids")?;
+    let centroids = read_f32(3, lists * h.map.dim, "centroids")?;
     let (s, _) = slab(4, "list starts")?;
     let list_starts: Vec<usize> = Slab::<u64>::mapped(file, s, lists + 1, "list starts")
         .map_err(map_err)?
         .iter()
         .map(|&v| usize::try_from(v).unwrap_or(usize::MAX))
         .collect();
-    let inv_scale = read_f32(5, h.dim, "scales")?;
+    let inv_scale = read_f32(5, h.map.dim, "scales")?;
     let slots = h.slots as usize;
     let (s, _) = slab(6, "slot rows")?;
     let ids = Slab::<u32>::mapped(file, s, slots, "slot rows").map_err(map_err)?;
     let (s, _) = slab(7, "codes")?;
-    let codes = Slab::<i8>::mapped(file, s, slots * h.dim.next_multiple_of(2), "codes").map_err(map_err)?;
+    let codes =
+        Slab::<i8>::mapped(file, s, slots * h.map.dim.next_multiple_of(2), "codes").map_err(map_err)?;
     if let Some(i) = positions.iter().position(|v| !v.is_finite()) {
         return Err(bad(format!("keypoint {}: position is not finite", i / 2)));
     }
@@ -274,13 +268,13 @@ fn decode(file: &MappedFile, path: &Path) -> Result<CompactMap> {
         return Err(bad(format!("keypoint {i}: spread is not finite and non-negative")));
     }
     let parts = IvfParts { centroids, list_starts, ids, inv_scale, codes };
-    let index = IvfIndex::from_parts(parts, h.dim, n, h.index, true).map_err(map_err)?;
+    let index = IvfIndex::from_parts(parts, h.map.dim, n, h.index, true).map_err(map_err)?;
     Ok(CompactMap {
-        method: h.method,
-        calibration: h.calibration,
-        stats: h.stats,
-        config: h.config,
-        models: h.models,
+        method: h.map.method,
+        calibration: h.map.calibration,
+        stats: h.map.stats,
+        config: h.map.config,
+        models: h.map.models,
         origin_m: h.origin_m,
         positions,
         member_count,
@@ -289,27 +283,18 @@ fn decode(file: &MappedFile, path: &Path) -> Result<CompactMap> {
     })
 }
 
-/// The header's own consistency: what a full map's must hold ([`check_header`]), a valid index
+/// The header's own consistency: what a full map's must hold ([`MapHeader::check`]), a valid index
 /// setting, a finite origin, and the lists an index over these rows has.
 fn check_compact_header(h: &Header) -> std::result::Result<(), String> {
-    check_header(&HeaderCore {
-        method: h.method,
-        descriptor_kind: h.descriptor_kind,
-        dim: h.dim,
-        calibration: &h.calibration,
-        keypoint_count: h.keypoint_count,
-        stats: &h.stats,
-        config: &h.config,
-        models: &h.models,
-    })?;
+    h.map.check()?;
     h.index.validate().map_err(|e| e.to_string())?;
     if !h.origin_m.iter().all(|v| v.is_finite()) {
         return Err("origin_m is not finite".into());
     }
-    if h.lists != (h.index.nlist as u64).min(h.keypoint_count) {
+    if h.lists != (h.index.nlist as u64).min(h.map.keypoint_count) {
         return Err(format!(
             "lists {} for nlist {} over {} keypoints",
-            h.lists, h.index.nlist, h.keypoint_count
+            h.lists, h.index.nlist, h.map.keypoint_count
         ));
     }
     Ok(())
