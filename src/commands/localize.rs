@@ -289,6 +289,22 @@ pub fn localize(args: &LocalizeArgs, json: bool) -> anyhow::Result<()> {
     }
     apply_estimate_args(&args.estimate, &mut estimate)?;
     let localizer = Localizer::with_any(map, estimate, extractor)?;
+    if !json {
+        let kind = if localizer.compact_map().is_some() { "compact map, memory-mapped" } else { "full map" };
+        let index = match localizer.index_config() {
+            IndexConfig::Ivf(p) if localizer.compact_map().is_some() => {
+                format!("its IVF-SQ8 index, {} lists, {} probed", p.nlist, p.nprobe)
+            }
+            IndexConfig::Ivf(p) => format!("IVF index built now, {} lists, {} probed", p.nlist, p.nprobe),
+            _ => "exact search".to_owned(),
+        };
+        eprintln!(
+            "{}: {kind}, {} keypoints of `{}`, {index}",
+            args.map.display(),
+            localizer.map_len(),
+            localizer.method()
+        );
+    }
     let bar = StageBar::new(json);
     let rows = localize_datasets(&localizer, &args.dataset, &|s| bar.update(s))?;
     bar.finish();
