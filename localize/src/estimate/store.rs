@@ -52,7 +52,7 @@ impl MapStore {
                 return Err(LocalizeError::invalid(
                     "index.nlist",
                     format!(
-                        "{}: the compact map's index has nlist {} built in; set only nprobe, or rebuild it with `koala map compact --nlist`",
+                        "{}: the compact map's index has nlist {} built in; keep that nlist and set nprobe, use `auto` (`koala localize --index auto`) for its stored probes, or rebuild it with `koala map compact --nlist`",
                         p.nlist,
                         index.params().nlist
                     ),
