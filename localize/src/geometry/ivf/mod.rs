@@ -245,15 +245,17 @@ impl IvfIndex {
             return Err("index: a scale or centroid is not finite".into());
         }
         if check_rows {
-            let mut seen = vec![false; len];
+            // One bit a row: 12.5 MB at 10^8 rows.
+            let mut seen = vec![0u64; len.div_ceil(64)];
             for &id in ids.iter().filter(|&&id| id != PAD) {
-                match seen.get_mut(id as usize) {
-                    Some(s) if !*s => *s = true,
-                    Some(_) => return Err(format!("index: row {id} is in two slots")),
-                    None => return Err(format!("index: row {id} is out of range ({len} rows)")),
+                let (word, bit) = (id as usize / 64, 1u64 << (id % 64));
+                match seen.get_mut(word) {
+                    Some(w) if (id as usize) < len && *w & bit == 0 => *w |= bit,
+                    Some(_) if (id as usize) < len => return Err(format!("index: row {id} is in two slots")),
+                    _ => return Err(format!("index: row {id} is out of range ({len} rows)")),
                 }
             }
-            if let Some(missing) = seen.iter().position(|s| !s) {
+            if let Some(missing) = (0..len).find(|&r| seen[r / 64] & (1u64 << (r % 64)) == 0) {
                 return Err(format!("index: row {missing} is in no list"));
             }
         } else if ids.iter().any(|&id| id != PAD && id as usize >= len) {

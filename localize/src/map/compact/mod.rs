@@ -5,8 +5,8 @@
 //! A keypoint keeps its position (f32 offsets from a f64 origin: 12 µm steps at 100 m), its
 //! member count and its spread (f32); its descriptor becomes one signed byte a component, in
 //! the IVF-SQ8 lists of the index ([`crate::geometry::Codes::I8`]), and the f32 descriptors are
-//! not kept. A query's candidates are therefore re-ranked by their decoded codes, not by exact
-//! scores, so a compact map's neighbours can differ from the full map's IVF-SQ8 ones where two
+//! not kept. A query's candidates are therefore re-ranked by their decoded codes (renormalised),
+//! not by exact scores, so a compact map's neighbours can differ from the full map's IVF-SQ8 ones where two
 //! candidates' scores differ by less than the quantisation; `docs/compact-maps.md` has the
 //! measured recall and TSR.
 //!

@@ -239,6 +239,10 @@ fn truncated_flipped_and_forged_compact_files_are_refused() {
     assert!(open_reason(&forged).contains("out of range"), "{}", open_reason(&forged));
     let forged = rewrite_body(&bytes, |b| b[ids..ids + 4].copy_from_slice(&u32::MAX.to_le_bytes()));
     assert!(open_reason(&forged).contains("in no list"), "{}", open_reason(&forged));
+    // The first list's second row written into its first slot too.
+    assert_ne!(&bytes[ids + 4..ids + 8], &u32::MAX.to_le_bytes(), "the first list has two rows");
+    let forged = rewrite_body(&bytes, |b| b.copy_within(ids + 4..ids + 8, ids));
+    assert!(open_reason(&forged).contains("is in two slots"), "{}", open_reason(&forged));
     let forged =
         rewrite_body(&bytes, |b| b[positions + 12..positions + 16].copy_from_slice(&f32::NAN.to_le_bytes()));
     assert!(open_reason(&forged).contains("keypoint 1: position"), "{}", open_reason(&forged));
