@@ -426,6 +426,7 @@ fn compact_rows(
     let path = std::env::temp_dir().join(format!("koala-bench-{}.koalamap", std::process::id()));
     compact.save(&path).map_err(loc)?;
     let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+    let full_bytes = map.to_bytes().map_err(loc)?.len();
     let t = Instant::now();
     let opened = CompactMap::open(&path);
     let _ = std::fs::remove_file(&path);
@@ -451,7 +452,7 @@ fn compact_rows(
          and {:.0} ms for the compact file (opened memory-mapped, checksum verified, its index stored)",
         map.len(),
         bytes as f64 / map.len().max(1) as f64,
-        (28 + 4 * map.descriptors.kind.dim()) as f64,
+        full_bytes as f64 / map.len().max(1) as f64,
         ms(full_ready),
         ms(ready)
     );

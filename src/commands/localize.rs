@@ -7,7 +7,7 @@ use koala_localize::geometry::{IndexConfig, IvfParams};
 use koala_localize::model::{BACKEND_ENV, RuntimeOptions, native_refusal, runtime_notice};
 use koala_localize::{
     AnyMap, CompactMap, EstimateConfig, ExtractorOptions, Localizer, Map, MapConfig, Method,
-    compact_ivf_params,
+    compact_ivf_params, compact_nprobe,
 };
 use koala_scenarios::localization::{
     FrameSource, MapOptions, MapSummary, Report, build_map_from_datasets, build_shard, evaluate,
@@ -198,7 +198,7 @@ fn map_compact(args: &CompactArgs, json: bool) -> anyhow::Result<()> {
     let mut params = compact_ivf_params(map.len());
     if let Some(nlist) = args.nlist {
         params.nlist = nlist;
-        params.nprobe = compact_ivf_params(map.len()).nprobe.min(nlist);
+        params.nprobe = compact_nprobe(nlist);
     }
     if let Some(nprobe) = args.nprobe {
         params.nprobe = nprobe;

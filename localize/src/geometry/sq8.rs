@@ -77,14 +77,14 @@ impl Sq8 {
         }
         let scale: Vec<f32> =
             max_abs.iter().map(|&m| if m > 0.0 && m.is_finite() { 127.0 / m } else { 1.0 }).collect();
-        let padded = dim.next_multiple_of(2);
+        let padded = Self::padded_dim(dim);
         let mut tiles = vec![0i8; ids.len() * padded];
         for (t, tile) in tiles.chunks_exact_mut(T * padded).enumerate() {
             for (r, &id) in ids[t * T..(t + 1) * T].iter().enumerate() {
                 if id != pad {
                     let row = &rows[id as usize * dim..(id as usize + 1) * dim];
                     for (d, (&v, &s)) in row.iter().zip(&scale).enumerate() {
-                        tile[(d / 2) * 2 * T + 2 * r + d % 2] = (v * s).round().clamp(-127.0, 127.0) as i8;
+                        tile[code_offset::<T>(d, r)] = (v * s).round().clamp(-127.0, 127.0) as i8;
                     }
                 }
             }
@@ -149,7 +149,7 @@ impl Sq8 {
                     let base = tile * T * self.padded;
                     let mut norm2 = 0.0f32;
                     for (d, (qd, inv)) in q.iter().zip(&self.inv_scale).enumerate() {
-                        let x = f32::from(tiles[base + (d / 2) * 2 * T + 2 * r + d % 2]) * inv;
+                        let x = f32::from(tiles[base + code_offset::<T>(d, r)]) * inv;
                         s += x * qd;
                         norm2 += x * x;
                     }
@@ -162,6 +162,13 @@ impl Sq8 {
         }
         top.into_neighbors()
     }
+}
+
+/// Where dimension `d` of slot `r` of a tile of `T` slots lies in the tile (pairs of
+/// dimensions, row-major within a pair; see [`Sq8`]).
+#[inline(always)]
+fn code_offset<const T: usize>(d: usize, r: usize) -> usize {
+    (d / 2) * 2 * T + 2 * r + d % 2
 }
 
 /// The best `r` (index, score) pairs by (higher score, lower index), NaN ignored, kept in an

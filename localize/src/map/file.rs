@@ -173,11 +173,6 @@ pub(crate) fn read_preamble(
         return Err(bad(format!("truncated: {} bytes, at least {min_len} needed", bytes.len())));
     }
     let found = u32::from_le_bytes(take::<4>(bytes, 8));
-    if magic == MAP_FILE_MAGIC && version == MAP_FILE_VERSION && found == super::COMPACT_MAP_FILE_VERSION {
-        return Err(bad(
-            "a compact map (format version 2): it localizes (`koala localize`, `AnyMap::open`) but is not a full map".into(),
-        ));
-    }
     if found != version {
         return Err(bad(format!("unknown {what} format version {found} (this build reads {version})")));
     }
@@ -194,6 +189,13 @@ pub(crate) fn read_preamble(
 
 pub(super) fn decode(bytes: &[u8], path: &Path) -> Result<Map> {
     let bad = |reason: String| LocalizeError::map_file(path, reason);
+    let compact = super::COMPACT_MAP_FILE_VERSION.to_le_bytes();
+    if bytes.len() >= 12 && &bytes[..8] == MAP_FILE_MAGIC && bytes[8..12] == compact {
+        return Err(bad(format!(
+            "a compact map (format version {}): it localizes (`koala localize`, `AnyMap::open`) but is not a full map",
+            super::COMPACT_MAP_FILE_VERSION
+        )));
+    }
     let header_end = read_preamble(bytes, path, MAP_FILE_MAGIC, MAP_FILE_VERSION, "map")?;
     let header: std::result::Result<Header, _> = serde_json::from_slice(&bytes[PREAMBLE_LEN..header_end]);
     // With a readable header, a size mismatch says "truncated" more precisely than the checksum.
@@ -259,10 +261,10 @@ pub(super) fn decode(bytes: &[u8], path: &Path) -> Result<Map> {
     })
 }
 
-/// A map header's own consistency: the descriptor kind and dimension of its method, a stamp
-/// for each model the method runs, a valid calibration and settings, as many clusters as
-/// keypoints. The error is the reason, for the caller to name the file.
 impl Header {
+    /// The header's own consistency: the descriptor kind and dimension of its method, a stamp
+    /// for each model the method runs, a valid calibration and settings, as many clusters as
+    /// keypoints. The error is the reason, for the caller to name the file.
     pub(crate) fn check(&self) -> std::result::Result<(), String> {
         let h = self;
         if h.descriptor_kind != h.method.descriptor_kind() {

@@ -32,7 +32,7 @@ use crate::types::{DescriptorSet, Keypoint, RgbImageView};
 
 pub use compact::{
     AnyMap, COMPACT_MAP_FILE_VERSION, COMPACT_MIN_NPROBE, COMPACT_NPROBE_DIVISOR, CompactMap,
-    compact_ivf_params,
+    compact_ivf_params, compact_nprobe,
 };
 pub use file::{MAP_FILE_MAGIC, MAP_FILE_VERSION};
 pub use part::MapPart;

@@ -211,14 +211,13 @@ impl IvfIndex {
     /// no f32 rows: candidates are re-ranked by their decoded codes. Errors (a message for the
     /// caller to attach the file to) when the parts do not fit together: list starts that are
     /// not ascending multiples of the tile or do not end at the slot count, a row index out of
-    /// range, a code or centroid count that does not match. With `check_rows`, also that
-    /// every row is in exactly one slot (this reads every id).
+    /// range, a code or centroid count that does not match, a row in no slot or in two (this
+    /// reads every id).
     pub(crate) fn from_parts(
         parts: IvfParts,
         dim: usize,
         len: usize,
         params: IvfParams,
-        check_rows: bool,
     ) -> std::result::Result<Self, String> {
         let IvfParts { centroids, list_starts, ids, inv_scale, codes } = parts;
         if dim == 0 || inv_scale.len() != dim {
@@ -244,26 +243,21 @@ impl IvfIndex {
         if !inv_scale.iter().all(|v| v.is_finite() && *v > 0.0) || !centroids.iter().all(|v| v.is_finite()) {
             return Err("index: a scale or centroid is not finite".into());
         }
-        if check_rows {
-            // One bit a row: 12.5 MB at 10^8 rows.
-            let mut seen = vec![0u64; len.div_ceil(64)];
-            for &id in ids.iter().filter(|&&id| id != PAD) {
-                let (word, bit) = (id as usize / 64, 1u64 << (id % 64));
-                match seen.get_mut(word) {
-                    Some(w) if (id as usize) < len && *w & bit == 0 => *w |= bit,
-                    Some(_) if (id as usize) < len => return Err(format!("index: row {id} is in two slots")),
-                    _ => return Err(format!("index: row {id} is out of range ({len} rows)")),
-                }
+        // One bit a row: 12.5 MB at 10^8 rows.
+        let mut seen = vec![0u64; len.div_ceil(64)];
+        for &id in ids.iter().filter(|&&id| id != PAD) {
+            let (word, bit) = (id as usize / 64, 1u64 << (id % 64));
+            match seen.get_mut(word) {
+                Some(w) if (id as usize) < len && *w & bit == 0 => *w |= bit,
+                Some(_) if (id as usize) < len => return Err(format!("index: row {id} is in two slots")),
+                _ => return Err(format!("index: row {id} is out of range ({len} rows)")),
             }
-            if let Some(missing) = (0..len).find(|&r| seen[r / 64] & (1u64 << (r % 64)) == 0) {
-                return Err(format!("index: row {missing} is in no list"));
-            }
-        } else if ids.iter().any(|&id| id != PAD && id as usize >= len) {
-            return Err(format!("index: a row index is out of range ({len} rows)"));
+        }
+        if let Some(missing) = (0..len).find(|&r| seen[r / 64] & (1u64 << (r % 64)) == 0) {
+            return Err(format!("index: row {missing} is in no list"));
         }
         let centroid_tiles = to_tiles::<IVF_TILE>(&centroids, dim);
-        let padded = Sq8::padded_dim(dim);
-        let sq8 = Sq8 { inv_scale, padded, tiles: codes, rows: None };
+        let sq8 = Sq8 { inv_scale, padded: Sq8::padded_dim(dim), tiles: codes, rows: None };
         let params = params.with_codes(Codes::I8);
         Ok(Self {
             dim,

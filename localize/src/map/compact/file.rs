@@ -84,9 +84,14 @@ fn header_of(map: &CompactMap) -> Header {
     }
 }
 
-fn header_bytes(map: &CompactMap) -> Result<Vec<u8>> {
-    serde_json::to_vec(&header_of(map))
-        .map_err(|e| LocalizeError::invalid("map", format!("header does not serialise: {e}")))
+/// The header's bytes and the layout they give the sections.
+fn encoded_header(map: &CompactMap) -> Result<(Vec<u8>, Layout)> {
+    let h = header_of(map);
+    let bytes = serde_json::to_vec(&h)
+        .map_err(|e| LocalizeError::invalid("map", format!("header does not serialise: {e}")))?;
+    let layout = Layout::new(bytes.len(), h.map.keypoint_count, h.map.dim, h.lists, h.slots)
+        .ok_or_else(|| LocalizeError::invalid("map", "sizes overflow"))?;
+    Ok((bytes, layout))
 }
 
 fn little_endian_only(path: &Path) -> Result<()> {
@@ -100,11 +105,7 @@ fn little_endian_only(path: &Path) -> Result<()> {
 }
 
 pub(super) fn file_len(map: &CompactMap) -> Result<u64> {
-    let h = header_of(map);
-    let header = header_bytes(map)?;
-    let layout = Layout::new(header.len(), h.map.keypoint_count, h.map.dim, h.lists, h.slots)
-        .ok_or_else(|| LocalizeError::invalid("map", "sizes overflow"))?;
-    Ok((layout.end + CHECKSUM_LEN) as u64)
+    Ok((encoded_header(map)?.1.end + CHECKSUM_LEN) as u64)
 }
 
 /// Hashes everything written through it.
@@ -133,10 +134,7 @@ impl<W: Write> Hashing<W> {
 
 pub(super) fn save(map: &CompactMap, path: &Path) -> Result<()> {
     little_endian_only(path)?;
-    let h = header_of(map);
-    let header = header_bytes(map)?;
-    let layout = Layout::new(header.len(), h.map.keypoint_count, h.map.dim, h.lists, h.slots)
-        .ok_or_else(|| LocalizeError::map_file(path, "sizes overflow"))?;
+    let (header, layout) = encoded_header(map)?;
     let parts = map.index.parts().ok_or_else(|| LocalizeError::invalid("map.index", "not i8 codes"))?;
     let starts: Vec<u64> = parts.list_starts.iter().map(|&s| s as u64).collect();
     let sections: [&[u8]; 8] = [
@@ -228,39 +226,18 @@ fn decode(file: &MappedFile, path: &Path) -> Result<CompactMap> {
     let layout = layout.expect("a parsed header has a layout");
     check_compact_header(&h).map_err(|e| bad(format!("header: {e}")))?;
     let n = h.map.keypoint_count as usize;
-    let slab = |i: usize, what: &str| -> Result<(usize, usize)> {
-        let (start, len) = layout.sections[i];
-        if start + len > body_end {
-            return Err(bad(format!("{what}: past the data")));
-        }
-        Ok((start, len))
-    };
-    let map_err = |e: String| bad(e);
-    let (s, _) = slab(0, "positions")?;
-    let positions = Slab::<f32>::mapped(file, s, 2 * n, "positions").map_err(map_err)?;
-    let (s, _) = slab(1, "member counts")?;
-    let member_count = Slab::<u32>::mapped(file, s, n, "member counts").map_err(map_err)?;
-    let (s, _) = slab(2, "spreads")?;
-    let spread_m = Slab::<f32>::mapped(file, s, n, "spreads").map_err(map_err)?;
-    let read_f32 = |i: usize, count: usize, what: &str| -> Result<Vec<f32>> {
-        let (s, _) = slab(i, what)?;
-        Ok(Slab::<f32>::mapped(file, s, count, what).map_err(map_err)?.to_vec())
-    };
-    let lists = h.lists as usize;
-    let centroids = read_f32(3, lists * h.map.dim, "centroids")?;
-    let (s, _) = slab(4, "list starts")?;
-    let list_starts: Vec<usize> = Slab::<u64>::mapped(file, s, lists + 1, "list starts")
-        .map_err(map_err)?
+    let positions = section::<f32>(file, &layout, 0, "positions").map_err(bad)?;
+    let member_count = section::<u32>(file, &layout, 1, "member counts").map_err(bad)?;
+    let spread_m = section::<f32>(file, &layout, 2, "spreads").map_err(bad)?;
+    let centroids = section::<f32>(file, &layout, 3, "centroids").map_err(bad)?.to_vec();
+    let list_starts: Vec<usize> = section::<u64>(file, &layout, 4, "list starts")
+        .map_err(bad)?
         .iter()
         .map(|&v| usize::try_from(v).unwrap_or(usize::MAX))
         .collect();
-    let inv_scale = read_f32(5, h.map.dim, "scales")?;
-    let slots = h.slots as usize;
-    let (s, _) = slab(6, "slot rows")?;
-    let ids = Slab::<u32>::mapped(file, s, slots, "slot rows").map_err(map_err)?;
-    let (s, _) = slab(7, "codes")?;
-    let codes =
-        Slab::<i8>::mapped(file, s, slots * h.map.dim.next_multiple_of(2), "codes").map_err(map_err)?;
+    let inv_scale = section::<f32>(file, &layout, 5, "scales").map_err(bad)?.to_vec();
+    let ids = section::<u32>(file, &layout, 6, "slot rows").map_err(bad)?;
+    let codes = section::<i8>(file, &layout, 7, "codes").map_err(bad)?;
     if let Some(i) = positions.iter().position(|v| !v.is_finite()) {
         return Err(bad(format!("keypoint {}: position is not finite", i / 2)));
     }
@@ -268,7 +245,7 @@ fn decode(file: &MappedFile, path: &Path) -> Result<CompactMap> {
         return Err(bad(format!("keypoint {i}: spread is not finite and non-negative")));
     }
     let parts = IvfParts { centroids, list_starts, ids, inv_scale, codes };
-    let index = IvfIndex::from_parts(parts, h.map.dim, n, h.index, true).map_err(map_err)?;
+    let index = IvfIndex::from_parts(parts, h.map.dim, n, h.index).map_err(bad)?;
     Ok(CompactMap {
         method: h.map.method,
         calibration: h.map.calibration,
@@ -281,6 +258,17 @@ fn decode(file: &MappedFile, path: &Path) -> Result<CompactMap> {
         spread_m,
         index,
     })
+}
+
+/// Section `i` of the layout as a slice of `T` (its byte length is a whole number of them).
+fn section<T: bytemuck::Pod>(
+    file: &MappedFile,
+    layout: &Layout,
+    i: usize,
+    what: &str,
+) -> std::result::Result<Slab<T>, String> {
+    let (start, len) = layout.sections[i];
+    Slab::mapped(file, start, len / size_of::<T>(), what)
 }
 
 /// The header's own consistency: what a full map's must hold ([`MapHeader::check`]), a valid index

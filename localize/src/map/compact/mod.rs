@@ -23,7 +23,7 @@ use std::path::Path;
 use super::{Map, MapConfig, MapKeypoint, MapStats};
 use crate::calibration::PixelCalibration;
 use crate::error::{LocalizeError, Result};
-use crate::geometry::{AUTO_NLIST_PER_SQRT_ROWS, Codes, IvfIndex, IvfParams, MAX_NLIST};
+use crate::geometry::{Codes, IvfIndex, IvfParams, auto_ivf_params};
 use crate::mapped::Slab;
 use crate::method::{Method, ModelStamp};
 
@@ -37,12 +37,17 @@ pub const COMPACT_NPROBE_DIVISOR: usize = 48;
 /// The index a compact map of `rows` keypoints gets by default: `nlist = round(2 √rows)` (as
 /// [`crate::geometry::auto_ivf_params`]), i8 codes, and `nprobe = max(64, ⌈nlist / 48⌉)` (at
 /// most `nlist`), which scales the probes with the lists: the auto setting's fixed 24 probes
-/// fall to recall@20 0.857 at 5·10⁶ SIM-3 rows, these give 0.970 at 279 483 real rows (64 of
-/// 1057 lists) and about 0.956 at 5·10⁶ (94 of 4472; `docs/compact-maps.md`).
+/// fall to recall@20 0.857 at 5·10⁶ SIM-3 rows; 64 of 1057 lists give 0.970 at 279 483 real
+/// rows and 96 of 4472 give 0.957 at 5·10⁶, where these give 94 (`docs/compact-maps.md`).
 pub fn compact_ivf_params(rows: usize) -> IvfParams {
-    let nlist = ((AUTO_NLIST_PER_SQRT_ROWS * (rows as f64).sqrt()).round() as usize).clamp(1, MAX_NLIST);
-    let nprobe = COMPACT_MIN_NPROBE.max(nlist.div_ceil(COMPACT_NPROBE_DIVISOR)).min(nlist);
-    IvfParams::new(nlist, nprobe).with_codes(Codes::I8)
+    let nlist = auto_ivf_params(rows).nlist;
+    IvfParams::new(nlist, compact_nprobe(nlist)).with_codes(Codes::I8)
+}
+
+/// The probes a compact map's index of `nlist` lists gets by default: `max(64, ⌈nlist / 48⌉)`,
+/// at most `nlist`.
+pub fn compact_nprobe(nlist: usize) -> usize {
+    COMPACT_MIN_NPROBE.max(nlist.div_ceil(COMPACT_NPROBE_DIVISOR)).min(nlist)
 }
 
 /// A map for localizing only, compact and memory-mapped (see the module docs).

@@ -71,6 +71,8 @@ fn a_compact_map_round_trips_memory_mapped_and_searches_as_in_memory() {
     let params = compact_ivf_params(map.len());
     assert_eq!((params.nlist, params.nprobe, params.codes), (126, 64, Codes::I8));
     assert_eq!(compact_ivf_params(5_000_000).nprobe, 94);
+    // `koala map compact --nlist N` probes by the same rule for its own N, at most N.
+    assert_eq!((compact_nprobe(8944), compact_nprobe(1000), compact_nprobe(10)), (187, 64, 10));
     let compact = CompactMap::from_map(&map, params).unwrap();
     assert!(!compact.is_mapped());
     compact.save(&path).unwrap();
