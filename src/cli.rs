@@ -107,8 +107,9 @@ pub enum MapCommand {
     /// Join every shard's map parts (`koala map --shard I/N --out DIR`) in dataset order and
     /// cluster them into one map: the bytes of the unsharded `koala map`.
     Merge(MergeArgs),
-    /// Write the compact form of a map (about 50 bytes a SEG-SIM keypoint, its IVF-SQ8 index
-    /// inside, memory-mapped by `koala localize`): for large maps, to localize only.
+    /// Write the compact form of a map (about 50 bytes a SEG-SIM keypoint, its IVF-SQ8 or
+    /// IVF-PQ4 index inside, memory-mapped by `koala localize`): for large maps, to localize
+    /// only.
     Compact(CompactArgs),
 }
 
@@ -128,6 +129,29 @@ pub struct CompactArgs {
     /// --index ivf --nlist N --nprobe P` with the stored N overrides it per run).
     #[arg(long, value_parser = at_least_one)]
     pub nprobe: Option<usize>,
+    /// Codes of the index: `i8` (IVF-SQ8, the default; about 51 bytes a SIM keypoint at 10⁶)
+    /// or `pq4` (4-bit codes scanned by table lookups, re-ranked by the i8 codes: 15 bytes a
+    /// SIM keypoint more, a faster scan; docs/compact-maps.md).
+    #[arg(long, value_enum)]
+    pub codes: Option<CompactCodesArg>,
+}
+
+/// `koala map compact --codes`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum CompactCodesArg {
+    /// i8 codes (IVF-SQ8).
+    I8,
+    /// 4-bit codes for the scan, i8 codes for the re-ranking (IVF-PQ4 fast scan).
+    Pq4,
+}
+
+impl From<CompactCodesArg> for koala_localize::geometry::Codes {
+    fn from(c: CompactCodesArg) -> Self {
+        match c {
+            CompactCodesArg::I8 => Self::I8,
+            CompactCodesArg::Pq4 => Self::Pq4,
+        }
+    }
 }
 
 /// `koala map merge`.
@@ -439,6 +463,8 @@ pub enum CodesArg {
     F32,
     /// i8 codes (IVF-SQ8), candidates re-ranked exactly.
     I8,
+    /// 4-bit codes scanned by table lookups (IVF-PQ4 fast scan), candidates re-ranked exactly.
+    Pq4,
 }
 
 impl From<CodesArg> for koala_localize::geometry::Codes {
@@ -446,6 +472,7 @@ impl From<CodesArg> for koala_localize::geometry::Codes {
         match c {
             CodesArg::F32 => Self::F32,
             CodesArg::I8 => Self::I8,
+            CodesArg::Pq4 => Self::Pq4,
         }
     }
 }
@@ -507,9 +534,14 @@ pub struct BenchKnnArgs {
     /// IVF lists (default: what `index = { kind = "auto" }` picks for each size).
     #[arg(long)]
     pub nlist: Option<usize>,
-    /// IVF row storage, one index each: `f32` (IVF-Flat), `i8` (IVF-SQ8, re-ranked exactly).
+    /// IVF row storage, one index each: `f32` (IVF-Flat), `i8` (IVF-SQ8, re-ranked exactly),
+    /// `pq4` (IVF-PQ4 fast scan, re-ranked exactly).
     #[arg(long, value_delimiter = ',', default_value = "f32,i8")]
     pub codes: Vec<CodesArg>,
+    /// Candidates re-ranked a query with i8 or pq4 codes, one report row each (default: the
+    /// codes' own, `max(4k, 64)` for i8 and `max(16k, 256)` for pq4).
+    #[arg(long, value_delimiter = ',')]
+    pub candidates: Vec<usize>,
     /// IVF lists probed per query, one report row each (values above nlist become nlist).
     #[arg(long, value_delimiter = ',', default_value = "1,4,8,16,24,32,64,128")]
     pub nprobe: Vec<usize>,

@@ -12,8 +12,9 @@
 //! x86-64 CPU (the owners' tests compare the two copies; SIFT's keypoint search and CenSure's
 //! filters are checked instead against committed OpenCV output, on whichever copy runs).
 //!
-//! The IVF-SQ8 kernel is the exception: it is written here with AVX2 intrinsics
-//! ([`tile_scores_i8_avx2`]); its loads rely on the slice lengths it checks on entry.
+//! The IVF-SQ8 and 4-bit fast-scan kernels are the exception: they are written here with AVX2
+//! intrinsics ([`tile_scores_i8_avx2`], [`pq4_block_sums_avx2`]); their loads rely on the
+//! slice lengths they check on entry.
 //!
 //! This module imports nothing from the rest of the crate: the owners depend on it, never the
 //! reverse.
@@ -103,13 +104,106 @@ pub(crate) fn tile_scores_i8_avx2(tile: &[i8], w: &[i16], scores: &mut [i32; 32]
     false
 }
 
+/// The 4-bit fast-scan block kernel on AVX2 with `vpshufb` (two sub-quantisers of 16 slots a
+/// lookup): the 32 sums of a block's codes over a quantised table (layout in
+/// `geometry::pq4`), and the mask of the slots whose sum is at least `least` (bit `i` for slot
+/// `i`). Returns `None`, leaving `out` alone, where it cannot run (no AVX2, baseline forced, a
+/// table that is not a whole number of 32-byte pairs, a short `block`); the caller then runs
+/// its plain loop, which gives the same exact integer sums and mask.
+pub(crate) fn pq4_block_sums_avx2(block: &[u8], lut: &[u8], least: u16, out: &mut [u16; 32]) -> Option<u32> {
+    #[cfg(target_arch = "x86_64")]
+    if avx2() && lut.len().is_multiple_of(32) && block.len() >= lut.len() {
+        #[allow(unsafe_code)]
+        // SAFETY: `avx2()` is true only when the running CPU reports AVX2, and the kernel
+        // reads `lut.len()` bytes of `lut` and of `block`, checked just above.
+        return Some(unsafe { x86::pq4_block_sums_avx2(block, lut, least, out) });
+    }
+    let _ = (block, lut, least, out);
+    None
+}
+
+/// Asks the CPU to bring the cache line holding the start of `data` closer (a hint: it reads
+/// nothing and cannot fault). For re-ranking, whose candidates lie at random in a large map.
+#[inline(always)]
+pub(crate) fn prefetch<T>(data: &[T]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        #[allow(unsafe_code)]
+        // SAFETY: a prefetch is only a hint; it never faults and does not read the memory
+        // architecturally, and SSE (which has it) is part of the x86-64 baseline.
+        unsafe {
+            _mm_prefetch::<_MM_HINT_T0>(data.as_ptr().cast());
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = data;
+}
+
 #[cfg(target_arch = "x86_64")]
 #[allow(unsafe_code)]
 mod x86 {
     use std::arch::x86_64::{
-        __m128i, __m256i, _mm_loadu_si128, _mm256_add_epi32, _mm256_cvtepi8_epi16, _mm256_madd_epi16,
-        _mm256_set1_epi32, _mm256_setzero_si256, _mm256_storeu_si256,
+        __m128i, __m256i, _mm_add_epi16, _mm_cmpeq_epi16, _mm_loadu_si128, _mm_max_epu16, _mm_movemask_epi8,
+        _mm_packs_epi16, _mm_set1_epi16, _mm_storeu_si128, _mm_unpackhi_epi16, _mm_unpacklo_epi16,
+        _mm256_add_epi16, _mm256_add_epi32, _mm256_and_si256, _mm256_castsi256_si128, _mm256_cvtepi8_epi16,
+        _mm256_extracti128_si256, _mm256_loadu_si256, _mm256_madd_epi16, _mm256_set1_epi8, _mm256_set1_epi16,
+        _mm256_set1_epi32, _mm256_setzero_si256, _mm256_shuffle_epi8, _mm256_srli_epi16, _mm256_storeu_si256,
     };
+
+    /// The AVX2 copy of the 4-bit block kernel. Safety: AVX2 present; `lut.len()` a multiple
+    /// of 32 and `block.len() >= lut.len()`.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn pq4_block_sums_avx2(
+        block: &[u8],
+        lut: &[u8],
+        least: u16,
+        out: &mut [u16; 32],
+    ) -> u32 {
+        let nibble = _mm256_set1_epi8(0x0f);
+        let low_byte = _mm256_set1_epi16(0x00ff);
+        // u16 lanes: lane j of the low half is sub-quantiser 2p's slot 2j (`even`) or 2j + 1
+        // (`odd`), of the high half sub-quantiser 2p + 1's; `lo` for slots 0..16, `hi` 16..32.
+        let (mut lo_even, mut lo_odd) = (_mm256_setzero_si256(), _mm256_setzero_si256());
+        let (mut hi_even, mut hi_odd) = (_mm256_setzero_si256(), _mm256_setzero_si256());
+        for p in 0..lut.len() / 32 {
+            // SAFETY: bytes 32p .. 32p + 32 lie within `lut` and `block` (the caller's bound).
+            let (codes, table) = unsafe {
+                (
+                    _mm256_loadu_si256(block.as_ptr().wrapping_add(32 * p).cast::<__m256i>()),
+                    _mm256_loadu_si256(lut.as_ptr().wrapping_add(32 * p).cast::<__m256i>()),
+                )
+            };
+            let lo = _mm256_shuffle_epi8(table, _mm256_and_si256(codes, nibble));
+            let hi = _mm256_shuffle_epi8(table, _mm256_and_si256(_mm256_srli_epi16::<4>(codes), nibble));
+            lo_even = _mm256_add_epi16(lo_even, _mm256_and_si256(lo, low_byte));
+            lo_odd = _mm256_add_epi16(lo_odd, _mm256_srli_epi16::<8>(lo));
+            hi_even = _mm256_add_epi16(hi_even, _mm256_and_si256(hi, low_byte));
+            hi_odd = _mm256_add_epi16(hi_odd, _mm256_srli_epi16::<8>(hi));
+        }
+        // Both halves (the two sub-quantisers of every pair) added, then even and odd slots
+        // interleaved back into slot order.
+        let lo_even = _mm_add_epi16(_mm256_castsi256_si128(lo_even), _mm256_extracti128_si256::<1>(lo_even));
+        let lo_odd = _mm_add_epi16(_mm256_castsi256_si128(lo_odd), _mm256_extracti128_si256::<1>(lo_odd));
+        let hi_even = _mm_add_epi16(_mm256_castsi256_si128(hi_even), _mm256_extracti128_si256::<1>(hi_even));
+        let hi_odd = _mm_add_epi16(_mm256_castsi256_si128(hi_odd), _mm256_extracti128_si256::<1>(hi_odd));
+        let q = [
+            _mm_unpacklo_epi16(lo_even, lo_odd),
+            _mm_unpackhi_epi16(lo_even, lo_odd),
+            _mm_unpacklo_epi16(hi_even, hi_odd),
+            _mm_unpackhi_epi16(hi_even, hi_odd),
+        ];
+        // sum >= least  <=>  max(sum, least) == sum (unsigned).
+        let t = _mm_set1_epi16(least as i16);
+        let ge = |v: __m128i| _mm_cmpeq_epi16(_mm_max_epu16(v, t), v);
+        let low = _mm_movemask_epi8(_mm_packs_epi16(ge(q[0]), ge(q[1]))) as u32;
+        let high = _mm_movemask_epi8(_mm_packs_epi16(ge(q[2]), ge(q[3]))) as u32;
+        for (j, v) in q.iter().enumerate() {
+            // SAFETY: `out` holds 32 u16, so lanes 8j .. 8j + 8 are in bounds.
+            unsafe { _mm_storeu_si128(out.as_mut_ptr().wrapping_add(8 * j).cast::<__m128i>(), *v) };
+        }
+        low | (high << 16)
+    }
 
     /// The AVX2 copy of the i8 tile kernel. Safety: AVX2 present; `w.len()` even and
     /// `tile.len() >= w.len() / 2 * 64`.

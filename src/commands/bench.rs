@@ -122,6 +122,7 @@ fn knn(args: &BenchKnnArgs, json: bool) -> anyhow::Result<()> {
         nlist: args.nlist,
         nprobe: args.nprobe.clone(),
         codes: args.codes.iter().map(|&c| Codes::from(c)).collect(),
+        candidates: args.candidates.clone(),
         python: if args.no_peer { None } else { reference_python(args.python.as_ref()) },
         peer_ef: args.peer_ef.clone(),
         seed: args.seed,

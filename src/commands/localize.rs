@@ -191,6 +191,15 @@ fn map_merge(args: &MergeArgs, json: bool) -> anyhow::Result<()> {
     save_map(&map, &args.out, json)
 }
 
+/// How reports name an index's codes.
+fn codes_name(codes: koala_localize::geometry::Codes) -> &'static str {
+    match codes {
+        koala_localize::geometry::Codes::F32 => "IVF-Flat",
+        koala_localize::geometry::Codes::I8 => "IVF-SQ8",
+        koala_localize::geometry::Codes::Pq4 => "IVF-PQ4",
+    }
+}
+
 /// `koala map compact`: the compact, memory-mappable form of a full map.
 fn map_compact(args: &CompactArgs, json: bool) -> anyhow::Result<()> {
     check_output(&args.out, "--out", &[args.map.as_path()])?;
@@ -202,6 +211,9 @@ fn map_compact(args: &CompactArgs, json: bool) -> anyhow::Result<()> {
     }
     if let Some(nprobe) = args.nprobe {
         params.nprobe = nprobe;
+    }
+    if let Some(codes) = args.codes {
+        params.codes = codes.into();
     }
     params.validate().context("--nlist/--nprobe")?;
     let compact =
@@ -216,17 +228,19 @@ fn map_compact(args: &CompactArgs, json: bool) -> anyhow::Result<()> {
     if json {
         let v = serde_json::json!({
             "keypoints": map.len(), "bytes": bytes, "full_bytes": full,
-            "bytes_per_keypoint": bytes as f64 / n, "nlist": p.nlist, "nprobe": p.nprobe, "out": args.out,
+            "bytes_per_keypoint": bytes as f64 / n, "nlist": p.nlist, "nprobe": p.nprobe, "codes": p.codes,
+            "out": args.out,
         });
         println!("{v}");
     } else {
         eprintln!(
-            "compact map {}: {} keypoints, {:.1} MB ({:.1} bytes a keypoint, full map {:.1}), IVF-SQ8 {} lists, {} probed -> {}",
+            "compact map {}: {} keypoints, {:.1} MB ({:.1} bytes a keypoint, full map {:.1}), {} {} lists, {} probed -> {}",
             map.method,
             map.len(),
             bytes as f64 / 1e6,
             bytes as f64 / n,
             full as f64 / n,
+            codes_name(p.codes),
             p.nlist,
             p.nprobe,
             args.out.display()
@@ -293,9 +307,11 @@ pub fn localize(args: &LocalizeArgs, json: bool) -> anyhow::Result<()> {
         let kind = if localizer.compact_map().is_some() { "compact map, memory-mapped" } else { "full map" };
         let index = match localizer.index_config() {
             IndexConfig::Ivf(p) if localizer.compact_map().is_some() => {
-                format!("its IVF-SQ8 index, {} lists, {} probed", p.nlist, p.nprobe)
+                format!("its {} index, {} lists, {} probed", codes_name(p.codes), p.nlist, p.nprobe)
             }
-            IndexConfig::Ivf(p) => format!("IVF index built now, {} lists, {} probed", p.nlist, p.nprobe),
+            IndexConfig::Ivf(p) => {
+                format!("{} index built now, {} lists, {} probed", codes_name(p.codes), p.nlist, p.nprobe)
+            }
             _ => "exact search".to_owned(),
         };
         eprintln!(

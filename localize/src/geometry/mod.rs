@@ -41,6 +41,7 @@ mod metrics;
 mod mode;
 mod motion_outliers;
 mod outliers;
+pub(crate) mod pq4;
 mod ransac;
 pub(crate) mod sq8;
 

@@ -39,6 +39,9 @@ pub enum Codes {
     F32,
     /// One byte a component (IVF-SQ8), candidates re-ranked exactly.
     I8,
+    /// Four bits a pair of components, scanned by table lookups (IVF-PQ4 fast scan, see
+    /// [`super::pq4`]), candidates re-ranked exactly (or by IVF-SQ8 codes in a compact map).
+    Pq4,
 }
 
 impl Codes {
@@ -122,7 +125,9 @@ impl Sq8 {
 
     /// The best `k` of the candidates (by slot; `ids[slot]` is the row) by exact score against
     /// the f32 rows (sequential sum over the dimensions, as the exact index), or without rows
-    /// by the score of the decoded code, as (row index, cosine distance).
+    /// by the score of the decoded code, as (row index, cosine distance). The candidates are
+    /// scored eight at a time, each still by its own sequential sum, so that their memory
+    /// reads and sums overlap; the neighbours kept do not depend on the order.
     pub(crate) fn rerank<const T: usize>(
         &self,
         q: &[f32],
@@ -130,35 +135,68 @@ impl Sq8 {
         ids: &[u32],
         k: usize,
     ) -> Vec<super::Neighbor> {
+        const GROUP: usize = 8;
         let dim = q.len();
         let mut top = TopK::new(k);
         let tiles: &[i8] = &self.tiles;
-        for (slot, _) in candidates.into_best() {
-            let id = ids[slot as usize];
-            let mut s = 0.0f32;
+        let slots: Vec<u32> = candidates.into_set().map(|(slot, _)| slot).collect();
+        // Where each candidate's values start: (row, or tile base) and the lane in the tile.
+        let place = |slot: u32| -> (usize, usize) {
+            match &self.rows {
+                Some(_) => (ids[slot as usize] as usize * dim, 0),
+                None => (slot as usize / T * T * self.padded, slot as usize % T),
+            }
+        };
+        let touch = |slot: u32| {
+            let (at, lane) = place(slot);
             match &self.rows {
                 Some(rows) => {
-                    for (x, qd) in rows[id as usize * dim..(id as usize + 1) * dim].iter().zip(q) {
-                        s += x * qd;
+                    crate::simd::prefetch(&rows[at..]);
+                    crate::simd::prefetch(&rows[at + dim - 1..]);
+                }
+                None => crate::simd::prefetch(&tiles[at + code_offset::<T>(0, lane)..]),
+            }
+        };
+        slots.iter().take(GROUP).for_each(|&s| touch(s));
+        for (g, group) in slots.chunks(GROUP).enumerate() {
+            // The next group's values are fetched while this one is scored.
+            slots.iter().skip((g + 1) * GROUP).take(GROUP).for_each(|&s| touch(s));
+            // A short last group repeats its first candidate (scored, then not pushed).
+            let mut at = [0usize; GROUP];
+            let mut lane = [0usize; GROUP];
+            for j in 0..GROUP {
+                (at[j], lane[j]) = place(group[j.min(group.len() - 1)]);
+            }
+            let mut s = [0.0f32; GROUP];
+            match &self.rows {
+                Some(rows) => {
+                    for (d, qd) in q.iter().enumerate() {
+                        for j in 0..GROUP {
+                            s[j] += rows[at[j] + d] * qd;
+                        }
                     }
                 }
                 None => {
                     // The decoded row, normalised as the rows it stands for were: its length
                     // differs from 1 by the quantisation, row to row.
-                    let (tile, r) = (slot as usize / T, slot as usize % T);
-                    let base = tile * T * self.padded;
-                    let mut norm2 = 0.0f32;
+                    let mut norm2 = [0.0f32; GROUP];
                     for (d, (qd, inv)) in q.iter().zip(&self.inv_scale).enumerate() {
-                        let x = f32::from(tiles[base + code_offset::<T>(d, r)]) * inv;
-                        s += x * qd;
-                        norm2 += x * x;
+                        for j in 0..GROUP {
+                            let x = f32::from(tiles[at[j] + code_offset::<T>(d, lane[j])]) * inv;
+                            s[j] += x * qd;
+                            norm2[j] += x * x;
+                        }
                     }
-                    if norm2 > 0.0 {
-                        s /= norm2.sqrt();
+                    for (sj, n2) in s.iter_mut().zip(norm2) {
+                        if n2 > 0.0 {
+                            *sj /= n2.sqrt();
+                        }
                     }
                 }
             }
-            top.push(id, s);
+            for (&slot, &sj) in group.iter().zip(&s) {
+                top.push(ids[slot as usize], sj);
+            }
         }
         top.into_neighbors()
     }
@@ -215,9 +253,17 @@ impl Candidates {
     }
 
     /// The best `r`, best first.
+    #[cfg(test)]
     pub(crate) fn into_best(mut self) -> impl Iterator<Item = (u32, f32)> {
         self.cut();
         self.buf.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        self.buf.into_iter()
+    }
+
+    /// The best `r`, in no particular order (for a re-ranking whose result does not depend on
+    /// it).
+    pub(crate) fn into_set(mut self) -> impl Iterator<Item = (u32, f32)> {
+        self.cut();
         self.buf.into_iter()
     }
 }

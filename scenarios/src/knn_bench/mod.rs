@@ -85,8 +85,12 @@ pub struct KnnBenchOptions {
     pub nlist: Option<usize>,
     /// IVF lists probed, one row each.
     pub nprobe: Vec<usize>,
-    /// IVF row storage, one index each: f32 (IVF-Flat) and/or i8 (IVF-SQ8).
+    /// IVF row storage, one index each: f32 (IVF-Flat), i8 (IVF-SQ8) and/or pq4 (IVF-PQ4
+    /// fast scan).
     pub codes: Vec<Codes>,
+    /// Candidates re-ranked a query with i8 or pq4 codes, one row each (empty: the codes'
+    /// default).
+    pub candidates: Vec<usize>,
     /// A Python with `usearch` for the peer rows (`None`: skipped).
     pub python: Option<PathBuf>,
     /// usearch HNSW `expansion_search` values, one row each per dtype.
@@ -120,6 +124,8 @@ pub struct Row {
     pub nprobe: Option<usize>,
     /// HNSW `expansion_search`.
     pub ef: Option<usize>,
+    /// Candidates re-ranked a query, where set by `--candidates`.
+    pub candidates: Option<usize>,
     /// The setting `IndexConfig::Auto` picks for this many rows.
     pub auto: bool,
     /// Build seconds on the pool's threads.
@@ -344,7 +350,7 @@ fn check(options: &KnnBenchOptions) -> Result<()> {
         return bad("dims", "every dimension must be at least 1");
     }
     if options.codes.is_empty() {
-        return bad("codes", "give at least one of f32, i8");
+        return bad("codes", "give at least one of f32, i8, pq4");
     }
     if options.nprobe.is_empty() || options.nprobe.contains(&0) {
         return bad("nprobe", "give at least one value, each at least 1");
@@ -388,6 +394,7 @@ fn bench_set(
         nlist: None,
         nprobe: None,
         ef: None,
+        candidates: None,
         auto: is_auto,
         build_s: 0.0,
         median_us: 0.0,
@@ -409,7 +416,23 @@ fn bench_set(
             codes_list.push(codes);
         }
     }
-    let searches = 1 + probes.len() * (codes_list.len() + usize::from(codes_list.contains(&Codes::I8)));
+    let pools: Vec<Option<usize>> = if options.candidates.is_empty() {
+        vec![None]
+    } else {
+        options.candidates.iter().map(|&c| Some(c)).collect()
+    };
+    let variants_of = |codes: Codes| -> &'static [&'static str] {
+        match codes {
+            Codes::F32 => &["ivf"],
+            Codes::I8 => &["ivf-sq8", "compact-map"],
+            Codes::Pq4 => &["ivf-pq4", "compact-pq4"],
+        }
+    };
+    let searches = 1 + probes.len()
+        * codes_list
+            .iter()
+            .map(|&c| variants_of(c).len() * if c == Codes::F32 { 1 } else { pools.len() })
+            .sum::<usize>();
     progress.start(&format!("{} {n}×{dim}", set.name), (nq * searches) as u64);
     let t = Instant::now();
     let exact = BruteForceIndex::new(&set.rows, dim).map_err(loc)?;
@@ -431,19 +454,17 @@ fn bench_set(
         let mut ivf =
             IvfIndex::new(&set.rows, dim, IvfParams::new(nlist, 1).with_codes(codes)).map_err(loc)?;
         let build_s = t.elapsed().as_secs_f64();
-        // i8 codes are measured twice: re-ranked exactly against the f32 rows, then as a
-        // compact map keeps them (no f32 rows, re-ranked by the decoded codes).
-        let variants: &[&str] = if codes == Codes::I8 { &["ivf-sq8", "compact-map"] } else { &["ivf"] };
-        for (v, &name) in variants.iter().enumerate() {
+        // Codes are measured twice: re-ranked exactly against the f32 rows, then as a compact
+        // map keeps them (no f32 rows, re-ranked by the decoded i8 codes).
+        let pools: &[Option<usize>] = if codes == Codes::F32 { &[None] } else { &pools };
+        for (v, &name) in variants_of(codes).iter().enumerate() {
             if v == 1 {
                 ivf.drop_rows();
             }
-            for &nprobe in &probes {
-                let (got, lat) =
-                    timed_queries(single, &set.queries, dim, progress, |q| ivf.search_nprobe(q, k, nprobe))
-                        .map_err(loc)?;
-                let batch_us =
-                    timed_batch(single, set, || ivf.search_nprobe(&set.queries, k, nprobe)).map_err(loc)?;
+            for (&nprobe, &pool) in probes.iter().flat_map(|p| pools.iter().map(move |c| (p, c))) {
+                let search = |q: &[f32]| ivf.search_candidates(q, k, nprobe, pool);
+                let (got, lat) = timed_queries(single, &set.queries, dim, progress, search).map_err(loc)?;
+                let batch_us = timed_batch(single, set, || search(&set.queries)).map_err(loc)?;
                 let (recall, top1) = recall(&got, &truth);
                 let median = percentile(&lat, 0.5);
                 let is_auto = codes == Codes::F32
@@ -460,6 +481,7 @@ fn bench_set(
                     top1,
                     nlist: Some(ivf.nlist()),
                     nprobe: Some(nprobe),
+                    candidates: pool,
                     ..base(name, is_auto)
                 });
             }
@@ -594,6 +616,7 @@ mod tests {
             nlist: Some(20),
             nprobe: vec![1, 20],
             codes: vec![Codes::F32],
+            candidates: Vec::new(),
             python: None,
             peer_ef: vec![16],
             seed: 1,

@@ -14,6 +14,10 @@ pub fn table(rows: &[Row], k: usize) -> String {
             (_, _, Some(ef)) => format!("{} ef {ef}", r.index),
             _ => r.index.clone(),
         };
+        let index = match r.candidates {
+            Some(c) => format!("{index} ×{c}"),
+            None => index,
+        };
         let index = if r.auto { format!("**{index} (auto)**") } else { index };
         s += &format!(
             "| {} | {} | {} | {index} | {:.2} | {:.0} | {:.0} | {:.1} | {:.1}× | {:.3} | {:.3} |\n",

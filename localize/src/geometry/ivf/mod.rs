@@ -24,6 +24,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::knn::{KnnIndex, Neighbor, TopK, max_score, normalize, to_tiles};
+use super::pq4::{Lut, Pq4, block_sums_best, pq4_rerank_candidates};
 use super::sq8::{Candidates, Codes, Sq8, rerank_candidates};
 use crate::error::{LocalizeError, Result};
 use crate::mapped::Slab;
@@ -123,8 +124,11 @@ pub struct IvfIndex {
     /// Normalised rows by slot, in tiles of `IVF_TILE` (`dim × IVF_TILE` floats each); empty
     /// with i8 codes.
     tiles: Vec<f32>,
-    /// The i8 codes and the rows for re-ranking, with `codes = "i8"`.
+    /// The i8 codes and the rows for re-ranking, with `codes = "i8"` (in tiles of
+    /// `IVF_TILE`, scanned) or `"pq4"` (a slot's code contiguous, for re-ranking only).
     sq8: Option<Box<Sq8>>,
+    /// The 4-bit codes, with `codes = "pq4"`.
+    pq4: Option<Box<Pq4>>,
 }
 
 impl IvfIndex {
@@ -176,8 +180,12 @@ impl IvfIndex {
             ids[fill[l as usize]] = i as u32;
             fill[l as usize] += 1;
         }
-        let (tiles, sq8) = match params.codes {
-            Codes::I8 => (Vec::new(), Some(Box::new(Sq8::new::<IVF_TILE>(rows, dim, &ids, PAD)))),
+        let (tiles, sq8, pq4) = match params.codes {
+            Codes::I8 => (Vec::new(), Some(Box::new(Sq8::new::<IVF_TILE>(rows, dim, &ids, PAD))), None),
+            Codes::Pq4 => {
+                let pq4 = Pq4::new(&rows, dim, &labels, &centroids, &ids, PAD, params.seed);
+                (Vec::new(), Some(Box::new(Sq8::new::<1>(rows, dim, &ids, PAD))), Some(Box::new(pq4)))
+            }
             Codes::F32 => {
                 let mut tiles = vec![0.0f32; slots * dim];
                 tiles.par_chunks_mut(IVF_TILE * dim).enumerate().for_each(|(t, tile)| {
@@ -190,7 +198,7 @@ impl IvfIndex {
                         }
                     }
                 });
-                (tiles, None)
+                (tiles, None, None)
             }
         };
         Ok(Self {
@@ -204,22 +212,27 @@ impl IvfIndex {
             ids: ids.into(),
             tiles,
             sq8,
+            pq4,
         })
     }
 
-    /// An IVF-SQ8 index from its parts as a compact map stores them (see [`IvfParts`]), with
-    /// no f32 rows: candidates are re-ranked by their decoded codes. Errors (a message for the
+    /// An IVF-SQ8 or IVF-PQ4 index (by `params.codes`) from its parts as a compact map stores
+    /// them (see [`IvfParts`]), with no f32 rows: candidates are re-ranked by their decoded i8
+    /// codes. Errors (a message for the
     /// caller to attach the file to) when the parts do not fit together: list starts that are
     /// not ascending multiples of the tile or do not end at the slot count, a row index out of
-    /// range, a code or centroid count that does not match, a row in no slot or in two (this
-    /// reads every id).
+    /// range, a code, codebook or centroid count that does not match, parts of other codes
+    /// than `params.codes`, a row in no slot or in two (this reads every id).
     pub(crate) fn from_parts(
         parts: IvfParts,
         dim: usize,
         len: usize,
         params: IvfParams,
     ) -> std::result::Result<Self, String> {
-        let IvfParts { centroids, list_starts, ids, inv_scale, codes } = parts;
+        let IvfParts { centroids, list_starts, ids, inv_scale, codes, pq4 } = parts;
+        if pq4.is_some() != (params.codes == Codes::Pq4) || params.codes == Codes::F32 {
+            return Err(format!("index: {:?} codes with the parts of another kind", params.codes));
+        }
         if dim == 0 || inv_scale.len() != dim {
             return Err(format!("index: {} scales for dimension {dim}", inv_scale.len()));
         }
@@ -256,9 +269,23 @@ impl IvfIndex {
         if let Some(missing) = (0..len).find(|&r| seen[r / 64] & (1u64 << (r % 64)) == 0) {
             return Err(format!("index: row {missing} is in no list"));
         }
+        let pq4 = match pq4 {
+            Some((codebooks, blocks)) => {
+                if codebooks.len() != Pq4::codebook_len(dim) || !codebooks.iter().all(|v| v.is_finite()) {
+                    return Err(format!(
+                        "index: {} finite 4-bit codebook values for dimension {dim}",
+                        codebooks.len()
+                    ));
+                }
+                if blocks.len() != slots / IVF_TILE * Pq4::block_bytes(dim) {
+                    return Err(format!("index: {} bytes of 4-bit codes for {slots} slots", blocks.len()));
+                }
+                Some(Box::new(Pq4 { subs: Pq4::subs_for(dim), codebooks, blocks }))
+            }
+            None => None,
+        };
         let centroid_tiles = to_tiles::<IVF_TILE>(&centroids, dim);
         let sq8 = Sq8 { inv_scale, padded: Sq8::padded_dim(dim), tiles: codes, rows: None };
-        let params = params.with_codes(Codes::I8);
         Ok(Self {
             dim,
             len,
@@ -270,10 +297,11 @@ impl IvfIndex {
             ids,
             tiles: Vec::new(),
             sq8: Some(Box::new(sq8)),
+            pq4,
         })
     }
 
-    /// The parts a compact map stores: `None` unless the index has i8 codes.
+    /// The parts a compact map stores: `None` with f32 rows.
     pub(crate) fn parts(&self) -> Option<IvfPartsRef<'_>> {
         let sq8 = self.sq8.as_deref()?;
         Some(IvfPartsRef {
@@ -282,6 +310,7 @@ impl IvfIndex {
             ids: &self.ids,
             inv_scale: &sq8.inv_scale,
             codes: &sq8.tiles,
+            pq4: self.pq4.as_deref().map(|p| (p.codebooks.as_slice(), &*p.blocks)),
         })
     }
 
@@ -335,6 +364,18 @@ impl IvfIndex {
     /// Like [`KnnIndex::search`] with `nprobe` lists per query instead of the built setting
     /// (clamped to `1..=nlist`), so that one index serves a sweep of settings.
     pub fn search_nprobe(&self, queries: &[f32], k: usize, nprobe: usize) -> Result<Vec<Vec<Neighbor>>> {
+        self.search_candidates(queries, k, nprobe, None)
+    }
+
+    /// Like [`Self::search_nprobe`], with `candidates` re-ranked a query instead of the
+    /// default for the codes (`None`; ignored with f32 rows, which are scanned exactly).
+    pub fn search_candidates(
+        &self,
+        queries: &[f32],
+        k: usize,
+        nprobe: usize,
+        candidates: Option<usize>,
+    ) -> Result<Vec<Vec<Neighbor>>> {
         let dim = self.dim;
         if !queries.len().is_multiple_of(dim) {
             return Err(LocalizeError::shape(
@@ -354,17 +395,26 @@ impl IvfIndex {
             .flat_map_iter(|chunk| {
                 let mut scores = Vec::with_capacity(self.centroid_tiles.len() / dim);
                 let mut order: Vec<u32> = Vec::with_capacity(self.nlist);
+                let mut keys: Vec<u64> = Vec::with_capacity(self.nlist);
                 let mut q = vec![0.0f32; dim];
                 let mut w = Vec::with_capacity(dim);
+                let mut lut = Lut::default();
                 chunk
                     .chunks_exact(dim)
                     .map(|raw| {
                         q.copy_from_slice(raw);
                         normalize(&mut q);
-                        self.probe(&q, nprobe, &mut scores, &mut order);
-                        match &self.sq8 {
-                            Some(sq8) => self.scan_i8(sq8, &q, k, &order, &mut w),
-                            None => self.scan_f32(&q, k, &order),
+                        self.probe(&q, nprobe, &mut scores, &mut keys, &mut order);
+                        match (&self.sq8, &self.pq4) {
+                            (Some(sq8), Some(pq4)) => {
+                                let r = candidates.unwrap_or_else(|| pq4_rerank_candidates(k));
+                                self.scan_pq4(pq4, sq8, &q, k, r, &order, &scores, &mut lut)
+                            }
+                            (Some(sq8), None) => {
+                                let r = candidates.unwrap_or_else(|| rerank_candidates(k));
+                                self.scan_i8(sq8, &q, k, r, &order, &mut w)
+                            }
+                            _ => self.scan_f32(&q, k, &order),
                         }
                     })
                     .collect::<Vec<_>>()
@@ -372,16 +422,36 @@ impl IvfIndex {
             .collect())
     }
 
-    /// The `nprobe` best lists of a normalised query, into `order`.
-    fn probe(&self, q: &[f32], nprobe: usize, scores: &mut Vec<f32>, order: &mut Vec<u32>) {
+    /// The `nprobe` best lists of a normalised query, into `order`, best first (by higher
+    /// score, then lower list; `keys` is scratch).
+    fn probe(
+        &self,
+        q: &[f32],
+        nprobe: usize,
+        scores: &mut Vec<f32>,
+        keys: &mut Vec<u64>,
+        order: &mut Vec<u32>,
+    ) {
         centroid_scores(&self.centroid_tiles, self.dim, q, scores);
-        order.clear();
-        order.extend(0..self.nlist as u32);
+        // One u64 a list whose ascending order is (higher score, lower list), so that the
+        // selection compares plain integers: the score's bits mapped to an unsigned key in
+        // `f32::total_cmp`'s order, inverted, above the list.
+        keys.clear();
+        keys.extend(scores[..self.nlist].iter().zip(0u32..).map(|(&s, l)| {
+            let bits = s.to_bits();
+            let ordered = if bits >> 31 == 1 { !bits } else { bits | 1 << 31 };
+            u64::from(!ordered) << 32 | u64::from(l)
+        }));
         if nprobe < self.nlist {
-            let rank = |a: &u32, b: &u32| scores[*b as usize].total_cmp(&scores[*a as usize]).then(a.cmp(b));
-            order.select_nth_unstable_by(nprobe - 1, rank);
-            order.truncate(nprobe);
+            keys.select_nth_unstable(nprobe - 1);
+            keys.truncate(nprobe);
         }
+        // Nearest lists first: the best candidates come early, so the scans' floors rise
+        // soon and fewer rows are pushed. (The results do not depend on the order: the
+        // candidates and neighbours kept are the best under a total order.)
+        keys.sort_unstable();
+        order.clear();
+        order.extend(keys.iter().map(|&k| k as u32));
     }
 
     /// The slot ranges of the tiles of the probed lists.
@@ -418,9 +488,17 @@ impl IvfIndex {
 
     /// Scans the probed lists' i8 codes for [`rerank_candidates`] candidates (by slot), then
     /// re-ranks them exactly (or by their decoded codes, without f32 rows).
-    fn scan_i8(&self, sq8: &Sq8, q: &[f32], k: usize, order: &[u32], w: &mut Vec<i16>) -> Vec<Neighbor> {
+    fn scan_i8(
+        &self,
+        sq8: &Sq8,
+        q: &[f32],
+        k: usize,
+        r: usize,
+        order: &[u32],
+        w: &mut Vec<i16>,
+    ) -> Vec<Neighbor> {
         sq8.weights(q, w);
-        let mut candidates = Candidates::new(rerank_candidates(k));
+        let mut candidates = Candidates::new(r.max(k));
         let mut tile_score = [0i32; IVF_TILE];
         let ids: &[u32] = &self.ids;
         let codes: &[i8] = &sq8.tiles;
@@ -443,6 +521,51 @@ impl IvfIndex {
             }
         }
         sq8.rerank::<IVF_TILE>(q, candidates, ids, k)
+    }
+
+    /// Scans the probed lists' 4-bit codes for `r` candidates (by slot), then re-ranks them
+    /// exactly (or by their i8 codes, without f32 rows). `scores` are the query's centroid
+    /// scores.
+    #[allow(clippy::too_many_arguments)]
+    fn scan_pq4(
+        &self,
+        pq4: &Pq4,
+        sq8: &Sq8,
+        q: &[f32],
+        k: usize,
+        r: usize,
+        order: &[u32],
+        scores: &[f32],
+        lut: &mut Lut,
+    ) -> Vec<Neighbor> {
+        pq4.lut(q, lut);
+        let mut candidates = Candidates::new(r.max(k));
+        let mut sums = [0u16; IVF_TILE];
+        let ids: &[u32] = &self.ids;
+        for &l in order {
+            let base = scores[l as usize] + lut.bias;
+            let (start, end) = (self.list_starts[l as usize], self.list_starts[l as usize + 1]);
+            for t0 in (start..end).step_by(IVF_TILE) {
+                // The sums that can reach the floor, one below for rounding: `push` decides on
+                // the score itself.
+                let floor = candidates.floor();
+                let least = if floor == f32::NEG_INFINITY {
+                    0
+                } else {
+                    (((floor - base) / lut.delta).ceil().clamp(1.0, 65536.0) - 1.0) as u16
+                };
+                let mut pass = block_sums_best(pq4.block(t0 / IVF_TILE), &lut.bytes, least, &mut sums);
+                while pass != 0 {
+                    let i = pass.trailing_zeros() as usize;
+                    pass &= pass - 1;
+                    let id = ids[t0 + i];
+                    if id != PAD {
+                        candidates.push((t0 + i) as u32, base + lut.delta * f32::from(sums[i]));
+                    }
+                }
+            }
+        }
+        sq8.rerank::<1>(q, candidates, ids, k)
     }
 }
 
@@ -470,8 +593,11 @@ pub(crate) struct IvfParts {
     pub(crate) ids: Slab<u32>,
     /// `1 / s_d` per dimension.
     pub(crate) inv_scale: Vec<f32>,
-    /// The codes by slot, in the tile layout of [`Sq8`].
+    /// The i8 codes by slot: in tiles of 32 slots by pairs of dimensions with i8 codes, a
+    /// slot's code contiguous with pq4 codes (see [`Sq8`]).
     pub(crate) codes: Slab<i8>,
+    /// With pq4 codes: the codebooks and the 4-bit codes by block (see [`Pq4`]).
+    pub(crate) pq4: Option<(Vec<f32>, Slab<u8>)>,
 }
 
 /// [`IvfParts`] borrowed from an index, for writing.
@@ -481,6 +607,7 @@ pub(crate) struct IvfPartsRef<'a> {
     pub(crate) ids: &'a [u32],
     pub(crate) inv_scale: &'a [f32],
     pub(crate) codes: &'a [i8],
+    pub(crate) pq4: Option<(&'a [f32], &'a [u8])>,
 }
 
 /// Scores of a normalised query against every centroid (tiles of `IVF_TILE`, padded).

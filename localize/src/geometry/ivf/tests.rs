@@ -91,7 +91,7 @@ fn recall_on_clustered_data_at_the_auto_setting() {
 fn identical_for_any_thread_count() {
     let data = clustered(20_000, 30, 50, 0.1, 21);
     let queries = random_rows(70, 30, 22);
-    for codes in [Codes::F32, Codes::I8] {
+    for codes in [Codes::F32, Codes::I8, Codes::Pq4] {
         let run = |threads: usize| {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
             pool.install(|| {
@@ -107,32 +107,38 @@ fn identical_for_any_thread_count() {
 }
 
 #[test]
-fn i8_codes_rerank_to_exact_scores_and_keep_the_recall() {
+fn i8_and_pq4_codes_rerank_to_exact_scores_and_keep_the_recall() {
     let (n, dim) = (30_000, 30);
     let data = clustered(n, dim, 300, 0.08, 31);
     let queries = clustered(200, dim, 300, 0.08, 31 ^ 0xbeef);
     let exact = BruteForceIndex::new(&data, dim).unwrap().search(&queries, 20).unwrap();
     let nlist = 346;
-    let all = IvfIndex::new(&data, dim, IvfParams::new(nlist, nlist).with_codes(Codes::I8)).unwrap();
-    let got = all.search(&queries, 20).unwrap();
-    // Every neighbour returned carries its exact distance, bit for bit: the exact index over
-    // that row alone scores it with the same kernel.
-    for (g, q) in got.iter().zip(queries.chunks_exact(dim)) {
-        for &(id, d) in g {
-            let i = id as usize;
-            let row = BruteForceIndex::new(&data[i * dim..(i + 1) * dim], dim).unwrap();
-            let want = row.search(q, 1).unwrap()[0][0].1;
-            assert_eq!(d.to_bits(), want.to_bits(), "row {id}");
-        }
-    }
-    let r_all = recall(&got, &exact);
-    assert!(r_all >= 0.99, "all lists probed: {r_all}");
-    let r = recall(&all.search_nprobe(&queries, 20, 24).unwrap(), &exact);
     let flat = IvfIndex::new(&data, dim, IvfParams::new(nlist, 24)).unwrap();
     let r_flat = recall(&flat.search(&queries, 20).unwrap(), &exact);
-    assert!(r >= r_flat - 0.02, "i8 {r} vs f32 {r_flat} at 24 lists");
-    // The same lists as the f32 index: the codes change the scan only.
-    assert_eq!(all.lists(), flat.lists());
+    for codes in [Codes::I8, Codes::Pq4] {
+        let all = IvfIndex::new(&data, dim, IvfParams::new(nlist, nlist).with_codes(codes)).unwrap();
+        let got = all.search(&queries, 20).unwrap();
+        // Every neighbour returned carries its exact distance, bit for bit: the exact index
+        // over that row alone scores it with the same kernel.
+        for (g, q) in got.iter().zip(queries.chunks_exact(dim)) {
+            for &(id, d) in g {
+                let i = id as usize;
+                let row = BruteForceIndex::new(&data[i * dim..(i + 1) * dim], dim).unwrap();
+                let want = row.search(q, 1).unwrap()[0][0].1;
+                assert_eq!(d.to_bits(), want.to_bits(), "{codes:?} row {id}");
+            }
+        }
+        let r_all = recall(&got, &exact);
+        assert!(r_all >= 0.99, "{codes:?}, all lists probed: {r_all}");
+        let r = recall(&all.search_nprobe(&queries, 20, 24).unwrap(), &exact);
+        assert!(r >= r_flat - 0.02, "{codes:?} {r} vs f32 {r_flat} at 24 lists");
+        // The same lists as the f32 index: the codes change the scan only.
+        assert_eq!(all.lists(), flat.lists());
+        // Fewer candidates can only lose neighbours; a pool of k still returns k.
+        let few = all.search_candidates(&queries, 20, 24, Some(20)).unwrap();
+        assert!(few.iter().all(|g| g.len() == 20));
+        assert!(recall(&few, &exact) <= r + 1e-9, "{codes:?}");
+    }
 }
 
 #[test]

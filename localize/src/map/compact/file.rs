@@ -8,7 +8,8 @@ use sha2::{Digest, Sha256};
 
 use super::CompactMap;
 use crate::error::{LocalizeError, Result};
-use crate::geometry::{IvfIndex, IvfParams, IvfParts, KnnIndex};
+use crate::geometry::pq4::{BLOCK, Pq4};
+use crate::geometry::{Codes, IvfIndex, IvfParams, IvfParts, KnnIndex};
 use crate::map::MAP_FILE_MAGIC;
 use crate::map::file::{CHECKSUM_LEN, Header as MapHeader, PREAMBLE_LEN, read_preamble, write_atomically};
 use crate::mapped::{MappedFile, Slab};
@@ -29,18 +30,29 @@ struct Header {
     slots: u64,
 }
 
+impl Header {
+    /// Whether the index has pq4 codes (and the file their two sections).
+    fn is_pq4(&self) -> bool {
+        self.index.codes == Codes::Pq4
+    }
+}
+
+/// Sections of the layout (the last two only with pq4 codes).
+const SECTIONS: usize = 10;
+
 /// Byte ranges of the sections, in file order.
 struct Layout {
     /// (start, length) of positions, members, spreads, centroids, list starts, scales, ids,
-    /// codes.
-    sections: [(usize, usize); 8],
+    /// i8 codes, then with pq4 codes the 4-bit codebooks and codes (empty, and not padded to,
+    /// with i8 codes: such a file is laid out as before they existed).
+    sections: [(usize, usize); SECTIONS],
     /// Where the checksum starts.
     end: usize,
 }
 
 impl Layout {
     /// The layout for a header of `header_len` bytes and these counts; `None` on overflow.
-    fn new(header_len: usize, n: u64, dim: usize, lists: u64, slots: u64) -> Option<Self> {
+    fn new(header_len: usize, n: u64, dim: usize, lists: u64, slots: u64, pq4: bool) -> Option<Self> {
         let (n, lists, slots) =
             (usize::try_from(n).ok()?, usize::try_from(lists).ok()?, usize::try_from(slots).ok()?);
         let padded = dim.checked_next_multiple_of(2)?;
@@ -53,11 +65,13 @@ impl Layout {
             dim.checked_mul(4)?,
             slots.checked_mul(4)?,
             slots.checked_mul(padded)?,
+            if pq4 { Pq4::codebook_len(dim).checked_mul(4)? } else { 0 },
+            if pq4 { (slots / BLOCK).checked_mul(Pq4::block_bytes(dim))? } else { 0 },
         ];
         let mut at = PREAMBLE_LEN.checked_add(header_len)?;
-        let mut sections = [(0, 0); 8];
-        for (s, len) in sections.iter_mut().zip(lengths) {
-            let start = at.checked_next_multiple_of(ALIGN)?;
+        let mut sections = [(0, 0); SECTIONS];
+        for (i, (s, len)) in sections.iter_mut().zip(lengths).enumerate() {
+            let start = if i >= 8 && len == 0 { at } else { at.checked_next_multiple_of(ALIGN)? };
             *s = (start, len);
             at = start.checked_add(len)?;
         }
@@ -89,7 +103,7 @@ fn encoded_header(map: &CompactMap) -> Result<(Vec<u8>, Layout)> {
     let h = header_of(map);
     let bytes = serde_json::to_vec(&h)
         .map_err(|e| LocalizeError::invalid("map", format!("header does not serialise: {e}")))?;
-    let layout = Layout::new(bytes.len(), h.map.keypoint_count, h.map.dim, h.lists, h.slots)
+    let layout = Layout::new(bytes.len(), h.map.keypoint_count, h.map.dim, h.lists, h.slots, h.is_pq4())
         .ok_or_else(|| LocalizeError::invalid("map", "sizes overflow"))?;
     Ok((bytes, layout))
 }
@@ -135,9 +149,11 @@ impl<W: Write> Hashing<W> {
 pub(super) fn save(map: &CompactMap, path: &Path) -> Result<()> {
     little_endian_only(path)?;
     let (header, layout) = encoded_header(map)?;
-    let parts = map.index.parts().ok_or_else(|| LocalizeError::invalid("map.index", "not i8 codes"))?;
+    let parts =
+        map.index.parts().ok_or_else(|| LocalizeError::invalid("map.index", "f32 rows, not codes"))?;
     let starts: Vec<u64> = parts.list_starts.iter().map(|&s| s as u64).collect();
-    let sections: [&[u8]; 8] = [
+    let (codebooks, blocks) = parts.pq4.unwrap_or((&[], &[]));
+    let sections: [&[u8]; SECTIONS] = [
         bytemuck::cast_slice(&map.positions),
         bytemuck::cast_slice(&map.member_count),
         bytemuck::cast_slice(&map.spread_m),
@@ -146,6 +162,8 @@ pub(super) fn save(map: &CompactMap, path: &Path) -> Result<()> {
         bytemuck::cast_slice(parts.inv_scale),
         bytemuck::cast_slice(parts.ids),
         bytemuck::cast_slice(parts.codes),
+        bytemuck::cast_slice(codebooks),
+        blocks,
     ];
     write_atomically(path, |f| {
         let mut w =
@@ -195,11 +213,15 @@ fn decode(file: &MappedFile, path: &Path) -> Result<CompactMap> {
     let header: std::result::Result<Header, _> = serde_json::from_slice(&bytes[PREAMBLE_LEN..header_end]);
     let layout = match &header {
         Ok(h) => {
-            let layout =
-                Layout::new(header_end - PREAMBLE_LEN, h.map.keypoint_count, h.map.dim, h.lists, h.slots)
-                    .ok_or_else(|| {
-                        bad(format!("header counts overflow: {} keypoints", h.map.keypoint_count))
-                    })?;
+            let layout = Layout::new(
+                header_end - PREAMBLE_LEN,
+                h.map.keypoint_count,
+                h.map.dim,
+                h.lists,
+                h.slots,
+                h.is_pq4(),
+            )
+            .ok_or_else(|| bad(format!("header counts overflow: {} keypoints", h.map.keypoint_count)))?;
             let expected =
                 layout.end.checked_add(CHECKSUM_LEN).ok_or_else(|| bad("header counts overflow".into()))?;
             if expected > bytes.len() {
@@ -238,13 +260,19 @@ fn decode(file: &MappedFile, path: &Path) -> Result<CompactMap> {
     let inv_scale = section::<f32>(file, &layout, 5, "scales").map_err(bad)?.to_vec();
     let ids = section::<u32>(file, &layout, 6, "slot rows").map_err(bad)?;
     let codes = section::<i8>(file, &layout, 7, "codes").map_err(bad)?;
+    let pq4 = if h.is_pq4() {
+        let codebooks = section::<f32>(file, &layout, 8, "4-bit codebooks").map_err(bad)?.to_vec();
+        Some((codebooks, section::<u8>(file, &layout, 9, "4-bit codes").map_err(bad)?))
+    } else {
+        None
+    };
     if let Some(i) = positions.iter().position(|v| !v.is_finite()) {
         return Err(bad(format!("keypoint {}: position is not finite", i / 2)));
     }
     if let Some(i) = spread_m.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
         return Err(bad(format!("keypoint {i}: spread is not finite and non-negative")));
     }
-    let parts = IvfParts { centroids, list_starts, ids, inv_scale, codes };
+    let parts = IvfParts { centroids, list_starts, ids, inv_scale, codes, pq4 };
     let index = IvfIndex::from_parts(parts, h.map.dim, n, h.index).map_err(bad)?;
     Ok(CompactMap {
         method: h.map.method,
@@ -276,6 +304,9 @@ fn section<T: bytemuck::Pod>(
 fn check_compact_header(h: &Header) -> std::result::Result<(), String> {
     h.map.check()?;
     h.index.validate().map_err(|e| e.to_string())?;
+    if h.index.codes == Codes::F32 {
+        return Err("index.codes: f32, but a compact map stores i8 or pq4 codes".into());
+    }
     if !h.origin_m.iter().all(|v| v.is_finite()) {
         return Err("origin_m is not finite".into());
     }
@@ -291,6 +322,12 @@ fn check_compact_header(h: &Header) -> std::result::Result<(), String> {
 /// (positions, slot rows) section starts for these counts, for the tests' forgeries.
 #[cfg(test)]
 pub(super) fn test_layout(header_len: usize, n: u64, dim: usize, lists: u64, slots: u64) -> (usize, usize) {
-    let l = Layout::new(header_len, n, dim, lists, slots).expect("layout");
+    let l = Layout::new(header_len, n, dim, lists, slots, false).expect("layout");
     (l.sections[0].0, l.sections[6].0)
+}
+
+/// The pq4 codebooks' section start for these counts, for the tests' forgeries.
+#[cfg(test)]
+pub(super) fn test_pq4_codebooks(header_len: usize, n: u64, dim: usize, lists: u64, slots: u64) -> usize {
+    Layout::new(header_len, n, dim, lists, slots, true).expect("layout").sections[8].0
 }

@@ -29,6 +29,8 @@ use crate::method::{Method, ModelStamp};
 
 pub use file::COMPACT_MAP_FILE_VERSION;
 
+/// The codes of a compact map's index when [`CompactMap::from_map`] is asked for f32.
+pub const COMPACT_CODES: Codes = Codes::I8;
 /// Probes of a compact map's index at least ([`compact_ivf_params`]).
 pub const COMPACT_MIN_NPROBE: usize = 64;
 /// A compact map's index probes at least one list in this many ([`compact_ivf_params`]).
@@ -74,9 +76,10 @@ pub struct CompactMap {
 }
 
 impl CompactMap {
-    /// The compact form of `map`, its index built with `params` (i8 codes whatever
-    /// `params.codes` says; [`compact_ivf_params`] is the default). The keypoints keep their
-    /// order. Errors: invalid `params`, a map whose descriptors do not match its keypoints.
+    /// The compact form of `map`, its index built with `params` (`codes` i8 or pq4; f32
+    /// becomes [`COMPACT_CODES`]; [`compact_ivf_params`] is the default). The keypoints keep
+    /// their order. Errors: invalid `params`, a map whose descriptors do not match its
+    /// keypoints.
     pub fn from_map(map: &Map, params: IvfParams) -> Result<Self> {
         let n = map.keypoints.len();
         let dim = map.descriptors.kind.dim();
@@ -87,7 +90,8 @@ impl CompactMap {
                 map.descriptors.data.len(),
             ));
         }
-        let mut index = IvfIndex::new(&map.descriptors.data, dim, params.with_codes(Codes::I8))?;
+        let codes = if params.codes == Codes::F32 { COMPACT_CODES } else { params.codes };
+        let mut index = IvfIndex::new(&map.descriptors.data, dim, params.with_codes(codes))?;
         index.drop_rows();
         let origin_m = if n == 0 {
             [0.0, 0.0]

@@ -249,3 +249,47 @@ fn truncated_flipped_and_forged_compact_files_are_refused() {
         rewrite_body(&bytes, |b| b[positions + 12..positions + 16].copy_from_slice(&f32::NAN.to_le_bytes()));
     assert!(open_reason(&forged).contains("keypoint 1: position"), "{}", open_reason(&forged));
 }
+
+#[test]
+fn a_pq4_compact_map_round_trips_and_an_i8_one_still_opens() {
+    let dir = tempfile::tempdir().unwrap();
+    let map = sim_map(6000, 6);
+    let q = queries(&map, 200, 7);
+    let exact = BruteForceIndex::new(&map.descriptors.data, 30).unwrap().search(&q, 20).unwrap();
+    let bits = |r: &[Vec<Neighbor>]| r.iter().flatten().map(|(i, d)| (*i, d.to_bits())).collect::<Vec<_>>();
+    let base = compact_ivf_params(map.len());
+    let mut sizes = Vec::new();
+    for codes in [Codes::I8, Codes::Pq4] {
+        let path = dir.path().join(format!("{codes:?}.koalamap"));
+        let compact = CompactMap::from_map(&map, base.with_codes(codes)).unwrap();
+        assert_eq!(compact.index().params().codes, codes);
+        compact.save(&path).unwrap();
+        let opened = CompactMap::open(&path).unwrap();
+        assert_eq!(opened.index().params(), compact.index().params());
+        let mapped = opened.index().search(&q, 20).unwrap();
+        assert_eq!(bits(&mapped), bits(&compact.index().search(&q, 20).unwrap()), "{codes:?}");
+        let r = recall(&mapped, &exact);
+        eprintln!("{codes:?} compact recall@20 {r:.4}, {} bytes", compact.file_bytes().unwrap());
+        assert!(r > 0.9, "{codes:?}: {r}");
+        sizes.push((compact.file_bytes().unwrap(), compact.index().slots() as u64));
+    }
+    // The codes' kind is in the header, and f32 is not one a compact map has.
+    let bytes = std::fs::read(dir.path().join("Pq4.koalamap")).unwrap();
+    let forged = rewrite_header(&bytes, |h| h.replace("\"codes\":\"pq4\"", "\"codes\":\"f32\""));
+    let r = open_reason(&forged);
+    assert!(r.contains("index.codes") || r.contains("trailing bytes"), "{r}");
+    // The 4-bit codes add half a byte a component (15 bytes a SIM slot) to the i8 codes, and
+    // the codebooks (30 × 16 f32), each section aligned to 64 bytes.
+    let (extra, slots) = (sizes[1].0 - sizes[0].0, sizes[0].1);
+    assert_eq!(sizes[1].1, slots);
+    assert!((15 * slots + 30 * 16 * 4..15 * slots + 30 * 16 * 4 + 128).contains(&extra), "{sizes:?}");
+    // A forged pq4 file: a codebook value that is not finite, behind a valid checksum.
+    let path = dir.path().join("Pq4.koalamap");
+    let bytes = std::fs::read(&path).unwrap();
+    let opened = CompactMap::open(&path).unwrap();
+    let header_len = u64::from_le_bytes(bytes[12..20].try_into().unwrap()) as usize;
+    let (nlist, slots) = (opened.index().nlist() as u64, opened.index().slots() as u64);
+    let books = super::file::test_pq4_codebooks(header_len, 6000, 30, nlist, slots);
+    let forged = rewrite_body(&bytes, |b| b[books..books + 4].copy_from_slice(&f32::NAN.to_le_bytes()));
+    assert!(open_reason(&forged).contains("codebook"), "{}", open_reason(&forged));
+}
