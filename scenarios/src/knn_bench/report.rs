@@ -36,7 +36,9 @@ pub fn to_markdown(report: &KnnReport) -> String {
          the queries; batch µs/q: all queries in one call on one thread, per query (a frame's keypoints \
          are searched so). `ivf L/P`: IVF-Flat with L lists, P probed; `ivf-sq8 L/P`: the same lists with i8 codes, \
          the {rerank} best approximate scores re-ranked exactly; `compact-map L/P`: the same index as a \
-         compact map keeps it, without f32 rows, re-ranked by the decoded codes. `usearch-hnsw-T ef E`: usearch's HNSW \
+         compact map keeps it, without f32 rows, re-ranked by the decoded codes; `ivf-pq4 L/P` and `compact-pq4 L/P`: \
+         the same lists scanned by 4-bit codes (a table lookup a component), the {pq4_rerank} best re-ranked \
+         exactly or by the decoded i8 codes; `×R`: R candidates re-ranked (`--candidates`). `usearch-hnsw-T ef E`: usearch's HNSW \
          over T (f32 or i8) vectors, searched with expansion E. recall@{k}: the mean fraction of the \
          exact {k} nearest (cosine, ties to the lower index) that the index returns; top-1: the \
          fraction of queries whose exact nearest row comes first; speed-up: exact median over this \
@@ -44,6 +46,7 @@ pub fn to_markdown(report: &KnnReport) -> String {
         report.command,
         report.threads,
         rerank = koala_localize::geometry::rerank_candidates(report.k),
+        pq4_rerank = koala_localize::geometry::pq4_rerank_candidates(report.k),
         k = report.k
     );
     s += &table(&report.rows, report.k);
