@@ -539,7 +539,7 @@ pub struct BenchKnnArgs {
     #[arg(long, value_delimiter = ',', default_value = "f32,i8")]
     pub codes: Vec<CodesArg>,
     /// Candidates re-ranked a query with i8 or pq4 codes, one report row each (default: the
-    /// codes' own, `max(4k, 64)` for i8 and `max(16k, 256)` for pq4).
+    /// codes' own, `max(4k, 64)` for i8 and `max(4k, 128)` for pq4).
     #[arg(long, value_delimiter = ',')]
     pub candidates: Vec<usize>,
     /// IVF lists probed per query, one report row each (values above nlist become nlist).

@@ -69,11 +69,11 @@ pub use outliers::{
     DEFAULT_OUTLIER_WINDOW, OutlierConfig, OutlierMethod, PAPER_OUTLIER_ALPHA, remove_outliers,
     remove_outliers_xy,
 };
+pub use pq4::{PQ4_RERANK_MIN, PQ4_RERANK_PER_K, pq4_rerank_candidates};
 pub use ransac::{
     PAPER_RANSAC_MAX_TRIALS, PAPER_RANSAC_MIN_SAMPLES, PAPER_RANSAC_RESIDUAL_THRESHOLD_M, RansacConfig,
     RansacResult, fit_euclidean, ransac_euclidean,
 };
-pub use pq4::{PQ4_RERANK_MIN, PQ4_RERANK_PER_K, pq4_rerank_candidates};
 pub use sq8::{Codes, RERANK_MIN, RERANK_PER_K, rerank_candidates};
 
 /// What the geometry tests share.

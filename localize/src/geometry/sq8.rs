@@ -39,7 +39,7 @@ pub enum Codes {
     F32,
     /// One byte a component (IVF-SQ8), candidates re-ranked exactly.
     I8,
-    /// Four bits a pair of components, scanned by table lookups (IVF-PQ4 fast scan, see
+    /// Four bits a component, scanned by table lookups (IVF-PQ4 fast scan, see
     /// [`super::pq4`]), candidates re-ranked exactly (or by IVF-SQ8 codes in a compact map).
     Pq4,
 }
@@ -161,7 +161,7 @@ impl Sq8 {
         for (g, group) in slots.chunks(GROUP).enumerate() {
             // The next group's values are fetched while this one is scored.
             slots.iter().skip((g + 1) * GROUP).take(GROUP).for_each(|&s| touch(s));
-            // A short last group repeats its first candidate (scored, then not pushed).
+            // A short last group repeats its last candidate (scored, then not pushed).
             let mut at = [0usize; GROUP];
             let mut lane = [0usize; GROUP];
             for j in 0..GROUP {
@@ -222,7 +222,7 @@ pub(crate) struct Candidates {
 
 impl Candidates {
     pub(crate) fn new(r: usize) -> Self {
-        Self { r, buf: Vec::with_capacity(4 * r.max(1)), floor: f32::NEG_INFINITY }
+        Self { r, buf: Vec::with_capacity(r.max(1).saturating_mul(4)), floor: f32::NEG_INFINITY }
     }
 
     /// Scores below this cannot enter.

@@ -271,9 +271,13 @@ impl IvfIndex {
         }
         let pq4 = match pq4 {
             Some((codebooks, blocks)) => {
-                if codebooks.len() != Pq4::codebook_len(dim) || !codebooks.iter().all(|v| v.is_finite()) {
+                let ascending = codebooks.chunks(16).all(|b| b.windows(2).all(|w| w[0] <= w[1]));
+                if codebooks.len() != Pq4::codebook_len(dim)
+                    || !codebooks.iter().all(|v| v.is_finite())
+                    || !ascending
+                {
                     return Err(format!(
-                        "index: {} finite 4-bit codebook values for dimension {dim}",
+                        "index: {} 4-bit codebook values for dimension {dim}, or one not finite or out of order",
                         codebooks.len()
                     ));
                 }
@@ -407,11 +411,11 @@ impl IvfIndex {
                         self.probe(&q, nprobe, &mut scores, &mut keys, &mut order);
                         match (&self.sq8, &self.pq4) {
                             (Some(sq8), Some(pq4)) => {
-                                let r = candidates.unwrap_or_else(|| pq4_rerank_candidates(k));
+                                let r = candidates.unwrap_or_else(|| pq4_rerank_candidates(k)).min(self.len);
                                 self.scan_pq4(pq4, sq8, &q, k, r, &order, &scores, &mut lut)
                             }
                             (Some(sq8), None) => {
-                                let r = candidates.unwrap_or_else(|| rerank_candidates(k));
+                                let r = candidates.unwrap_or_else(|| rerank_candidates(k)).min(self.len);
                                 self.scan_i8(sq8, &q, k, r, &order, &mut w)
                             }
                             _ => self.scan_f32(&q, k, &order),
@@ -549,10 +553,14 @@ impl IvfIndex {
                 // The sums that can reach the floor, one below for rounding: `push` decides on
                 // the score itself.
                 let floor = candidates.floor();
+                // A margin of a few ulps of the scores' size keeps a row whose computed score
+                // equals the floor whatever the rounding of `floor − base` (the skip must not
+                // depend on when the floor rose, i.e. on the scan order).
                 let least = if floor == f32::NEG_INFINITY {
                     0
                 } else {
-                    (((floor - base) / lut.delta).ceil().clamp(1.0, 65536.0) - 1.0) as u16
+                    let tol = 8.0 * f32::EPSILON * (floor.abs() + base.abs() + lut.delta * 65535.0);
+                    (((floor - base - tol) / lut.delta).ceil().clamp(1.0, 65536.0) - 1.0) as u16
                 };
                 let mut pass = block_sums_best(pq4.block(t0 / IVF_TILE), &lut.bytes, least, &mut sums);
                 while pass != 0 {

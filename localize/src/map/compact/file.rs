@@ -8,7 +8,7 @@ use sha2::{Digest, Sha256};
 
 use super::CompactMap;
 use crate::error::{LocalizeError, Result};
-use crate::geometry::pq4::{BLOCK, Pq4};
+use crate::geometry::pq4::BLOCK;
 use crate::geometry::{Codes, IvfIndex, IvfParams, IvfParts, KnnIndex};
 use crate::map::MAP_FILE_MAGIC;
 use crate::map::file::{CHECKSUM_LEN, Header as MapHeader, PREAMBLE_LEN, read_preamble, write_atomically};
@@ -65,8 +65,9 @@ impl Layout {
             dim.checked_mul(4)?,
             slots.checked_mul(4)?,
             slots.checked_mul(padded)?,
-            if pq4 { Pq4::codebook_len(dim).checked_mul(4)? } else { 0 },
-            if pq4 { (slots / BLOCK).checked_mul(Pq4::block_bytes(dim))? } else { 0 },
+            // Pq4's sizes are `padded · 16` (codebook values, block bytes), checked here first.
+            if pq4 { padded.checked_mul(16)?.checked_mul(4)? } else { 0 },
+            if pq4 { (slots / BLOCK).checked_mul(padded.checked_mul(16)?)? } else { 0 },
         ];
         let mut at = PREAMBLE_LEN.checked_add(header_len)?;
         let mut sections = [(0, 0); SECTIONS];

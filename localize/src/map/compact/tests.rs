@@ -292,4 +292,13 @@ fn a_pq4_compact_map_round_trips_and_an_i8_one_still_opens() {
     let books = super::file::test_pq4_codebooks(header_len, 6000, 30, nlist, slots);
     let forged = rewrite_body(&bytes, |b| b[books..books + 4].copy_from_slice(&f32::NAN.to_le_bytes()));
     assert!(open_reason(&forged).contains("codebook"), "{}", open_reason(&forged));
+    // Levels out of order (the table assumes them ascending).
+    let forged = rewrite_body(&bytes, |b| b[books..books + 4].copy_from_slice(&1.0f32.to_le_bytes()));
+    assert!(open_reason(&forged).contains("out of order"), "{}", open_reason(&forged));
+    // A dimension whose section sizes overflow is refused, not a panic (room made in the
+    // header by shortening a model's checksum, which is never reached).
+    let huge = format!("\"dim\":{}", 1u64 << 61);
+    let forged =
+        rewrite_header(&bytes, |h| h.replacen(&"ab".repeat(32), "ab", 1).replacen("\"dim\":30", &huge, 1));
+    assert!(open_reason(&forged).contains("overflow"), "{}", open_reason(&forged));
 }
