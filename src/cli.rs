@@ -8,7 +8,7 @@ use koala_localize::Method;
 use koala_scenarios::synth::Shard;
 use koala_synth::RobotPose;
 pub use parsers::{MethodList, SimFrom};
-use parsers::{at_least_one, job_count, method_list, one_method, pose, shard};
+use parsers::{Region, at_least_one, job_count, method_list, one_method, pose, region, shard};
 pub use train::*;
 
 mod parsers;
@@ -47,9 +47,11 @@ pub enum Command {
     Eval(EvalArgs),
     /// Synthesise, map, localize and evaluate a scenario in one go, in memory.
     Run(RunArgs),
-    /// Benchmarks: `koala bench` times the whole path (camera, SEG and SIM on every backend,
-    /// SIFT and CenSure against OpenCV, kNN, RANSAC, map building) in one table; `koala bench
-    /// knn` compares kNN indexes (build time, latency, recall).
+    /// Benchmarks: `koala bench` times the whole path (camera, `koala synth`, SEG and SIM on
+    /// every backend, SIFT and CenSure against OpenCV, kNN, RANSAC, one frame end to end, map
+    /// building) in one table, then sets issue 12's throughput targets against it (met, or
+    /// missed by how much, and where the time goes); `koala bench knn` compares kNN indexes
+    /// (build time, latency, recall).
     Bench(BenchArgs),
     /// List the detector-descriptor methods and the model files each needs.
     Methods(ModelArgs),
@@ -77,8 +79,21 @@ pub struct MapArgs {
     pub command: Option<MapCommand>,
     /// Mapping datasets: MCAP files or folders (with `--shard`, all of them, in the same order
     /// in every shard).
-    #[arg(long, num_args = 1.., required = true)]
+    #[arg(long, num_args = 1.., required_unless_present = "from_floor", conflicts_with = "from_floor")]
     pub dataset: Vec<PathBuf>,
+    /// Build the map straight from `--scenario`'s floor model instead of from datasets: a grid
+    /// of views rendered over the region, the method's keypoints of each kept once, one member
+    /// each (a test bed's map, for stress tests; reports name it; docs/from-floor-maps.md).
+    #[arg(long, requires = "scenario", conflicts_with_all = ["shard", "frame_step"])]
+    pub from_floor: bool,
+    /// With `--from-floor`: the scenario (built-in name or TOML path) whose floor and camera
+    /// are mapped.
+    #[arg(long, requires = "from_floor")]
+    pub scenario: Option<String>,
+    /// With `--from-floor`: the region mapped, `x_min,y_min,x_max,y_max` in metres (default:
+    /// the union of the scenario's mapping rectangles).
+    #[arg(long, requires = "from_floor", allow_hyphen_values = true, value_parser = region)]
+    pub region: Option<Region>,
     /// Detector-descriptor method (see `koala methods`).
     #[arg(long, default_value = "seg-sim-3", value_parser = one_method)]
     pub method: Method,
@@ -111,6 +126,27 @@ pub enum MapCommand {
     /// IVF-PQ4 index inside, memory-mapped by `koala localize`): for large maps, to localize
     /// only.
     Compact(CompactArgs),
+    /// How two maps' keypoints compare: counts, the keypoints of each with a partner in the
+    /// other within a radius, and the partners' position error (a floor map against a
+    /// frame-built map of the same floor, for example).
+    Compare(CompareArgs),
+}
+
+/// `koala map compare`.
+#[derive(Debug, Args)]
+pub struct CompareArgs {
+    /// The first map (full format): the position errors are its keypoints' distances.
+    #[arg(long)]
+    pub map: PathBuf,
+    /// The map it is compared with (full format).
+    #[arg(long)]
+    pub with: PathBuf,
+    /// Partner radius, millimetres (> 0).
+    #[arg(long, default_value_t = 1.0)]
+    pub radius_mm: f64,
+    /// Compare only the keypoints inside `x_min,y_min,x_max,y_max` (metres).
+    #[arg(long, allow_hyphen_values = true, value_parser = region)]
+    pub region: Option<Region>,
 }
 
 /// `koala map compact`.
@@ -424,11 +460,13 @@ pub struct BenchPipelineArgs {
     /// Frames rendered and timed.
     #[arg(long, default_value_t = 60, value_parser = at_least_one)]
     pub frames: usize,
-    /// Points of the map the kNN rows query (random unit SIM descriptors; 5000000 is the
-    /// paper's 144 m²).
+    /// Points of the maps the kNN and end-to-end rows query (random unit SIM and SIFT
+    /// descriptors, full and compact); 5000000 is the paper's 144 m², the size issue 12's index
+    /// and end-to-end targets are set at (about 10 minutes and 9 GB here).
     #[arg(long, default_value_t = 100_000, value_parser = at_least_one)]
     pub map_points: usize,
-    /// Threads for map building (default: all cores); every other stage runs on one thread.
+    /// Threads for map building and `koala synth` (default: all cores); every other stage runs
+    /// on one thread.
     #[arg(long, value_parser = job_count)]
     pub jobs: Option<usize>,
     /// Python with `cv2` (opencv-contrib-python-headless) for the OpenCV rows (default:

@@ -287,9 +287,18 @@ fn bench_times_every_stage_of_the_path() {
         assert!(has("seg-sim-3 extraction", backend), "{backend}: {rows:?}");
         assert!(has("SEG network", backend) && has("SIM-3", backend), "{backend}: {rows:?}");
     }
-    for stage in
-        ["camera model", "sift-sift", "censure-sift", "kNN, k = 20, 2000", "mode + RANSAC", "map building"]
-    {
+    for stage in [
+        "camera model",
+        "koala synth end to end: run eval-a, 301 frames",
+        "sift-sift",
+        "censure-sift",
+        "kNN, k = 20, 2000",
+        "kNN, k = 20, 2000 SIFT map points, compact map",
+        "mode + RANSAC",
+        "localize one frame, seg-sim-3 end to end, compact map",
+        "localize one frame, sift-sift end to end, compact map",
+        "map building",
+    ] {
         assert!(rows.iter().any(|r| r["stage"].as_str().unwrap().starts_with(stage)), "{stage}: {rows:?}");
     }
     for r in rows {
@@ -298,11 +307,31 @@ fn bench_times_every_stage_of_the_path() {
         assert!((r["budget_ratio"].as_f64().unwrap() - t / (1000.0 / 60.0)).abs() < 1e-9, "{r}");
     }
     // The same map as a compact file, opened memory-mapped and searched with its stored index.
-    assert!(has("kNN, k = 20, 2000 map points, compact map (89 lists, 64 probed)", "-"), "{rows:?}");
+    assert!(has("kNN, k = 20, 2000 map points, compact map (IVF, 89 lists, 64 probed)", "-"), "{rows:?}");
+    // Issue 12's targets, every item, each set against this run's rows: the map targets need
+    // the 144 m² map, so at 2000 points they give no verdict but say how to get one.
+    let targets = report["targets"].as_array().unwrap();
+    for item in 1..=7 {
+        assert!(targets.iter().any(|t| t["item"] == item), "item {item}: {targets:?}");
+    }
+    let target = |item: u64, name: &str| {
+        targets.iter().find(|t| t["item"] == item && t["target"].as_str().unwrap().contains(name)).unwrap()
+    };
+    // A verdict, whichever it is (speed is measured here, never asserted).
+    assert!(["met", "missed"].contains(&target(1, "camera")["status"].as_str().unwrap()), "{targets:?}");
+    assert!(target(1, "camera")["where_time_goes"].as_str().unwrap().contains("exposure + rolling shutter"));
+    assert_eq!(target(4, "kNN")["status"], "not-measured");
+    assert!(target(4, "kNN")["where_time_goes"].as_str().unwrap().contains("--map-points 5000000"));
+    assert_eq!(target(5, "SIFT against")["status"], "not-measured", "no OpenCV in this run");
+    assert!(target(2, "koala synth")["factor"].as_f64().unwrap() > 0.0);
     let md = std::fs::read_to_string(out.join("bench.md")).unwrap();
     assert!(md.contains("| seg-sim-3 extraction | native |"), "{md}");
     assert!(md.contains("as a compact map") && md.contains("bytes a point on disk"), "{md}");
     assert!(md.contains("OpenCV not measured"), "{md}");
+    assert!(
+        md.contains("## Issue 12's targets") && md.contains("| 1 | camera model, full, one core |"),
+        "{md}"
+    );
 
     // An unknown scenario is refused, naming it.
     let e = koala_err(&["bench", "--scenario", "no-such-scenario", "--frames", "1", "--out", &s(&out)]);

@@ -58,7 +58,7 @@ fn synthetic_map(method: Method, n: usize) -> Map {
             kind: method.descriptor_kind(),
             data: random_rows_of(n, method.descriptor_kind().dim(), 6),
         },
-        stats: MapStats { frames: 0, keypoints: n as u64, clusters: n as u64 },
+        stats: MapStats { frames: 0, keypoints: n as u64, clusters: n as u64, ..Default::default() },
         config: MapConfig::default(),
         models: Vec::new(),
     }

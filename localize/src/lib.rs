@@ -37,7 +37,7 @@ pub use estimate::{EstimateConfig, FailureReason, Localizer, MAX_K, Prediction, 
 pub use learned::{SIM_DIM, SegDetector, SimDescriber};
 pub use map::{
     AnyMap, COMPACT_MAP_FILE_VERSION, COMPACT_MIN_NPROBE, COMPACT_NPROBE_DIVISOR, CompactMap, MAP_FILE_MAGIC,
-    MAP_FILE_VERSION, Map, MapBuilder, MapConfig, MapFrame, MapKeypoint, MapPart, MapStats,
+    MAP_FILE_VERSION, Map, MapBuilder, MapConfig, MapFrame, MapKeypoint, MapPart, MapSource, MapStats,
     compact_ivf_params, compact_nprobe,
 };
 pub use method::{Extraction, Extractor, ExtractorOptions, Features, MODELS_DIR_ENV, Method, ModelStamp};

@@ -19,8 +19,10 @@
 pub mod bench;
 pub mod chart;
 mod error;
+pub mod from_floor;
 pub mod knn_bench;
 pub mod localization;
+pub mod map_compare;
 pub mod npy;
 pub mod outputs;
 pub mod plot;

@@ -101,3 +101,30 @@ impl SimFrom {
         }
     }
 }
+
+/// `--region x_min,y_min,x_max,y_max` in metres, inside the floor, max above min.
+pub(super) fn region(text: &str) -> Result<Region, String> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    let [a, b, c, d] = parts.as_slice() else {
+        return Err(format!("`{text}`: expected x_min,y_min,x_max,y_max in metres, e.g. 0,0,2,2"));
+    };
+    let mut v = [0.0; 4];
+    for (out, (s, what)) in v.iter_mut().zip([(a, "x_min"), (b, "y_min"), (c, "x_max"), (d, "y_max")]) {
+        let x: f64 = s.parse().map_err(|_| format!("{what} `{s}` is not a number"))?;
+        if !x.is_finite() || x.abs() > koala_synth::MAX_FLOOR_COORD_M {
+            return Err(format!(
+                "{what} `{s}` must be finite and within the floor's ±{:.0e} m",
+                koala_synth::MAX_FLOOR_COORD_M
+            ));
+        }
+        *out = x;
+    }
+    if v[2] <= v[0] || v[3] <= v[1] {
+        return Err(format!("`{text}`: x_max and y_max must be above x_min and y_min"));
+    }
+    Ok(Region(v))
+}
+
+/// A rectangle of the floor, `[x_min, y_min, x_max, y_max]` metres.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Region(pub [f64; 4]);

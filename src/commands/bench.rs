@@ -26,7 +26,7 @@ fn pipeline(args: &BenchPipelineArgs, json: bool) -> anyhow::Result<()> {
         scenario: args.scenario.clone(),
         frames: args.frames,
         map_points: args.map_points,
-        extractor: super::localize::configured_extractor(&args.models)?,
+        extractor: super::models::configured_extractor(&args.models)?,
         jobs: args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from)),
         python,
     };
@@ -107,7 +107,7 @@ fn knn(args: &BenchKnnArgs, json: bool) -> anyhow::Result<()> {
             .iter()
             .map(|s| ScenarioSet { scenario: s.clone(), descriptor: SceneDescriptor::SegSim3 }),
     );
-    let extractor = super::localize::configured_extractor(&args.models)?;
+    let extractor = super::models::configured_extractor(&args.models)?;
     let options = KnnBenchOptions {
         sizes: if args.no_random { Vec::new() } else { args.sizes.clone() },
         dims: args.dims.clone(),

@@ -1,71 +1,21 @@
-//! `koala map`, `koala localize`, `koala eval` and `koala run`.
+//! `koala localize`, `koala eval`, `koala run` and `koala methods`.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use koala_localize::geometry::{IndexConfig, IvfParams};
-use koala_localize::model::{BACKEND_ENV, RuntimeOptions, native_refusal, runtime_notice};
-use koala_localize::{
-    AnyMap, CompactMap, EstimateConfig, ExtractorOptions, Localizer, Map, MapConfig, Method,
-    compact_ivf_params, compact_nprobe,
-};
+use koala_localize::{AnyMap, EstimateConfig, Localizer, MapSource, Method};
 use koala_scenarios::localization::{
-    FrameSource, MapOptions, MapSummary, Report, build_map_from_datasets, build_shard, evaluate,
-    localize_datasets, merge_shards, plot_run, read_predictions, run_scenario_many, stored_estimate,
-    truth_from_datasets, write_predictions,
+    FrameSource, MapOptions, Report, evaluate, localize_datasets, plot_run, read_predictions,
+    run_scenario_many, stored_estimate, truth_from_datasets, write_predictions,
 };
 use koala_scenarios::outputs::write_atomic;
 use koala_scenarios::outputs::{OutputLock, check_distinct, check_output};
 
+use super::map::codes_name;
+use super::models::extractor_options;
 use super::progress::StageBar;
-use crate::cli::{
-    CompactArgs, EstimateArgs, EvalArgs, IndexArg, LocalizeArgs, MapArgs, MapCommand, MergeArgs, ModelArgs,
-    RunArgs,
-};
-
-/// The extractor options of the CLI: `--models`, else `$KOALA_MODELS`, else `./models` when it
-/// exists, else the source tree's `models/`; the backend from `KOALA_ONNX_BACKEND`. Prints the
-/// one-line notice when a model of a learned method falls back to tract.
-fn extractor_options(args: &ModelArgs, method: Method, json: bool) -> anyhow::Result<ExtractorOptions> {
-    let options = configured_extractor(args)?;
-    // The native backend runs the shipped models; warn only when one falls back to tract (the
-    // files are read for that only when tract is what `auto` falls back to).
-    if !json
-        && let Some(notice) = runtime_notice(&options.runtime)
-        && method
-            .model_files()
-            .iter()
-            .any(|f| native_refusal(&options.models_dir.join(f)).is_ok_and(|why| why.is_some()))
-    {
-        eprintln!("{notice}");
-    }
-    Ok(options)
-}
-
-/// The models folder: `--models`, else `$KOALA_MODELS`, else `./models` when it exists, else
-/// the source tree's `models/`.
-/// The extractor options the environment and `--models` configure: the one place koala reads
-/// `KOALA_MODELS` ([`models_dir`]) and `KOALA_ONNX_BACKEND`; the libraries take the result.
-pub fn configured_extractor(args: &ModelArgs) -> anyhow::Result<ExtractorOptions> {
-    let backend = match std::env::var(BACKEND_ENV) {
-        Ok(v) => Some(v),
-        Err(std::env::VarError::NotPresent) => None,
-        Err(std::env::VarError::NotUnicode(v)) => anyhow::bail!("{BACKEND_ENV}: {v:?} is not UTF-8"),
-    };
-    let runtime = RuntimeOptions::from_backend_name(backend.as_deref())?;
-    Ok(ExtractorOptions { models_dir: models_dir(args), runtime, ..ExtractorOptions::default() })
-}
-
-pub fn models_dir(args: &ModelArgs) -> PathBuf {
-    match &args.models {
-        Some(dir) => dir.clone(),
-        None => match std::env::var_os(koala_localize::MODELS_DIR_ENV) {
-            Some(dir) if !dir.is_empty() => PathBuf::from(dir),
-            _ if Path::new("models").is_dir() => PathBuf::from("models"),
-            _ => Path::new(env!("CARGO_MANIFEST_DIR")).join("models"),
-        },
-    }
-}
+use crate::cli::{EstimateArgs, EvalArgs, IndexArg, LocalizeArgs, ModelArgs, RunArgs};
 
 pub fn methods(args: &ModelArgs, json: bool) -> anyhow::Result<()> {
     let options = extractor_options(args, Method::SiftSift, true)?;
@@ -132,158 +82,6 @@ fn model_problem(path: &Path, file: &str) -> Option<String> {
     None
 }
 
-fn summary(map: &Map) -> MapSummary {
-    MapSummary {
-        method: map.method.name().to_owned(),
-        frames: map.stats.frames,
-        keypoints: map.stats.keypoints,
-        clusters: map.stats.clusters,
-        bytes: map.bytes(),
-    }
-}
-
-pub fn map(args: &MapArgs, json: bool) -> anyhow::Result<()> {
-    match &args.command {
-        Some(MapCommand::Merge(merge)) => return map_merge(merge, json),
-        Some(MapCommand::Compact(compact)) => return map_compact(compact, json),
-        None => {}
-    }
-    let method = args.method;
-    let out = args.out.as_deref().context("--out is required")?;
-    let datasets: Vec<&Path> = args.dataset.iter().map(PathBuf::as_path).collect();
-    check_distinct("--dataset", &datasets)?;
-    check_output(out, "--out", &datasets)?;
-    let bar = StageBar::new(json);
-    let options = MapOptions {
-        frame_step: args.frame_step,
-        outliers: args.outliers.config(),
-        extractor: Some(extractor_options(&args.models, method, json)?),
-        ..MapOptions::default()
-    };
-    if let Some(shard) = args.shard {
-        let s = build_shard(&args.dataset, method, &options, shard, out, &|s| bar.update(s))?;
-        bar.finish();
-        if json {
-            println!("{}", serde_json::json!({"written": s.written, "kept": s.kept}));
-        } else {
-            eprintln!(
-                "shard {}/{}: {} map parts written, {} kept from before -> {}",
-                shard.index,
-                shard.count,
-                s.written.len(),
-                s.kept.len(),
-                out.display()
-            );
-        }
-        return Ok(());
-    }
-    let map = build_map_from_datasets(&args.dataset, method, &options, &|s| bar.update(s))?;
-    bar.finish();
-    save_map(&map, out, json)
-}
-
-/// `koala map merge`: every shard's parts into one map.
-fn map_merge(args: &MergeArgs, json: bool) -> anyhow::Result<()> {
-    check_output(&args.out, "--out", &[args.parts.as_path()])?;
-    let bar = StageBar::new(json);
-    let map = merge_shards(&args.parts, &MapConfig::default(), &|s| bar.update(s))?;
-    bar.finish();
-    save_map(&map, &args.out, json)
-}
-
-/// How reports name an index's codes.
-fn codes_name(codes: koala_localize::geometry::Codes) -> &'static str {
-    match codes {
-        koala_localize::geometry::Codes::F32 => "IVF-Flat",
-        koala_localize::geometry::Codes::I8 => "IVF-SQ8",
-        koala_localize::geometry::Codes::Pq4 => "IVF-PQ4",
-    }
-}
-
-/// `koala map compact`: the compact, memory-mappable form of a full map.
-fn map_compact(args: &CompactArgs, json: bool) -> anyhow::Result<()> {
-    check_output(&args.out, "--out", &[args.map.as_path()])?;
-    let map = Map::load(&args.map)?;
-    let mut params = compact_ivf_params(map.len());
-    if let Some(nlist) = args.nlist {
-        params.nlist = nlist;
-        params.nprobe = compact_nprobe(nlist);
-    }
-    if let Some(nprobe) = args.nprobe {
-        params.nprobe = nprobe;
-    }
-    if let Some(codes) = args.codes {
-        params.codes = codes.into();
-    }
-    params.validate().context("--nlist/--nprobe")?;
-    let compact =
-        CompactMap::from_map(&map, params).with_context(|| format!("compacting {}", args.map.display()))?;
-    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    compact.save(&args.out).with_context(|| format!("writing {}", args.out.display()))?;
-    let bytes = std::fs::metadata(&args.out).map(|m| m.len()).unwrap_or(0);
-    let (full, n) = (std::fs::metadata(&args.map).map(|m| m.len()).unwrap_or(0), map.len().max(1) as f64);
-    let p = compact.index().params();
-    if json {
-        let v = serde_json::json!({
-            "keypoints": map.len(), "bytes": bytes, "full_bytes": full,
-            "bytes_per_keypoint": bytes as f64 / n, "nlist": p.nlist, "nprobe": p.nprobe, "codes": p.codes,
-            "out": args.out,
-        });
-        println!("{v}");
-    } else {
-        eprintln!(
-            "compact map {}: {} keypoints, {:.1} MB ({:.1} bytes a keypoint, full map {:.1}), {} {} lists, {} probed -> {}",
-            map.method,
-            map.len(),
-            bytes as f64 / 1e6,
-            bytes as f64 / n,
-            full as f64 / n,
-            codes_name(p.codes),
-            p.nlist,
-            p.nprobe,
-            args.out.display()
-        );
-    }
-    Ok(())
-}
-
-/// Saves a built map and says what it holds (a warning when it has no clusters).
-fn save_map(map: &Map, out: &Path, json: bool) -> anyhow::Result<()> {
-    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    map.save(out).with_context(|| format!("writing {}", out.display()))?;
-    let s = summary(map);
-    if s.clusters == 0 {
-        // Not an error (a tiny test map may be empty on purpose), but never silent.
-        eprintln!(
-            "warning: {}: the map has no clusters ({} keypoints from {} frames never met the \
-             clustering's {} members from different frames): every frame localized against it will fail; \
-             map more densely (overlapping lanes, a smaller --frame-step)",
-            out.display(),
-            s.keypoints,
-            s.frames,
-            map.config.cluster.min_members
-        );
-    }
-    if json {
-        println!("{}", serde_json::to_string_pretty(&s)?);
-    } else {
-        eprintln!(
-            "map {}: {} frames, {} keypoints -> {} clusters ({:.1} MB) -> {}",
-            s.method,
-            s.frames,
-            s.keypoints,
-            s.clusters,
-            s.bytes as f64 / 1e6,
-            out.display()
-        );
-    }
-    Ok(())
-}
-
 pub fn localize(args: &LocalizeArgs, json: bool) -> anyhow::Result<()> {
     let datasets: Vec<&Path> = args.dataset.iter().map(PathBuf::as_path).collect();
     check_distinct("--dataset", &datasets)?;
@@ -303,6 +101,12 @@ pub fn localize(args: &LocalizeArgs, json: bool) -> anyhow::Result<()> {
     }
     apply_estimate_args(&args.estimate, &mut estimate)?;
     let localizer = Localizer::with_any(map, estimate, extractor)?;
+    // Which kind of map this is, always said: a map from the floor model is never used silently.
+    let source = match (localizer.map(), localizer.compact_map()) {
+        (Some(m), _) => m.stats.source.name(),
+        (_, Some(c)) => c.stats.source.name(),
+        _ => MapSource::Frames.name(),
+    };
     if !json {
         let kind = if localizer.compact_map().is_some() { "compact map, memory-mapped" } else { "full map" };
         let index = match localizer.index_config() {
@@ -315,7 +119,7 @@ pub fn localize(args: &LocalizeArgs, json: bool) -> anyhow::Result<()> {
             _ => "exact search".to_owned(),
         };
         eprintln!(
-            "{}: {kind}, {} keypoints of `{}`, {index}",
+            "{}: {kind} built from {source}, {} keypoints of `{}`, {index}",
             args.map.display(),
             localizer.map_len(),
             localizer.method()
@@ -327,7 +131,10 @@ pub fn localize(args: &LocalizeArgs, json: bool) -> anyhow::Result<()> {
     write_predictions(&args.out, &rows)?;
     let predicted = rows.iter().filter(|r| r.predicted.is_some()).count();
     if json {
-        println!("{}", serde_json::json!({"frames": rows.len(), "predictions": predicted, "out": args.out}));
+        println!(
+            "{}",
+            serde_json::json!({"frames": rows.len(), "predictions": predicted, "out": args.out, "map_source": source})
+        );
     } else {
         eprintln!("{predicted} of {} frames localized -> {}", rows.len(), args.out.display());
     }

@@ -2,6 +2,8 @@
 
 mod bench;
 mod localize;
+mod map;
+mod models;
 mod progress;
 mod render;
 mod scenario;
@@ -16,7 +18,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Synth(args) => synth::run(&args, cli.json),
         Command::Render(args) => render::run(&args, cli.json),
         Command::Scenario(cmd) => scenario::run(&cmd, cli.json),
-        Command::Map(args) => localize::map(&args, cli.json),
+        Command::Map(args) => map::map(&args, cli.json),
         Command::Localize(args) => localize::localize(&args, cli.json),
         Command::Eval(args) => localize::eval(&args, cli.json),
         Command::Run(args) => localize::run(&args, cli.json),

@@ -183,7 +183,7 @@ impl Localizer {
     /// [`Localizer::with_extractor`] or [`Localizer::with_compact`], by the map's format.
     pub fn with_any(map: AnyMap, config: EstimateConfig, extractor: Extractor) -> Result<Self> {
         match map {
-            AnyMap::Full(m) => Self::with_extractor(m, config, extractor),
+            AnyMap::Full(m) => Self::with_extractor(*m, config, extractor),
             AnyMap::Compact(m) => Self::with_compact(*m, config, extractor),
         }
     }

@@ -84,6 +84,49 @@ pub struct MapStats {
     pub keypoints: u64,
     /// Clusters kept (= map keypoints).
     pub clusters: u64,
+    /// Where the keypoints came from: mapping frames (the default, left out of the file) or a
+    /// floor model. Reports name it, so that a map from the floor model is never used silently.
+    #[serde(default, skip_serializing_if = "MapSource::is_frames")]
+    pub source: MapSource,
+}
+
+/// How a map's keypoints were found.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "kind", deny_unknown_fields)]
+pub enum MapSource {
+    /// Clustered from mapping frames with their poses (a robot's, or frames rendered along its
+    /// paths): the paper's map.
+    #[default]
+    Frames,
+    /// Straight from a floor model (a test bed's map, built without driving): a grid of views
+    /// rendered where the floor is, each keypoint the method found kept once, from the view
+    /// whose cell holds it, as a map point of one member. `frames` in [`MapStats`] counts the
+    /// views.
+    Floor {
+        /// The region mapped, world metres: `[x_min, y_min, x_max, y_max]`.
+        region_m: [f64; 4],
+        /// The grid's step between view centres, metres (x, y).
+        view_step_m: [f64; 2],
+        /// Heading of every view, radians.
+        heading_rad: f64,
+        /// Speed the views were rendered at along their heading (their motion blur), m/s.
+        speed_m_s: f64,
+    },
+}
+
+impl MapSource {
+    /// Whether this is the default, mapping frames (for serde's `skip_serializing_if`).
+    pub fn is_frames(&self) -> bool {
+        *self == MapSource::Frames
+    }
+
+    /// How reports name it: `frames` or `floor model`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            MapSource::Frames => "frames",
+            MapSource::Floor { .. } => "floor model",
+        }
+    }
 }
 
 /// Accumulates mapping frames.

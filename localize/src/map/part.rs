@@ -17,7 +17,7 @@ use sha2::{Digest, Sha256};
 use std::collections::HashSet;
 
 use super::file::{CHECKSUM_LEN, PREAMBLE_LEN, read_preamble, take, write_file_atomically};
-use super::{Map, MapConfig, MapKeypoint, MapStats};
+use super::{Map, MapConfig, MapKeypoint, MapSource, MapStats};
 use crate::calibration::PixelCalibration;
 use crate::error::{LocalizeError, Result};
 use crate::geometry::{WorldKeypoints, cluster_keypoints, merge_clusters};
@@ -209,6 +209,7 @@ impl MapPart {
             frames: self.frame_ids.len() as u64,
             keypoints: self.keypoint_frames.len() as u64,
             clusters: keypoints.len() as u64,
+            source: MapSource::Frames,
         };
         Ok(Map {
             method: self.method,

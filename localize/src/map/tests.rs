@@ -24,7 +24,7 @@ fn random_map(n: usize, seed: u64) -> Map {
         calibration: PixelCalibration::paper(),
         keypoints,
         descriptors: DescriptorSet { kind: DescriptorKind::Sift, data },
-        stats: MapStats { frames: 9, keypoints: 4 * n as u64 + 3, clusters: n as u64 },
+        stats: MapStats { frames: 9, keypoints: 4 * n as u64 + 3, clusters: n as u64, ..Default::default() },
         config: MapConfig::default(),
         models: Vec::new(),
     }

@@ -42,6 +42,28 @@ pub struct MapSummary {
     pub clusters: u64,
     /// Bytes of map data.
     pub bytes: usize,
+    /// Where its keypoints came from: `frames` (the paper's map) or `floor model` (`koala map
+    /// --from-floor`), so that a report never uses a floor map silently.
+    #[serde(default = "frames_source")]
+    pub source: String,
+}
+
+impl MapSummary {
+    /// The summary of `map`.
+    pub fn of(map: &koala_localize::Map) -> Self {
+        Self {
+            method: map.method.name().to_owned(),
+            frames: map.stats.frames,
+            keypoints: map.stats.keypoints,
+            clusters: map.stats.clusters,
+            bytes: map.bytes(),
+            source: map.stats.source.name().to_owned(),
+        }
+    }
+}
+
+fn frames_source() -> String {
+    koala_localize::MapSource::Frames.name().to_owned()
 }
 
 /// An evaluation report: per run, per area group, and overall.
@@ -155,7 +177,8 @@ impl Report {
         if let Some(m) = &self.map {
             let _ = writeln!(
                 s,
-                "Map: {} frames, {} keypoints, {} clusters, {:.1} MB.\n",
+                "Map{}: {} frames, {} keypoints, {} clusters, {:.1} MB.\n",
+                if m.source == frames_source() { String::new() } else { format!(" (from the {})", m.source) },
                 m.frames,
                 m.keypoints,
                 m.clusters,

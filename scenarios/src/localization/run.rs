@@ -125,13 +125,7 @@ pub fn run_scenario_many(
         .zip(rows)
         .map(|(localizer, predictions)| {
             let map = localizer.map().expect("the runner's localizers hold the full maps it built");
-            let summary = MapSummary {
-                method: map.method.name().to_owned(),
-                frames: map.stats.frames,
-                keypoints: map.stats.keypoints,
-                clusters: map.stats.clusters,
-                bytes: map.bytes(),
-            };
+            let summary = MapSummary::of(map);
             let report = evaluate(&scenario.name, map.method.name(), Some(summary), &predictions, &truth)?;
             Ok(RunOutput { report, localizer, predictions, truth: truth.clone() })
         })

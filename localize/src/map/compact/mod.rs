@@ -206,7 +206,7 @@ impl CompactMap {
 #[derive(Clone, Debug)]
 pub enum AnyMap {
     /// A full map.
-    Full(Map),
+    Full(Box<Map>),
     /// A compact map (memory-mapped).
     Compact(Box<CompactMap>),
 }
@@ -218,7 +218,7 @@ impl AnyMap {
         if file::is_compact(path)? {
             CompactMap::open(path).map(|m| AnyMap::Compact(Box::new(m)))
         } else {
-            Map::load(path).map(AnyMap::Full)
+            Map::load(path).map(|m| AnyMap::Full(Box::new(m)))
         }
     }
 

@@ -33,7 +33,7 @@ fn sim_map(n: usize, seed: u64) -> Map {
         calibration: PixelCalibration::paper(),
         keypoints,
         descriptors: DescriptorSet { kind: DescriptorKind::Sim, data },
-        stats: MapStats { frames: 9, keypoints: 4 * n as u64, clusters: n as u64 },
+        stats: MapStats { frames: 9, keypoints: 4 * n as u64, clusters: n as u64, ..Default::default() },
         config: MapConfig::default(),
         models: vec![stamp("seg.onnx"), stamp("sim-3.onnx")],
     }
@@ -133,7 +133,7 @@ fn any_map_opens_both_formats_and_checks_the_method() {
     let map = sim_map(300, 3);
     map.save(&full).unwrap();
     CompactMap::from_map(&map, compact_ivf_params(300)).unwrap().save(&compact).unwrap();
-    assert!(matches!(AnyMap::open(&full).unwrap(), AnyMap::Full(m) if m == map));
+    assert!(matches!(AnyMap::open(&full).unwrap(), AnyMap::Full(m) if *m == map));
     let c = AnyMap::open(&compact).unwrap();
     assert!(matches!(&c, AnyMap::Compact(m) if m.len() == 300));
     assert_eq!((c.method(), c.calibration()), (Method::SegSim3, &map.calibration));

@@ -8,7 +8,7 @@
 //! `cv2` is given (a peer reference only; koala never needs it): before and after koala's SIFT
 //! and CenSure, which run twice in ABBA order, so that the ratios survive a drifting machine.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use koala_localize::geometry::{IndexConfig, normalize};
@@ -24,8 +24,14 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::synth::{PreparedRun, World};
+use crate::synth::{PreparedRun, SynthOptions, World, synthesize};
 use crate::{Result, ScenarioError};
+
+mod opencv;
+mod targets;
+
+use opencv::{mean_times, opencv_times};
+pub use targets::{Target, TargetStatus};
 
 /// The camera's frame period: the budget of a stage that keeps up with the camera.
 pub const BUDGET_MS: f64 = 1000.0 / 60.0;
@@ -62,6 +68,49 @@ pub struct Row {
     pub budget_ratio: f64,
     /// Time over OpenCV's on the same frames, where measured.
     pub opencv_ratio: Option<f64>,
+    /// What the row measures, for the targets ([`targets`]); `None` for rows no target reads.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub key: Option<Key>,
+}
+
+/// The rows that issue 12's targets are set against.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Key {
+    /// The camera model, every effect on.
+    Camera,
+    /// One of the camera model's stages.
+    CameraStage,
+    /// `koala synth` end to end.
+    Synth,
+    /// The SEG network and its argmax.
+    SegNetwork,
+    /// SEG's blob rules.
+    SegBlobs,
+    /// SIM-3's patches and network.
+    SimNetwork,
+    /// seg-sim-3 extraction.
+    SegSim,
+    /// sift-sift extraction.
+    Sift,
+    /// censure-sift extraction.
+    CensureSift,
+    /// kNN of a frame's SIM queries, compact map.
+    KnnCompact,
+    /// Mode and RANSAC.
+    Ransac,
+    /// A frame localized with seg-sim-3, compact map.
+    LocalizeSegSim,
+    /// A frame localized with sift-sift, compact map.
+    LocalizeSift,
+    /// Map building.
+    Mapping,
+}
+
+impl Row {
+    fn key(self, key: Key) -> Self {
+        Self { key: Some(key), ..self }
+    }
 }
 
 /// The report.
@@ -75,6 +124,10 @@ pub struct BenchReport {
     pub native_isa: String,
     /// The rows.
     pub rows: Vec<Row>,
+    /// Points of the random maps the kNN and end-to-end rows query.
+    pub map_points: usize,
+    /// Issue 12's targets set against the rows.
+    pub targets: Vec<Target>,
     /// What could not be measured, and why.
     pub notes: Vec<String>,
 }
@@ -103,6 +156,7 @@ fn row(stage: &str, backend: &str, ms_per_frame: f64) -> Row {
         frames_per_s: 1e3 / ms_per_frame,
         budget_ratio: ms_per_frame / BUDGET_MS,
         opencv_ratio: None,
+        key: None,
     }
 }
 
@@ -130,6 +184,11 @@ pub fn run_bench(options: &BenchOptions) -> Result<BenchReport> {
     let mut notes = Vec::new();
     let (frames, camera_rows, frames_from) = one.install(|| render(options))?;
     let mut rows = camera_rows;
+    // `koala synth` first, before the large maps below have churned the heap.
+    match synth_row(options, &format!("{} threads", options.jobs.max(1))) {
+        Ok(r) => rows.push(r),
+        Err(e) => notes.push(format!("koala synth not measured: {e}")),
+    }
     let cal = PixelCalibration::paper();
 
     // SEG and SIM on every backend.
@@ -176,11 +235,13 @@ pub fn run_bench(options: &BenchOptions) -> Result<BenchReport> {
             }
             Ok(())
         })?;
-        rows.push(row("SEG network + argmax", &name, median(t_seg)));
-        rows.push(row("SEG blobs (the paper's rules)", &name, median(t_blobs)));
-        rows.push(row("SIM-3 patches + network, a frame's keypoints", &name, median(t_sim)));
+        rows.push(row("SEG network + argmax", &name, median(t_seg)).key(Key::SegNetwork));
+        rows.push(row("SEG blobs (the paper's rules)", &name, median(t_blobs)).key(Key::SegBlobs));
+        rows.push(
+            row("SIM-3 patches + network, a frame's keypoints", &name, median(t_sim)).key(Key::SimNetwork),
+        );
         let all = median(t_all);
-        rows.push(row("seg-sim-3 extraction", &name, all));
+        rows.push(row("seg-sim-3 extraction", &name, all).key(Key::SegSim));
         if best_extract.as_ref().is_none_or(|(_, t)| all < *t) {
             best_extract = Some((name, all));
         }
@@ -191,12 +252,12 @@ pub fn run_bench(options: &BenchOptions) -> Result<BenchReport> {
     // mean of its two medians, so a steady drift of the machine's speed through the section
     // cancels in the ratios.
     let methods = [
-        (Method::SiftSift, "sift-sift extraction (SIFT, 70 keypoints)", "sift"),
-        (Method::CensureSift, "censure-sift extraction (CenSure + SIFT)", "star_sift"),
+        (Method::SiftSift, "sift-sift extraction (SIFT, 70 keypoints)", "sift", Key::Sift),
+        (Method::CensureSift, "censure-sift extraction (CenSure + SIFT)", "star_sift", Key::CensureSift),
     ];
     let extractors = methods
         .iter()
-        .map(|(m, _, _)| m.extractor(&cal).map_err(loc("bench")))
+        .map(|(m, _, _, _)| m.extractor(&cal).map_err(loc("bench")))
         .collect::<Result<Vec<_>>>()?;
     let before = options.python.as_deref().map(|py| opencv_times(py, &frames));
     let mut medians = [[0.0; 2]; 2];
@@ -227,9 +288,9 @@ pub fn run_bench(options: &BenchOptions) -> Result<BenchReport> {
         _ => None,
     };
     let mut keypoints = Vec::new();
-    for (m, (method, stage, cv_key)) in methods.iter().enumerate() {
+    for (m, (method, stage, cv_key, key)) in methods.iter().enumerate() {
         keypoints.push(format!("{method} {:.0}", found[m] as f64 / frames.len().max(1) as f64));
-        let mut r = row(stage, "-", 0.5 * (medians[m][0] + medians[m][1]));
+        let mut r = row(stage, "-", 0.5 * (medians[m][0] + medians[m][1])).key(*key);
         if let Some(Ok(cv)) = &opencv
             && let Some(&t) = cv.get(*cv_key)
         {
@@ -268,42 +329,62 @@ pub fn run_bench(options: &BenchOptions) -> Result<BenchReport> {
         ),
     }
 
-    // kNN and RANSAC against a map of random unit SIM descriptors, on each frame's real queries.
+    // kNN and RANSAC against maps of random unit descriptors (SIM, then SIFT) of
+    // `map_points` points, on each frame's real queries, in the full and the compact form.
     let auto = options.extractor.clone();
     // One extractor (models loaded once) for the kNN rows and map building.
     let auto_extractor = Method::SegSim3.extractor_with(&cal, &auto);
+    let n = options.map_points;
     match &auto_extractor {
         Ok(extractor) => {
-            let map = random_map(options.map_points, &cal, extractor.models());
-            let t = Instant::now();
-            let localizer = Localizer::with_extractor(map, EstimateConfig::default(), extractor.clone())
-                .map_err(loc("bench: map"))?;
-            let full_ready = t.elapsed();
-            let (mut knn, mut ransac) = (Vec::new(), Vec::new());
-            one.install(|| {
-                for (i, f) in frames.iter().enumerate() {
-                    let Ok((kps, desc)) = extractor.extract(f.view()) else { continue };
-                    let p = localizer.localize_features(&kps, &desc, Duration::ZERO, i as u64);
-                    knn.push(ms(p.timing.knn));
-                    ransac.push(ms(p.timing.ransac));
-                }
-            });
-            let index = match localizer.index_config() {
-                IndexConfig::Ivf(p) => format!("IVF, {} lists, {} probed", p.nlist, p.nprobe),
-                _ => "exact".to_owned(),
-            };
-            let (knn, ransac) = (median(knn), median(ransac));
-            rows.push(row(&format!("kNN, k = 20, {} map points ({index})", options.map_points), "-", knn));
-            rows.push(row("mode + RANSAC", "-", ransac));
+            let k = knn_against(extractor, DescriptorKind::Sim, n, &cal, &frames, &one)?;
+            rows.push(row(&format!("kNN, k = 20, {n} map points ({})", k.full_index), "-", k.full));
+            rows.push(row("mode + RANSAC", "-", k.ransac).key(Key::Ransac));
+            rows.push(
+                row(
+                    &format!("kNN, k = 20, {n} map points, compact map ({})", k.compact_index),
+                    "-",
+                    k.compact,
+                )
+                .key(Key::KnnCompact),
+            );
+            notes.push(k.note);
             if let Some((backend, extract)) = &best_extract {
-                rows.push(row("localize one frame, seg-sim-3 end to end", backend, extract + knn + ransac));
+                rows.push(row(
+                    "localize one frame, seg-sim-3 end to end",
+                    backend,
+                    extract + k.full + k.ransac,
+                ));
+                rows.push(
+                    row(
+                        "localize one frame, seg-sim-3 end to end, compact map",
+                        backend,
+                        extract + k.compact + k.ransac,
+                    )
+                    .key(Key::LocalizeSegSim),
+                );
             }
-            let compact = compact_rows(&localizer, &frames, extractor, full_ready, &one)?;
-            rows.push(compact.0);
-            notes.push(compact.1);
         }
         Err(e) => notes.push(format!("kNN and RANSAC not measured: {e}")),
     }
+    let sift = knn_against(&extractors[0], DescriptorKind::Sift, n, &cal, &frames, &one)?;
+    rows.push(row(&format!("kNN, k = 20, {n} SIFT map points ({})", sift.full_index), "-", sift.full));
+    rows.push(row(
+        &format!("kNN, k = 20, {n} SIFT map points, compact map ({})", sift.compact_index),
+        "-",
+        sift.compact,
+    ));
+    let sift_extract = 0.5 * (medians[0][0] + medians[0][1]);
+    rows.push(row("localize one frame, sift-sift end to end", "-", sift_extract + sift.full + sift.ransac));
+    rows.push(
+        row(
+            "localize one frame, sift-sift end to end, compact map",
+            "-",
+            sift_extract + sift.compact + sift.ransac,
+        )
+        .key(Key::LocalizeSift),
+    );
+    notes.push(sift.note);
 
     // Map building, on `jobs` threads.
     let pool = rayon::ThreadPoolBuilder::new().num_threads(options.jobs.max(1)).build().map_err(|e| {
@@ -341,11 +422,54 @@ pub fn run_bench(options: &BenchOptions) -> Result<BenchReport> {
     })?;
     let per = |d: Duration| ms(d) / frames.len().max(1) as f64;
     let threads = format!("{} threads", options.jobs.max(1));
-    rows.push(row("map building, seg-sim-3 (extraction to clusters)", &threads, per(added + finished)));
+    rows.push(
+        row("map building, seg-sim-3 (extraction to clusters)", &threads, per(added + finished))
+            .key(Key::Mapping),
+    );
     rows.push(row("  extraction and placing", &threads, per(added)));
     rows.push(row("  clustering and merging", &threads, per(finished)));
 
-    Ok(BenchReport { frames_from, frames: frames.len(), native_isa: native_isa().to_owned(), rows, notes })
+    let targets = targets::targets(&rows, options.map_points);
+    Ok(BenchReport {
+        frames_from,
+        frames: frames.len(),
+        native_isa: native_isa().to_owned(),
+        rows,
+        map_points: options.map_points,
+        targets,
+        notes,
+    })
+}
+
+/// `koala synth` end to end on `jobs` threads: the scenario's first evaluation run rendered,
+/// encoded and written, in the scenario's own dataset format, to a temporary folder.
+fn synth_row(options: &BenchOptions, threads: &str) -> Result<Row> {
+    let scenario = crate::load(&options.scenario)?;
+    let plan = scenario.runs()?.into_iter().find(|p| p.kind == RunKind::Evaluation).ok_or_else(|| {
+        ScenarioError::input(format!("scenario `{}`", scenario.name), "no evaluation run to write")
+    })?;
+    let out_dir = std::env::temp_dir().join(format!("koala-bench-synth-{}", std::process::id()));
+    let synth = SynthOptions {
+        out_dir: out_dir.clone(),
+        format: None,
+        runs: vec![plan.name.clone()],
+        shard: None,
+        jobs: Some(options.jobs.max(1)),
+        overwrite: true,
+    };
+    let t = Instant::now();
+    let written = synthesize(&scenario, &synth, &|_| {});
+    let elapsed = t.elapsed();
+    let _ = std::fs::remove_dir_all(&out_dir);
+    let frames = written?.iter().map(|r| r.frames).sum::<u64>();
+    let stage = format!(
+        "koala synth end to end: run {}, {frames} frames rendered, encoded and written ({:?}, {:?}{})",
+        plan.name,
+        scenario.dataset.format,
+        scenario.dataset.image,
+        if scenario.dataset.labels { ", with labels" } else { "" }
+    );
+    Ok(row(&stage, threads, ms(elapsed) / frames.max(1) as f64).key(Key::Synth))
 }
 
 /// Renders the frames on the calling thread, timing the camera's stages.
@@ -376,20 +500,21 @@ fn render(options: &BenchOptions) -> Result<(Vec<Frame>, Vec<Row>, String)> {
     }
     let pick = |f: fn(&StageTimes) -> Duration| median(stages.iter().map(|s| ms(f(s))).collect());
     let rows = vec![
-        row("camera model, full (every effect on)", "1 thread", pick(|s| s.total())),
-        row("  floor tiles", "1 thread", pick(|s| s.floor_tiles)),
-        row("  exposure + rolling shutter", "1 thread", pick(|s| s.exposure)),
-        row("  noise + ADC", "1 thread", pick(|s| s.noise_adc)),
-        row("  ISP", "1 thread", pick(|s| s.isp)),
-        row("  undistort", "1 thread", pick(|s| s.undistort)),
+        row("camera model, full (every effect on)", "1 thread", pick(|s| s.total())).key(Key::Camera),
+        row("  floor tiles", "1 thread", pick(|s| s.floor_tiles)).key(Key::CameraStage),
+        row("  exposure + rolling shutter", "1 thread", pick(|s| s.exposure)).key(Key::CameraStage),
+        row("  noise + ADC", "1 thread", pick(|s| s.noise_adc)).key(Key::CameraStage),
+        row("  ISP", "1 thread", pick(|s| s.isp)).key(Key::CameraStage),
+        row("  undistort", "1 thread", pick(|s| s.undistort)).key(Key::CameraStage),
     ];
     Ok((frames, rows, name))
 }
 
-/// A map of `n` random unit SIM descriptors over 12 × 12 m, stamped with `models`.
-fn random_map(n: usize, cal: &PixelCalibration, models: Vec<ModelStamp>) -> Map {
+/// A map of `n` random unit descriptors of `kind` over 12 × 12 m, of the method that
+/// describes with `kind` (`seg-sim-3` or `sift-sift`), stamped with `models`.
+fn random_map(n: usize, kind: DescriptorKind, cal: &PixelCalibration, models: Vec<ModelStamp>) -> Map {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let dim = DescriptorKind::Sim.dim();
+    let dim = kind.dim();
     let keypoints = (0..n)
         .map(|_| MapKeypoint {
             position_in_world_m: [rng.random::<f64>() * 12.0, rng.random::<f64>() * 12.0],
@@ -400,31 +525,69 @@ fn random_map(n: usize, cal: &PixelCalibration, models: Vec<ModelStamp>) -> Map 
     let mut data: Vec<f32> = (0..n * dim).map(|_| rng.random::<f32>() - 0.5).collect();
     data.chunks_exact_mut(dim).for_each(normalize);
     Map {
-        method: Method::SegSim3,
+        method: if kind == DescriptorKind::Sim { Method::SegSim3 } else { Method::SiftSift },
         calibration: cal.clone(),
         keypoints,
-        descriptors: DescriptorSet { kind: DescriptorKind::Sim, data },
-        stats: MapStats { frames: 0, keypoints: n as u64, clusters: n as u64 },
+        descriptors: DescriptorSet { kind, data },
+        stats: MapStats { frames: 0, keypoints: n as u64, clusters: n as u64, ..Default::default() },
         config: MapConfig::default(),
         models,
     }
 }
 
-/// The kNN row of the same map in its compact form ([`CompactMap`]: written, opened
-/// memory-mapped, searched with its stored index), and a note comparing how long each form
-/// takes from file to the first query.
-fn compact_rows(
-    full: &Localizer,
-    frames: &[Frame],
+/// What [`knn_against`] measured: median milliseconds a frame.
+struct KnnTimes {
+    /// kNN of a frame's keypoints against the full map (its index built in memory).
+    full: f64,
+    /// The full map's index.
+    full_index: String,
+    /// Mode + RANSAC after the full map's kNN.
+    ransac: f64,
+    /// kNN against the same map in its compact form.
+    compact: f64,
+    /// The compact map's index.
+    compact_index: String,
+    /// Bytes a point and time to a map ready to query, both forms.
+    note: String,
+}
+
+fn index_name(localizer: &Localizer) -> String {
+    match localizer.index_config() {
+        IndexConfig::Ivf(p) => format!("IVF, {} lists, {} probed", p.nlist, p.nprobe),
+        _ => "exact".to_owned(),
+    }
+}
+
+/// kNN and RANSAC for every frame's keypoints (found by `extractor`) against a map of `n`
+/// random unit descriptors of `kind`: as a full map in memory, and as a compact map
+/// ([`CompactMap`]: written, opened memory-mapped, searched with its stored index).
+fn knn_against(
     extractor: &koala_localize::Extractor,
-    full_ready: Duration,
+    kind: DescriptorKind,
+    n: usize,
+    cal: &PixelCalibration,
+    frames: &[Frame],
     one: &rayon::ThreadPool,
-) -> Result<(Row, String)> {
-    let loc = |e| ScenarioError::Localize { context: "bench: compact map".into(), source: e };
+) -> Result<KnnTimes> {
+    let loc = |e| ScenarioError::Localize { context: format!("bench: {kind:?} map"), source: e };
+    let map = random_map(n, kind, cal, extractor.models());
+    let features: Vec<_> = frames.iter().filter_map(|f| extractor.extract(f.view()).ok()).collect();
+    let t = Instant::now();
+    let full = Localizer::with_extractor(map, EstimateConfig::default(), extractor.clone()).map_err(loc)?;
+    let full_ready = t.elapsed();
+    let (mut knn, mut ransac) = (Vec::new(), Vec::new());
+    one.install(|| {
+        for (i, (kps, desc)) in features.iter().enumerate() {
+            let p = full.localize_features(kps, desc, Duration::ZERO, i as u64);
+            knn.push(ms(p.timing.knn));
+            ransac.push(ms(p.timing.ransac));
+        }
+    });
     let map = full.map().expect("the bench builds a full map");
     let compact = CompactMap::from_map(map, compact_ivf_params(map.len())).map_err(loc)?;
-    let path = std::env::temp_dir().join(format!("koala-bench-{}.koalamap", std::process::id()));
+    let path = std::env::temp_dir().join(format!("koala-bench-{}-{kind:?}.koalamap", std::process::id()));
     compact.save(&path).map_err(loc)?;
+    drop(compact);
     let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
     let full_bytes = map.to_bytes().map_err(loc)?.len();
     let t = Instant::now();
@@ -434,107 +597,35 @@ fn compact_rows(
         Localizer::with_compact(opened.map_err(loc)?, EstimateConfig::default(), extractor.clone())
             .map_err(loc)?;
     let ready = t.elapsed();
-    let mut knn = Vec::new();
+    let mut compact_knn = Vec::new();
     one.install(|| {
-        for (i, f) in frames.iter().enumerate() {
-            let Ok((kps, desc)) = extractor.extract(f.view()) else { continue };
-            knn.push(ms(localizer.localize_features(&kps, &desc, Duration::ZERO, i as u64).timing.knn));
+        for (i, (kps, desc)) in features.iter().enumerate() {
+            compact_knn.push(ms(localizer.localize_features(kps, desc, Duration::ZERO, i as u64).timing.knn));
         }
     });
-    let index = match localizer.index_config() {
-        IndexConfig::Ivf(p) => format!("{} lists, {} probed", p.nlist, p.nprobe),
-        _ => "exact".to_owned(),
-    };
-    let name = format!("kNN, k = 20, {} map points, compact map ({index})", map.len());
+    let points = map.len().max(1) as f64;
+    let keypoints =
+        features.iter().map(|(k, _)| k.len()).sum::<usize>() as f64 / features.len().max(1) as f64;
     let note = format!(
-        "the {} map points as a compact map: {:.1} bytes a point on disk ({:.1} in the full map's file); \
-         from nothing to a map ready to query took {:.0} ms for the full map in memory (its index built) \
-         and {:.0} ms for the compact file (opened memory-mapped, checksum verified, its index stored)",
+        "the {} {kind:?} map points ({keypoints:.1} queries a frame) as a compact map: {:.1} bytes a point \
+         on disk ({:.1} in the full map's file); from nothing to a map ready to query took {:.0} ms for the \
+         full map in memory (its index built) and {:.0} ms for the compact file (opened memory-mapped, \
+         checksum verified, its index stored)",
         map.len(),
-        bytes as f64 / map.len().max(1) as f64,
-        full_bytes as f64 / map.len().max(1) as f64,
+        bytes as f64 / points,
+        full_bytes as f64 / points,
         ms(full_ready),
         ms(ready)
     );
-    Ok((row(&name, "-", median(knn)), note))
+    Ok(KnnTimes {
+        full: median(knn),
+        full_index: index_name(&full),
+        ransac: median(ransac),
+        compact: median(compact_knn),
+        compact_index: index_name(&localizer),
+        note,
+    })
 }
-
-/// The mean of two OpenCV measurements, key by key (keys missing from either are dropped).
-fn mean_times(
-    a: &std::collections::HashMap<String, f64>,
-    b: &std::collections::HashMap<String, f64>,
-) -> std::collections::HashMap<String, f64> {
-    a.iter().filter_map(|(k, &x)| b.get(k).map(|&y| (k.clone(), 0.5 * (x + y)))).collect()
-}
-
-/// OpenCV's median milliseconds per frame (`sift`, `star_sift`) on the same frames, one
-/// thread, from `python` with `cv2`.
-fn opencv_times(
-    python: &Path,
-    frames: &[Frame],
-) -> std::result::Result<std::collections::HashMap<String, f64>, String> {
-    let Some(first) = frames.first() else { return Err("no frames".to_owned()) };
-    // censure-sift's detector (Method::CensureSift uses the paper's settings).
-    let star = koala_localize::censure::Censure::paper().config().clone();
-    let dir = std::env::temp_dir().join(format!("koala-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    let path = dir.join("frames.rgb");
-    let bytes: Vec<u8> = frames.iter().flat_map(|f| f.rgb.iter().copied()).collect();
-    std::fs::write(&path, bytes).map_err(|e| format!("{}: {e}", path.display()))?;
-    let out = std::process::Command::new(python)
-        .args([
-            "-c",
-            OPENCV_SCRIPT,
-            &path.to_string_lossy(),
-            &first.width.to_string(),
-            &first.height.to_string(),
-            &star.max_size.to_string(),
-            &star.response_threshold.to_string(),
-            &star.line_threshold_projected.to_string(),
-            &star.line_threshold_binarized.to_string(),
-            &star.suppress_nonmax_size.to_string(),
-        ])
-        .output();
-    let _ = std::fs::remove_dir_all(&dir);
-    let out = out.map_err(|e| format!("cannot run {}: {e}", python.display()))?;
-    if !out.status.success() {
-        let err = String::from_utf8_lossy(&out.stderr);
-        return Err(format!("{} failed: {}", python.display(), err.lines().last().unwrap_or("")));
-    }
-    serde_json::from_slice(&out.stdout).map_err(|e| format!("{} printed no JSON: {e}", python.display()))
-}
-
-/// Times OpenCV on the frames: SIFT as sift-sift configures it (70 features, contrast 0.03) on
-/// the grey frame, and StarDetector (with censure-sift's settings, passed after the frame size,
-/// so both find the same keypoints) + SIFT descriptors, one thread.
-const OPENCV_SCRIPT: &str = r#"
-import json, sys, time
-import cv2, numpy as np
-cv2.setNumThreads(1)
-path, w, h = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-max_size, response, projected, binarized, nonmax = map(int, sys.argv[4:9])
-frames = np.fromfile(path, dtype=np.uint8).reshape(-1, h, w, 3)
-sift = cv2.SIFT_create(nfeatures=70, contrastThreshold=0.03)
-star = cv2.xfeatures2d.StarDetector_create(maxSize=max_size, responseThreshold=response,
-    lineThresholdProjected=projected, lineThresholdBinarized=binarized, suppressNonmaxSize=nonmax)
-desc = cv2.SIFT_create()
-def median(f):
-    times, found = [], 0
-    for rgb in frames:
-        t = time.perf_counter()
-        found += f(rgb)
-        times.append((time.perf_counter() - t) * 1e3)
-    times.sort()
-    return times[len(times) // 2], found / len(frames)
-def sift_one(rgb):
-    return len(sift.detectAndCompute(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), None)[0])
-def star_one(rgb):
-    g = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
-    return len(desc.compute(g, star.detect(g))[0])
-sift_one(frames[0]); star_one(frames[0])
-(s, sk), (c, ck) = median(sift_one), median(star_one)
-print(json.dumps({"sift": s, "sift_keypoints": sk, "star_sift": c, "star_sift_keypoints": ck, "version": float(cv2.__version__.split(".")[0])}))
-"#;
 
 /// The report as a Markdown table.
 pub fn to_markdown(report: &BenchReport) -> String {
@@ -555,5 +646,6 @@ pub fn to_markdown(report: &BenchReport) -> String {
         s.push_str(&format!("\n- {n}"));
     }
     s.push('\n');
+    s.push_str(&targets::to_markdown(&report.targets));
     s
 }

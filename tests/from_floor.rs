@@ -1,0 +1,112 @@
+//! `koala map --from-floor`: a map straight from the floor model, end to end.
+
+use std::path::Path;
+
+use koala_localize::{Map, MapSource};
+
+use crate::util::{koala, koala_err, koala_ok, tiny_scenario};
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// The tiny scenario's mapping rectangle (0.1 × 0.05 m) as a floor map: every keypoint inside
+/// it once, one member each, the map saying where it came from; the same bytes on one thread;
+/// `koala localize` names the source, and localizes the tiny evaluation frames inside the region.
+#[test]
+fn a_floor_map_covers_its_region_once_and_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = tiny_scenario();
+    let out = dir.path().join("floor.koalamap");
+    let run = koala(&["map", "--from-floor", "--scenario", s(&scenario), "--out", s(&out)]);
+    let log = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{log}");
+    assert!(log.contains("from the floor model of [0.000, 0.100] × [0.000, 0.050] m"), "{log}");
+    let map = Map::load(&out).unwrap();
+    let MapSource::Floor { region_m, view_step_m, heading_rad, speed_m_s } = map.stats.source.clone() else {
+        panic!("{:?}", map.stats.source)
+    };
+    assert_eq!(region_m, [0.0, 0.0, 0.1, 0.05]);
+    assert_eq!((heading_rad, speed_m_s), (0.0, 0.2), "the mapping run's speed");
+    let views = (0.1 / view_step_m[0]).ceil() * (0.05 / view_step_m[1]).ceil();
+    assert_eq!(map.stats.frames, views as u64);
+    assert_eq!(map.stats.clusters, map.keypoints.len() as u64);
+    assert!(map.stats.keypoints >= map.stats.clusters, "{:?}", map.stats);
+    // SEG keeps about 3 keypoints a cm² of this floor: 50 cm² gives a hundred or more.
+    assert!(map.keypoints.len() > 60, "{}", map.keypoints.len());
+    for k in &map.keypoints {
+        let [x, y] = k.position_in_world_m;
+        assert!((0.0..0.1).contains(&x) && (0.0..0.05).contains(&y), "{k:?}");
+        assert_eq!((k.member_count, k.spread_m), (1, 0.0));
+    }
+    // No two points of one granule: distinct keypoints lie apart (a duplicate from two
+    // overlapping views would sit within a fraction of a millimetre of its twin).
+    let mut xs: Vec<[f64; 2]> = map.keypoints.iter().map(|k| k.position_in_world_m).collect();
+    xs.sort_by(|a, b| a[0].total_cmp(&b[0]));
+    for (i, a) in xs.iter().enumerate() {
+        for b in xs[i + 1..].iter().take_while(|b| b[0] - a[0] < 2e-4) {
+            assert!((a[1] - b[1]).abs() >= 2e-4, "{a:?} and {b:?}");
+        }
+    }
+
+    // The same bytes on one thread.
+    let one = dir.path().join("one.koalamap");
+    let status = std::process::Command::new(env!("CARGO_BIN_EXE_koala"))
+        .args(["map", "--from-floor", "--scenario", s(&scenario), "--out", s(&one)])
+        .env("RAYON_NUM_THREADS", "1")
+        .output()
+        .unwrap();
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    assert_eq!(std::fs::read(&out).unwrap(), std::fs::read(&one).unwrap());
+
+    // `koala map compare`: against itself every keypoint has its partner, at no distance.
+    let c = koala_ok(&["--json", "map", "compare", "--map", s(&out), "--with", s(&one)]);
+    let c: serde_json::Value = serde_json::from_str(&c).unwrap();
+    let n = map.keypoints.len() as u64;
+    assert_eq!((c["keypoints"][0].as_u64(), c["matched"][1].as_u64()), (Some(n), Some(n)), "{c}");
+    assert_eq!(c["position_error_m"][0], 0.0, "{c}");
+    assert_eq!(c["sources"][0], "floor model", "{c}");
+
+    // Localizing against it names the source.
+    let data = dir.path().join("data");
+    koala_ok(&["synth", "--scenario", s(&scenario), "--runs", "eval", "--out", s(&data)]);
+    let pred = dir.path().join("pred.csv");
+    let eval = data.join("eval.mcap");
+    let run = koala(&["localize", "--map", s(&out), "--dataset", s(&eval), "--out", s(&pred)]);
+    let log = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success() && log.contains("full map built from floor model"), "{log}");
+    let json = koala_ok(&["--json", "localize", "--map", s(&out), "--dataset", s(&eval), "--out", s(&pred)]);
+    let json: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(json["map_source"], "floor model", "{json}");
+}
+
+#[test]
+fn floor_map_flags_are_checked() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("m.koalamap");
+    let out = s(&out);
+    // --from-floor needs a scenario, and takes no datasets.
+    let e = koala_err(&["map", "--from-floor", "--out", out]);
+    assert!(e.contains("--scenario"), "{e}");
+    let e =
+        koala_err(&["map", "--from-floor", "--scenario", "ci-small", "--dataset", "x.mcap", "--out", out]);
+    assert!(e.contains("--dataset") && e.contains("--from-floor"), "{e}");
+    // A region that is not a rectangle is refused, naming it.
+    let e =
+        koala_err(&["map", "--from-floor", "--scenario", "ci-small", "--region", "0,0,-1,1", "--out", out]);
+    assert!(e.contains("--region") && e.contains("above"), "{e}");
+    let e = koala_err(&["map", "--from-floor", "--scenario", "ci-small", "--region", "0,0,1", "--out", out]);
+    assert!(e.contains("x_min,y_min,x_max,y_max"), "{e}");
+    // A region too large for one map is refused before anything renders.
+    let e = koala_err(&[
+        "map",
+        "--from-floor",
+        "--scenario",
+        "ci-small",
+        "--region",
+        "0,0,9000,9000",
+        "--out",
+        out,
+    ]);
+    assert!(e.contains("views, more than"), "{e}");
+}
