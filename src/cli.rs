@@ -84,7 +84,7 @@ pub struct MapArgs {
     /// Build the map straight from `--scenario`'s floor model instead of from datasets: a grid
     /// of views rendered over the region, the method's keypoints of each kept once, one member
     /// each (a test bed's map, for stress tests; reports name it; docs/from-floor-maps.md).
-    #[arg(long, requires = "scenario", conflicts_with_all = ["shard", "frame_step"])]
+    #[arg(long, requires = "scenario", conflicts_with = "frame_step")]
     pub from_floor: bool,
     /// With `--from-floor`: the scenario (built-in name or TOML path) whose floor and camera
     /// are mapped.
@@ -94,6 +94,16 @@ pub struct MapArgs {
     /// the union of the scenario's mapping rectangles).
     #[arg(long, requires = "from_floor", allow_hyphen_values = true, value_parser = region)]
     pub region: Option<Region>,
+    /// With `--from-floor`: keep finished chunks of views in this folder and read them back
+    /// when the command runs again (after a kill, or after `--shard` runs filled it), so
+    /// nothing is rendered twice; a folder made for another map is refused. With `--shard`,
+    /// `--out` is that folder.
+    #[arg(long, requires = "from_floor", conflicts_with = "shard")]
+    pub checkpoints: Option<PathBuf>,
+    /// With `--from-floor`: views a chunk holds, the unit kept, resumed and divided among
+    /// shards (part of the folder's key).
+    #[arg(long, requires = "from_floor", default_value_t = koala_scenarios::from_floor::DEFAULT_VIEWS_PER_CHUNK, value_parser = clap::value_parser!(u64).range(1..))]
+    pub views_per_chunk: u64,
     /// Detector-descriptor method (see `koala methods`).
     #[arg(long, default_value = "seg-sim-3", value_parser = one_method)]
     pub method: Method,
@@ -103,7 +113,9 @@ pub struct MapArgs {
     /// Build only shard I of N: the placed keypoints of the datasets at positions p with
     /// p % N == I, one part file per dataset in `--out` (a finished part is kept when the shard
     /// runs again). `koala map merge` then clusters all parts across shard borders into the
-    /// same map as the unsharded command.
+    /// same map as the unsharded command. With `--from-floor`: the chunks of views c with
+    /// c % N == I, into the folder `--out`; `koala map --from-floor --checkpoints DIR` then
+    /// assembles the map.
     #[arg(long, value_parser = shard)]
     pub shard: Option<Shard>,
     #[command(flatten)]

@@ -110,3 +110,101 @@ fn floor_map_flags_are_checked() {
     ]);
     assert!(e.contains("views, more than"), "{e}");
 }
+
+/// Sharded and resumed floor maps: two shards' chunks assemble into the one-process bytes; a
+/// build killed (-9) mid-way goes on from its kept chunks to the same bytes; a folder or a chunk
+/// made for another map, or a damaged chunk, is refused.
+#[test]
+fn floor_maps_shard_and_resume_to_the_same_bytes() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = tiny_scenario();
+    let sc = s(&scenario);
+    let whole = dir.path().join("whole.koalamap");
+    koala_ok(&["map", "--from-floor", "--scenario", sc, "--out", s(&whole)]);
+    let whole = std::fs::read(&whole).unwrap();
+
+    // Two shards of 2-view chunks, then the assembly.
+    let chunks = dir.path().join("chunks");
+    for shard in ["0/2", "1/2"] {
+        koala_ok(&[
+            "map",
+            "--from-floor",
+            "--scenario",
+            sc,
+            "--views-per-chunk",
+            "2",
+            "--shard",
+            shard,
+            "--out",
+            s(&chunks),
+        ]);
+    }
+    let assembled = dir.path().join("assembled.koalamap");
+    let args =
+        ["map", "--from-floor", "--scenario", sc, "--views-per-chunk", "2", "--checkpoints", s(&chunks)];
+    koala_ok(&[&args[..], &["--out", s(&assembled)]].concat());
+    assert_eq!(std::fs::read(&assembled).unwrap(), whole);
+
+    // Killed after a chunk or two, then the same command again.
+    let resumed_dir = dir.path().join("resume");
+    let resumed = dir.path().join("resumed.koalamap");
+    let run_args = [
+        "map",
+        "--from-floor",
+        "--scenario",
+        sc,
+        "--views-per-chunk",
+        "1",
+        "--checkpoints",
+        s(&resumed_dir),
+        "--out",
+        s(&resumed),
+    ];
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_koala"))
+        .args(run_args)
+        .env("RAYON_NUM_THREADS", "1")
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let chunk_files = || {
+        std::fs::read_dir(&resumed_dir)
+            .map(|d| {
+                d.filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().ends_with(".koalachunk"))
+                    .count()
+            })
+            .unwrap_or(0)
+    };
+    let t = std::time::Instant::now();
+    while chunk_files() < 2 && t.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    let kept = chunk_files();
+    assert!(kept >= 2, "{kept} chunks kept before the kill");
+    koala_ok(&run_args);
+    assert_eq!(std::fs::read(&resumed).unwrap(), whole, "resumed after {kept} of 9 chunks");
+
+    // Another map's folder is refused, naming what differs.
+    let e = koala_err(&[
+        "map",
+        "--from-floor",
+        "--scenario",
+        sc,
+        "--views-per-chunk",
+        "3",
+        "--checkpoints",
+        s(&chunks),
+        "--out",
+        s(&assembled),
+    ]);
+    assert!(e.contains("key.json") && e.contains("views_per_chunk"), "{e}");
+    // A damaged chunk is refused, naming the file.
+    let first = chunks.join("views.00000000.koalachunk");
+    let mut bytes = std::fs::read(&first).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 1;
+    std::fs::write(&first, bytes).unwrap();
+    let e = koala_err(&[&args[..], &["--out", s(&assembled)]].concat());
+    assert!(e.contains("views.00000000.koalachunk") && e.contains("checksum"), "{e}");
+}

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use koala_localize::{CompactMap, Map, MapConfig, MapSource, compact_ivf_params, compact_nprobe};
-use koala_scenarios::from_floor::{FloorMapOptions, build_floor_map};
+use koala_scenarios::from_floor::{FloorMapOptions, build_floor_map, build_floor_shard};
 use koala_scenarios::localization::{
     MapOptions, MapSummary, build_map_from_datasets, build_shard, merge_shards,
 };
@@ -30,20 +30,7 @@ pub fn map(args: &MapArgs, json: bool) -> anyhow::Result<()> {
     let method = args.method;
     let out = args.out.as_deref().context("--out is required")?;
     if args.from_floor {
-        let bar = std::sync::OnceLock::new();
-        let options = FloorMapOptions {
-            region_m: args.region.map(|r| r.0),
-            extractor: Some(extractor_options(&args.models, method, json)?),
-        };
-        let scenario = koala_scenarios::load(args.scenario.as_deref().context("--scenario is required")?)?;
-        let map = build_floor_map(&scenario, method, &options, &|done, total| {
-            bar.get_or_init(|| super::progress::Bar::new(json, "floor map views", 16, total, "views"))
-                .set_position(done);
-        })?;
-        if let Some(b) = bar.get() {
-            b.finish();
-        }
-        return save_map(&map, out, json);
+        return map_from_floor(args, out, json);
     }
     let datasets: Vec<&Path> = args.dataset.iter().map(PathBuf::as_path).collect();
     check_distinct("--dataset", &datasets)?;
@@ -74,6 +61,52 @@ pub fn map(args: &MapArgs, json: bool) -> anyhow::Result<()> {
     }
     let map = build_map_from_datasets(&args.dataset, method, &options, &|s| bar.update(s))?;
     bar.finish();
+    save_map(&map, out, json)
+}
+
+/// `koala map --from-floor`: the map of a scenario's floor from rendered views, or with
+/// `--shard` one shard's chunks of views into the folder `out`.
+fn map_from_floor(args: &MapArgs, out: &Path, json: bool) -> anyhow::Result<()> {
+    let method = args.method;
+    let options = FloorMapOptions {
+        region_m: args.region.map(|r| r.0),
+        extractor: Some(extractor_options(&args.models, method, json)?),
+        checkpoints: args.checkpoints.clone(),
+        views_per_chunk: args.views_per_chunk,
+    };
+    let scenario = koala_scenarios::load(args.scenario.as_deref().context("--scenario is required")?)?;
+    let bar = std::sync::OnceLock::new();
+    let progress = |done, total| {
+        bar.get_or_init(|| super::progress::Bar::new(json, "floor map views", 16, total, "views"))
+            .set_position(done);
+    };
+    if let Some(shard) = args.shard {
+        let s = build_floor_shard(&scenario, method, &options, shard, out, &progress)?;
+        if let Some(b) = bar.get() {
+            b.finish();
+        }
+        if json {
+            println!("{}", serde_json::to_string_pretty(&s)?);
+        } else {
+            eprintln!(
+                "floor map shard {}/{}: {} chunks rendered, {} kept from before, of {} -> {}",
+                shard.index,
+                shard.count,
+                s.rendered.len(),
+                s.kept.len(),
+                s.chunks,
+                out.display()
+            );
+        }
+        return Ok(());
+    }
+    if let Some(dir) = &args.checkpoints {
+        check_output(out, "--out", &[dir.as_path()])?;
+    }
+    let map = build_floor_map(&scenario, method, &options, &progress)?;
+    if let Some(b) = bar.get() {
+        b.finish();
+    }
     save_map(&map, out, json)
 }
 

@@ -90,39 +90,12 @@ impl Checkpoints {
     /// folder whose key differs, naming the fields that differ.
     pub(crate) fn open(dir: &Path, key: &CheckpointKey<'_>, methods: &[Method]) -> Result<Self> {
         let value = serde_json::to_value(key).map_err(|e| write_error(dir, &e.to_string()))?;
-        let text = serde_json::to_string_pretty(&value).map_err(|e| write_error(dir, &e.to_string()))?;
-        let key_path = dir.join(KEY_FILE);
-        match std::fs::read(&key_path) {
-            // The text decides (JSON numbers need not read back to the same bits); the parsed
-            // values only say what differs.
-            Ok(bytes) if bytes != text.as_bytes() => {
-                let old: Value = serde_json::from_slice(&bytes).map_err(|e| {
-                    ScenarioError::input(key_path.display().to_string(), format!("not a checkpoint key: {e}"))
-                })?;
-                let mut differ = Vec::new();
-                differences("", &old, &value, &mut differ);
-                if differ.is_empty() {
-                    differ.push("the key's text".to_owned());
-                }
-                let shown = differ.iter().take(6).cloned().collect::<Vec<_>>().join(", ");
-                let more =
-                    if differ.len() > 6 { format!(" and {} more", differ.len() - 6) } else { String::new() };
-                return Err(ScenarioError::input(
-                    key_path.display().to_string(),
-                    format!(
-                        "these checkpoints were made by another run: {shown}{more} differ. They are never \
-                         reused for a different run: pass --fresh to discard them, or choose another --out"
-                    ),
-                ));
-            }
-            Ok(_) => {}
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                std::fs::create_dir_all(dir).map_err(|e| SynthError::io(dir, e))?;
-                write_atomic(&key_path, text.as_bytes())?;
-            }
-            Err(e) => return Err(SynthError::io(&key_path, e).into()),
-        }
-        let digest = Sha256::digest(text.as_bytes()).iter().map(|b| format!("{b:02x}")).collect();
+        let digest = open_keyed(
+            dir,
+            &value,
+            "these checkpoints were made by another run",
+            "They are never reused for a different run: pass --fresh to discard them, or choose another --out",
+        )?;
         Ok(Self { dir: dir.to_owned(), digest, methods: methods.to_vec() })
     }
 
@@ -204,6 +177,42 @@ impl Checkpoints {
 }
 
 /// A checkpoint whose key file matches but which was not made for this run and key.
+/// Opens the keyed folder `dir` for `key`: creates it and its `key.json` when new, refuses it
+/// when its key differs (`made_by`, the fields that differ, `advice`). Returns the SHA-256 of
+/// the key's text, lowercase hex, which the folder's files name.
+pub(crate) fn open_keyed(dir: &Path, key: &Value, made_by: &str, advice: &str) -> Result<String> {
+    let text = serde_json::to_string_pretty(key).map_err(|e| write_error(dir, &e.to_string()))?;
+    let key_path = dir.join(KEY_FILE);
+    match std::fs::read(&key_path) {
+        // The text decides (JSON numbers need not read back to the same bits); the parsed
+        // values only say what differs.
+        Ok(bytes) if bytes != text.as_bytes() => {
+            let old: Value = serde_json::from_slice(&bytes).map_err(|e| {
+                ScenarioError::input(key_path.display().to_string(), format!("not a key of koala's: {e}"))
+            })?;
+            let mut differ = Vec::new();
+            differences("", &old, key, &mut differ);
+            if differ.is_empty() {
+                differ.push("the key's text".to_owned());
+            }
+            let shown = differ.iter().take(6).cloned().collect::<Vec<_>>().join(", ");
+            let more =
+                if differ.len() > 6 { format!(" and {} more", differ.len() - 6) } else { String::new() };
+            return Err(ScenarioError::input(
+                key_path.display().to_string(),
+                format!("{made_by}: {shown}{more} differ. {advice}"),
+            ));
+        }
+        Ok(_) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            std::fs::create_dir_all(dir).map_err(|e| SynthError::io(dir, e))?;
+            write_atomic(&key_path, text.as_bytes())?;
+        }
+        Err(e) => return Err(SynthError::io(&key_path, e).into()),
+    }
+    Ok(Sha256::digest(text.as_bytes()).iter().map(|b| format!("{b:02x}")).collect())
+}
+
 fn refused(path: &Path) -> ScenarioError {
     ScenarioError::input(
         path.display().to_string(),

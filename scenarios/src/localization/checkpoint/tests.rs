@@ -89,5 +89,5 @@ fn a_folder_made_by_another_run_is_refused_with_the_fields_that_differ() {
     assert!(e.contains("methods") && e.contains("models") && e.contains("backends"), "{e}");
     std::fs::write(dir.path().join(KEY_FILE), "{").unwrap();
     let e = open(dir.path(), &scenario, &estimate).unwrap_err().to_string();
-    assert!(e.contains("not a checkpoint key"), "{e}");
+    assert!(e.contains("not a key of koala"), "{e}");
 }
