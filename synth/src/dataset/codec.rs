@@ -83,6 +83,14 @@ fn png_encoder(out: &mut Vec<u8>) -> PngEncoder<&mut Vec<u8>> {
     PngEncoder::new_with_quality(out, CompressionType::Fast, FilterType::Adaptive)
 }
 
+/// The frames' encoder: fast compression with the Paeth filter on every row. Measured against
+/// the adaptive filter on rendered frames (`cargo bench -p koala-synth --bench codec`,
+/// docs/performance.md): half the time (2.95 against 5.71 ms a frame), 0.1 % more bytes. The
+/// label masks keep the adaptive filter (not measured on them).
+fn png_frame_encoder(out: &mut Vec<u8>) -> PngEncoder<&mut Vec<u8>> {
+    PngEncoder::new_with_quality(out, CompressionType::Fast, FilterType::Paeth)
+}
+
 /// Encodes an 8-bit sRGB image (`RGBRGB…`, row-major) as `format`.
 ///
 /// PNG uses fast compression and is deterministic: the same pixels give the same bytes.
@@ -93,7 +101,7 @@ pub fn encode_rgb(rgb: &[u8], width: u32, height: u32, format: ImageFormat) -> R
         ImageFormat::Raw => rgb.to_vec(),
         ImageFormat::Png => {
             let mut out = Vec::new();
-            png_encoder(&mut out)
+            png_frame_encoder(&mut out)
                 .write_image(rgb, width, height, ExtendedColorType::Rgb8)
                 .map_err(|e| image_err("PNG encode", e))?;
             out
