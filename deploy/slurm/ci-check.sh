@@ -2,7 +2,9 @@
 # CI's check of deploy/slurm/: starts a single-node Slurm (local-cluster.sh), runs the whole
 # pipeline on a tiny scenario as job arrays with dependencies, and checks that it gives what
 # one process gives: the same datasets (the synth shards' union), the same map bytes, the same
-# predictions and the same metrics as `koala synth` + `koala run --data`.
+# predictions and the same metrics as `koala synth` + `koala run --data`. Then a map straight
+# from the floor model as a job array of chunk shards and its assembly (floor-map.sh): the bytes
+# of one `koala map --from-floor`.
 #
 #   bash deploy/slurm/ci-check.sh [KOALA_BINARY]     # default target/debug/koala
 set -euo pipefail
@@ -64,3 +66,16 @@ assert len(a) == len(b) and all(n == m and close(x, y) for (n, x), (m, y) in zip
 assert any(m["tsr"] for _, m in a), "nothing localized: the comparison is vacuous"
 PY
 echo "ci-check.sh: the Slurm pipeline equals the single-process run (datasets, map bytes, predictions, metrics)"
+
+echo "== the floor map on Slurm: 3 shards of 2-view chunks, then the assembly (afterok)"
+if ! timeout 900 bash deploy/slurm/floor-map.sh --scenario "$scenario" --out "$out/slurm-floor" --shards 3 \
+    --views-per-chunk 2 --koala "$koala" --wait; then
+  echo "ci-check.sh: the Slurm floor map failed; its logs:" >&2
+  tail -n 20 "$out"/slurm-floor/logs/*.log >&2 || true
+  exit 1
+fi
+[ "$(ls "$out"/slurm-floor/chunks/*.koalachunk 2>/dev/null | wc -l)" -gt 3 ] \
+  || { echo "ci-check.sh: the floor shards wrote too few chunks" >&2; ls -la "$out"/slurm-floor/chunks >&2; exit 1; }
+"$koala" map --from-floor --scenario "$scenario" --out "$out/single/floor.koalamap" 2>/dev/null
+cmp "$out/single/floor.koalamap" "$out/slurm-floor/floor.koalamap"
+echo "ci-check.sh: the Slurm floor map equals the single-process floor map (map bytes)"

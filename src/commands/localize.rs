@@ -108,7 +108,7 @@ pub fn localize(args: &LocalizeArgs, json: bool) -> anyhow::Result<()> {
         _ => MapSource::Frames.name(),
     };
     if !json {
-        let kind = if localizer.compact_map().is_some() { "compact map, memory-mapped" } else { "full map" };
+        let kind = if localizer.compact_map().is_some() { "compact map (memory-mapped)" } else { "full map" };
         let index = match localizer.index_config() {
             IndexConfig::Ivf(p) if localizer.compact_map().is_some() => {
                 format!("its {} index, {} lists, {} probed", codes_name(p.codes), p.nlist, p.nprobe)

@@ -429,7 +429,7 @@ pub fn run_bench(options: &BenchOptions) -> Result<BenchReport> {
     rows.push(row("  extraction and placing", &threads, per(added)));
     rows.push(row("  clustering and merging", &threads, per(finished)));
 
-    let targets = targets::targets(&rows, options.map_points);
+    let targets = targets::targets(&rows, options.map_points, options.jobs);
     Ok(BenchReport {
         frames_from,
         frames: frames.len(),

@@ -95,8 +95,9 @@ fn not_measured(item: u32, target: &str, goal: &str, why: String) -> Target {
     }
 }
 
-/// Sets every target against `rows`, a run with a map of `map_points` points.
-pub fn targets(rows: &[Row], map_points: usize) -> Vec<Target> {
+/// Sets every target against `rows`, a run with a map of `map_points` points whose
+/// multi-threaded rows (`koala synth`, map building) ran on `jobs` threads.
+pub fn targets(rows: &[Row], map_points: usize, jobs: usize) -> Vec<Target> {
     let mut out = Vec::new();
     let ms_row = |key, backend| find(rows, key, backend).map(|r| r.ms_per_frame);
 
@@ -130,8 +131,7 @@ pub fn targets(rows: &[Row], map_points: usize) -> Vec<Target> {
     let (target, goal) = ("koala synth end to end, 2 cores", "≥ 250 frames/s");
     match find(rows, Key::Synth, None) {
         Some(synth) => {
-            let threads: f64 = synth.backend.split(' ').next().and_then(|t| t.parse().ok()).unwrap_or(1.0);
-            let core_ms = synth.ms_per_frame * threads;
+            let core_ms = synth.ms_per_frame * jobs.max(1) as f64;
             let camera = ms_row(Key::Camera, None).unwrap_or(f64::NAN);
             let parts = [("the camera model", camera), ("encoding, writing and the rest", core_ms - camera)];
             let why = format!(
@@ -344,7 +344,7 @@ mod tests {
 
     #[test]
     fn verdicts_follow_the_rows() {
-        let t = targets(&rows(), TARGET_MAP_POINTS);
+        let t = targets(&rows(), TARGET_MAP_POINTS, 2);
         let camera = get(&t, 1, "camera");
         assert_eq!(camera.status, TargetStatus::Missed);
         assert!((camera.factor.unwrap() - 6.0).abs() < 1e-9, "{camera:?}");
@@ -367,7 +367,7 @@ mod tests {
 
     #[test]
     fn a_small_map_gives_no_verdict_on_the_map_targets() {
-        let t = targets(&rows(), 100_000);
+        let t = targets(&rows(), 100_000, 2);
         for (item, name) in [(4, "kNN"), (6, "localize")] {
             let x = get(&t, item, name);
             assert_eq!(x.status, TargetStatus::NotMeasured, "{x:?}");
@@ -378,7 +378,7 @@ mod tests {
     #[test]
     fn missing_backends_are_named() {
         let rows: Vec<Row> = rows().into_iter().filter(|r| r.backend != "tract").collect();
-        let t = targets(&rows, TARGET_MAP_POINTS);
+        let t = targets(&rows, TARGET_MAP_POINTS, 2);
         let tract = get(&t, 3, ", tract,");
         assert_eq!(tract.status, TargetStatus::NotMeasured);
         assert!(tract.where_time_goes.contains("tract is not available"), "{tract:?}");

@@ -356,6 +356,28 @@ impl<'a> Plan<'a> {
         Ok((chunk, false))
     }
 
+    /// Chunks `chunks` in order, each read from `store` when kept there, else rendered (and
+    /// kept), handed to `each` with whether it was kept. `progress(done, views)` follows the
+    /// views of `chunks`.
+    fn for_chunks(
+        &self,
+        chunks: &[u64],
+        store: Option<&ChunkStore>,
+        progress: &(dyn Fn(u64, u64) + Sync),
+        mut each: impl FnMut(u64, Chunk, bool),
+    ) -> Result<()> {
+        let pool = RenderPool::new(&self.world.camera, &self.floor);
+        let total: u64 = chunks.iter().map(|&c| self.views_in(c)).sum();
+        let done = std::sync::atomic::AtomicU64::new(0);
+        let step = |n: u64| progress(done.fetch_add(n, std::sync::atomic::Ordering::Relaxed) + n, total);
+        progress(0, total);
+        for &c in chunks {
+            let (chunk, kept) = self.chunk(c, store, &pool, &step)?;
+            each(c, chunk, kept);
+        }
+        Ok(())
+    }
+
     fn views_in(&self, c: u64) -> u64 {
         (self.grid.views() - c * self.views_per_chunk).min(self.views_per_chunk)
     }
@@ -372,14 +394,9 @@ pub fn build_floor_map(
 ) -> Result<Map> {
     let plan = Plan::new(scenario, method, options)?;
     let store = plan.store(options.checkpoints.as_deref())?;
-    let pool = RenderPool::new(&plan.world.camera, &plan.floor);
-    let total = plan.grid.views();
-    let done = std::sync::atomic::AtomicU64::new(0);
-    let step = |n: u64| progress(done.fetch_add(n, std::sync::atomic::Ordering::Relaxed) + n, total);
-    progress(0, total);
     let (mut keypoints, mut data, mut detected) = (Vec::new(), Vec::new(), 0u64);
-    for c in 0..plan.chunks() {
-        let (chunk, _) = plan.chunk(c, store.as_ref(), &pool, &step)?;
+    let all: Vec<u64> = (0..plan.chunks()).collect();
+    plan.for_chunks(&all, store.as_ref(), progress, |_, chunk, _| {
         detected += chunk.detected;
         keypoints.extend(chunk.positions.into_iter().map(|p| MapKeypoint {
             position_in_world_m: p,
@@ -387,7 +404,7 @@ pub fn build_floor_map(
             spread_m: 0.0,
         }));
         data.extend(chunk.descriptors);
-    }
+    })?;
     let clusters = keypoints.len() as u64;
     Ok(Map {
         method,
@@ -395,7 +412,7 @@ pub fn build_floor_map(
         keypoints,
         descriptors: DescriptorSet { kind: method.descriptor_kind(), data },
         stats: MapStats {
-            frames: total,
+            frames: plan.grid.views(),
             keypoints: detected,
             clusters,
             source: MapSource::Floor {
@@ -434,18 +451,12 @@ pub fn build_floor_shard(
 ) -> Result<FloorShardSummary> {
     let plan = Plan::new(scenario, method, options)?;
     let store = plan.store(Some(dir))?.expect("a folder was given");
-    let pool = RenderPool::new(&plan.world.camera, &plan.floor);
     let mine: Vec<u64> =
         (0..plan.chunks()).filter(|c| c % u64::from(shard.count) == u64::from(shard.index)).collect();
-    let total: u64 = mine.iter().map(|&c| plan.views_in(c)).sum();
-    let done = std::sync::atomic::AtomicU64::new(0);
-    let step = |n: u64| progress(done.fetch_add(n, std::sync::atomic::Ordering::Relaxed) + n, total);
-    progress(0, total);
     let mut summary = FloorShardSummary { rendered: Vec::new(), kept: Vec::new(), chunks: plan.chunks() };
-    for c in mine {
-        let (_, kept) = plan.chunk(c, Some(&store), &pool, &step)?;
+    plan.for_chunks(&mine, Some(&store), progress, |c, _, kept| {
         if kept { summary.kept.push(c) } else { summary.rendered.push(c) }
-    }
+    })?;
     Ok(summary)
 }
 
