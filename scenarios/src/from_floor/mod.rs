@@ -139,6 +139,20 @@ impl ViewGrid {
         [x0 + i * sx, y0 + j * sy, (x0 + (i + 1.0) * sx).min(x1), (y0 + (j + 1.0) * sy).min(y1)]
     }
 
+    /// `views` in the order to render them: column by column (x), each column's rows (y)
+    /// upwards in even columns and downwards in odd ones. A chunk of views spans a few rows of
+    /// the grid; rendered row by row, consecutive views share only the floor of a tenth of a
+    /// view, while a column's views share their rows' tiles with the next column's.
+    pub fn band_order(&self, views: &[u64]) -> Vec<u64> {
+        let mut order = views.to_vec();
+        let cols = self.cells[0];
+        order.sort_by_key(|&v| {
+            let (i, j) = (v % cols, v / cols);
+            (i, if i % 2 == 0 { j as i64 } else { -(j as i64) })
+        });
+        order
+    }
+
     /// The centre of view `v`'s full (unclipped) cell.
     pub fn centre(&self, v: u64) -> [f64; 2] {
         let (i, j) = ((v % self.cells[0]) as f64, (v / self.cells[0]) as f64);
@@ -285,9 +299,11 @@ impl<'a> Plan<'a> {
         let first = c * self.views_per_chunk;
         let views: Vec<u64> = (first..(first + self.views_per_chunk).min(self.grid.views())).collect();
         let camera = &self.world.camera;
-        let mut chunk = Chunk::default();
-        for batch in views.chunks(VIEWS_PER_BATCH) {
-            let found = pool.map(batch, |cache, v| {
+        // Rendered a column of the chunk's rows at a time (see `ViewGrid::band_order`), so that
+        // the tile caches keep the floor the next column's views share; kept in view order.
+        let mut found = vec![None; views.len()];
+        for batch in self.grid.band_order(&views).chunks(VIEWS_PER_BATCH) {
+            let results = pool.map(batch, |cache, v| {
                 let centre = self.grid.centre(v);
                 let start = [centre[0] - self.offset[0], centre[1] - self.offset[1]];
                 let motion = Self::motion_at(start, self.heading_rad, self.velocity_m_s);
@@ -322,13 +338,17 @@ impl<'a> Plan<'a> {
                 }
                 Ok((kps.len() as u64, kept))
             })?;
-            for (n, (positions, mut d)) in found {
-                chunk.detected += n;
-                d.chunks_exact_mut(dim).for_each(normalize);
-                chunk.positions.extend(positions);
-                chunk.descriptors.extend(d);
+            for (&v, r) in batch.iter().zip(results) {
+                found[(v - first) as usize] = Some(r);
             }
             progress(batch.len() as u64);
+        }
+        let mut chunk = Chunk::default();
+        for (n, (positions, mut d)) in found.into_iter().flatten() {
+            chunk.detected += n;
+            d.chunks_exact_mut(dim).for_each(normalize);
+            chunk.positions.extend(positions);
+            chunk.descriptors.extend(d);
         }
         Ok(chunk)
     }
@@ -484,6 +504,18 @@ mod tests {
             assert!(c[0] >= grid.cell(v)[0] && c[1] >= grid.cell(v)[1]);
         }
         assert_eq!(grid.cell(8)[2], 0.1);
+    }
+
+    #[test]
+    fn views_render_column_by_column_snaking_through_the_rows() {
+        let grid = ViewGrid::new([0.0, 0.0, 0.1, 0.06], &PixelCalibration::paper()).unwrap();
+        assert_eq!(grid.cells, [3, 4]);
+        // Views 2..9: the end of row 0, rows 1 and 2, the start of row 3 would be 9.
+        let order = grid.band_order(&(2..9).collect::<Vec<_>>());
+        assert_eq!(order, vec![3, 6, 7, 4, 2, 5, 8]);
+        let mut sorted = order.clone();
+        sorted.sort_unstable();
+        assert_eq!(sorted, (2..9).collect::<Vec<_>>(), "a permutation");
     }
 
     #[test]
