@@ -100,6 +100,12 @@ pub struct MapArgs {
     /// `--out` is that folder.
     #[arg(long, requires = "from_floor", conflicts_with = "shard")]
     pub checkpoints: Option<PathBuf>,
+    /// With `--from-floor`: write `--out` as a compact map (as `koala map compact` would, with
+    /// its default index), streamed from the chunks of views so that the map's descriptors are
+    /// never all in memory: for maps larger than RAM. The chunks go to `--checkpoints`, else to
+    /// a temporary folder beside `--out`.
+    #[arg(long, requires = "from_floor", conflicts_with = "shard")]
+    pub compact: bool,
     /// With `--from-floor`: views a chunk holds, the unit kept, resumed and divided among
     /// shards (part of the folder's key).
     #[arg(long, requires = "from_floor", default_value_t = koala_scenarios::from_floor::DEFAULT_VIEWS_PER_CHUNK, value_parser = clap::value_parser!(u64).range(1..))]

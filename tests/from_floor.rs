@@ -12,7 +12,8 @@ fn s(p: &Path) -> &str {
 
 /// The tiny scenario's mapping rectangle (0.1 × 0.05 m) as a floor map: every keypoint inside
 /// it once, one member each, the map saying where it came from; the same bytes on one thread;
-/// `koala localize` names the source, and localizes the tiny evaluation frames inside the region.
+/// `koala localize` names the source, and localizes the tiny evaluation frames inside the region;
+/// `--compact` writes the bytes of `koala map compact` on it.
 #[test]
 fn a_floor_map_covers_its_region_once_and_says_so() {
     let dir = tempfile::tempdir().unwrap();
@@ -78,6 +79,34 @@ fn a_floor_map_covers_its_region_once_and_says_so() {
     let json = koala_ok(&["--json", "localize", "--map", s(&out), "--dataset", s(&eval), "--out", s(&pred)]);
     let json: serde_json::Value = serde_json::from_str(&json).unwrap();
     assert_eq!(json["map_source"], "floor model", "{json}");
+
+    // `--compact` streams the chunks into the bytes `koala map compact` makes of the full map,
+    // its temporary chunks removed; with `--checkpoints` they are kept and read back.
+    let compacted = dir.path().join("compacted.koalamap");
+    koala_ok(&["map", "compact", "--map", s(&out), "--out", s(&compacted)]);
+    let streamed = dir.path().join("out/streamed.koalamap");
+    koala_ok(&["map", "--from-floor", "--compact", "--scenario", s(&scenario), "--out", s(&streamed)]);
+    assert!(std::fs::read(&streamed).unwrap() == std::fs::read(&compacted).unwrap(), "the bytes differ");
+    assert_eq!(std::fs::read_dir(dir.path().join("out")).unwrap().count(), 1, "no chunk folder left");
+    let chunks = dir.path().join("chunks");
+    for _ in 0..2 {
+        let args = ["--checkpoints", s(&chunks), "--views-per-chunk", "4"];
+        koala_ok(
+            &[
+                &["map", "--from-floor", "--compact", "--scenario", s(&scenario), "--out", s(&streamed)],
+                &args[..],
+            ]
+            .concat(),
+        );
+        assert!(std::fs::read(&streamed).unwrap() == std::fs::read(&compacted).unwrap(), "the bytes differ");
+    }
+    assert!(std::fs::read_dir(&chunks).unwrap().count() > 2, "the chunks are kept");
+    let run = koala(&["localize", "--map", s(&streamed), "--dataset", s(&eval), "--out", s(&pred)]);
+    let log = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        run.status.success() && log.contains("compact map (memory-mapped) built from floor model"),
+        "{log}"
+    );
 }
 
 #[test]
@@ -91,6 +120,21 @@ fn floor_map_flags_are_checked() {
     let e =
         koala_err(&["map", "--from-floor", "--scenario", "ci-small", "--dataset", "x.mcap", "--out", out]);
     assert!(e.contains("--dataset") && e.contains("--from-floor"), "{e}");
+    // --compact is for floor maps, and writes one file, not a shard's chunks.
+    let e = koala_err(&["map", "--compact", "--dataset", "x.mcap", "--out", out]);
+    assert!(e.contains("--compact") && e.contains("--from-floor"), "{e}");
+    let e = koala_err(&[
+        "map",
+        "--from-floor",
+        "--compact",
+        "--scenario",
+        "ci-small",
+        "--shard",
+        "0/2",
+        "--out",
+        out,
+    ]);
+    assert!(e.contains("--compact") && e.contains("--shard"), "{e}");
     // A region that is not a rectangle is refused, naming it.
     let e =
         koala_err(&["map", "--from-floor", "--scenario", "ci-small", "--region", "0,0,-1,1", "--out", out]);

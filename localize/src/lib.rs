@@ -36,9 +36,10 @@ pub use error::LocalizeError;
 pub use estimate::{EstimateConfig, FailureReason, Localizer, MAX_K, Prediction, StageTiming};
 pub use learned::{SIM_DIM, SegDetector, SimDescriber};
 pub use map::{
-    AnyMap, COMPACT_MAP_FILE_VERSION, COMPACT_MIN_NPROBE, COMPACT_NPROBE_DIVISOR, CompactMap, MAP_FILE_MAGIC,
-    MAP_FILE_VERSION, Map, MapBuilder, MapConfig, MapFrame, MapKeypoint, MapPart, MapSource, MapStats,
-    compact_ivf_params, compact_nprobe,
+    AnyMap, BatchFn, COMPACT_MAP_FILE_VERSION, COMPACT_MIN_NPROBE, COMPACT_NPROBE_DIVISOR, CompactMap,
+    KeypointBatches, MAP_FILE_MAGIC, MAP_FILE_VERSION, Map, MapBuilder, MapConfig, MapFrame, MapInfo,
+    MapKeypoint, MapPart, MapSource, MapStats, StreamedMap, compact_ivf_params, compact_nprobe,
+    write_streamed,
 };
 pub use method::{Extraction, Extractor, ExtractorOptions, Features, MODELS_DIR_ENV, Method, ModelStamp};
 pub use simd::force_baseline as force_baseline_simd;

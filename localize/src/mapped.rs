@@ -40,6 +40,16 @@ impl MappedFile {
     }
 }
 
+/// Maps `file` writable (opened read and write, its length already set): how the streamed
+/// compact map writer fills its temporary file in place, in any order, without holding it in
+/// memory.
+pub(crate) fn map_writable(file: &std::fs::File) -> std::io::Result<memmap2::MmapMut> {
+    // SAFETY: the file is the writer's own temporary (created by it under a name with its
+    // process id, renamed over the map only after the mapping is flushed and dropped); nothing
+    // else truncates or writes it while it is mapped.
+    unsafe { memmap2::MmapMut::map_mut(file) }
+}
+
 /// A slice of `T`, owned or inside a [`MappedFile`].
 #[derive(Clone)]
 pub(crate) enum Slab<T: Pod> {

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use koala_localize::{CompactMap, Map, MapConfig, MapSource, compact_ivf_params, compact_nprobe};
-use koala_scenarios::from_floor::{FloorMapOptions, build_floor_map, build_floor_shard};
+use koala_scenarios::from_floor::{FloorMapOptions, build_floor_compact, build_floor_map, build_floor_shard};
 use koala_scenarios::localization::{
     MapOptions, MapSummary, build_map_from_datasets, build_shard, merge_shards,
 };
@@ -102,6 +102,31 @@ fn map_from_floor(args: &MapArgs, out: &Path, json: bool) -> anyhow::Result<()> 
     }
     if let Some(dir) = &args.checkpoints {
         check_output(out, "--out", &[dir.as_path()])?;
+    }
+    if args.compact {
+        if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+        let m = build_floor_compact(&scenario, method, &options, out, &progress)?;
+        if let Some(b) = bar.get() {
+            b.finish();
+        }
+        if json {
+            let v = serde_json::json!({
+                "keypoints": m.keypoints, "bytes": m.bytes, "lists": m.lists, "out": out, "source": "floor model",
+            });
+            println!("{v}");
+        } else {
+            eprintln!(
+                "compact map {method} from the floor model: {} keypoints, {:.1} MB ({:.1} bytes a keypoint), i8 {} lists -> {}",
+                m.keypoints,
+                m.bytes as f64 / 1e6,
+                m.bytes as f64 / m.keypoints.max(1) as f64,
+                m.lists,
+                out.display()
+            );
+        }
+        return Ok(());
     }
     let map = build_floor_map(&scenario, method, &options, &progress)?;
     if let Some(b) = bar.get() {

@@ -35,7 +35,7 @@ mod cluster;
 mod confidence;
 mod grid;
 mod index;
-mod ivf;
+pub(crate) mod ivf;
 pub(crate) mod knn;
 mod metrics;
 mod mode;

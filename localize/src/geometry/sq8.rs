@@ -78,8 +78,7 @@ impl Sq8 {
                 }
             }
         }
-        let scale: Vec<f32> =
-            max_abs.iter().map(|&m| if m > 0.0 && m.is_finite() { 127.0 / m } else { 1.0 }).collect();
+        let scale = Self::scales(&max_abs);
         let padded = Self::padded_dim(dim);
         let mut tiles = vec![0i8; ids.len() * padded];
         for (t, tile) in tiles.chunks_exact_mut(T * padded).enumerate() {
@@ -87,7 +86,7 @@ impl Sq8 {
                 if id != pad {
                     let row = &rows[id as usize * dim..(id as usize + 1) * dim];
                     for (d, (&v, &s)) in row.iter().zip(&scale).enumerate() {
-                        tile[code_offset::<T>(d, r)] = (v * s).round().clamp(-127.0, 127.0) as i8;
+                        tile[code_offset::<T>(d, r)] = Self::code(v, s);
                     }
                 }
             }
@@ -98,6 +97,18 @@ impl Sq8 {
             tiles: tiles.into(),
             rows: Some(rows),
         }
+    }
+
+    /// The scale of every dimension from its largest magnitude over the rows: 127 / max, or 1
+    /// for a dimension that is all zero (or not finite).
+    pub(crate) fn scales(max_abs: &[f32]) -> Vec<f32> {
+        max_abs.iter().map(|&m| if m > 0.0 && m.is_finite() { 127.0 / m } else { 1.0 }).collect()
+    }
+
+    /// The code of value `v` of a dimension with scale `s`.
+    #[inline]
+    pub(crate) fn code(v: f32, s: f32) -> i8 {
+        (v * s).round().clamp(-127.0, 127.0) as i8
     }
 
     /// Bytes of one slot's code (the dimension rounded up to even).
@@ -205,7 +216,7 @@ impl Sq8 {
 /// Where dimension `d` of slot `r` of a tile of `T` slots lies in the tile (pairs of
 /// dimensions, row-major within a pair; see [`Sq8`]).
 #[inline(always)]
-fn code_offset<const T: usize>(d: usize, r: usize) -> usize {
+pub(crate) fn code_offset<const T: usize>(d: usize, r: usize) -> usize {
     (d / 2) * 2 * T + 2 * r + d % 2
 }
 

@@ -104,7 +104,14 @@ pub(crate) fn write_atomically(
     let tmp = temp_path(path);
     remove_stale_temporaries(path);
     let write = || -> Result<()> {
-        let mut f = std::fs::File::create(&tmp).map_err(|e| io(e, "cannot create temporary file"))?;
+        // Read and write: the streamed compact writer maps its temporary to fill it.
+        let mut f = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .open(&tmp)
+            .map_err(|e| io(e, "cannot create temporary file"))?;
         write(&mut f).map_err(|e| io(e, "cannot write temporary file"))?;
         f.sync_all().map_err(|e| io(e, "cannot sync temporary file"))?;
         std::fs::rename(&tmp, path).map_err(|e| io(e, "cannot rename temporary file over it"))

@@ -31,8 +31,8 @@ use crate::method::{Extractor, Method, ModelStamp};
 use crate::types::{DescriptorSet, Keypoint, RgbImageView};
 
 pub use compact::{
-    AnyMap, COMPACT_MAP_FILE_VERSION, COMPACT_MIN_NPROBE, COMPACT_NPROBE_DIVISOR, CompactMap,
-    compact_ivf_params, compact_nprobe,
+    AnyMap, BatchFn, COMPACT_MAP_FILE_VERSION, COMPACT_MIN_NPROBE, COMPACT_NPROBE_DIVISOR, CompactMap,
+    KeypointBatches, MapInfo, StreamedMap, compact_ivf_params, compact_nprobe, write_streamed,
 };
 pub use file::{MAP_FILE_MAGIC, MAP_FILE_VERSION};
 pub use part::MapPart;

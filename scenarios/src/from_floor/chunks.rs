@@ -88,6 +88,11 @@ impl ChunkStore {
         Ok(Self { dir: dir.to_owned(), digest, dim })
     }
 
+    /// The folder.
+    pub(crate) fn dir(&self) -> &Path {
+        &self.dir
+    }
+
     fn path(&self, chunk: u64) -> PathBuf {
         self.dir.join(format!("views.{chunk:08}.koalachunk"))
     }

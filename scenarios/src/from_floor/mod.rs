@@ -44,6 +44,9 @@ use crate::scenario::{RunPath, Scenario};
 use crate::synth::{Shard, World};
 
 pub mod chunks;
+mod compact;
+
+pub use compact::build_floor_compact;
 
 use chunks::{Chunk, ChunkKey, ChunkStore};
 
@@ -398,6 +401,21 @@ impl<'a> Plan<'a> {
         Ok(())
     }
 
+    /// The map's statistics: every view, the keypoints found in them, those kept.
+    fn stats(&self, detected: u64, kept: u64) -> MapStats {
+        MapStats {
+            frames: self.grid.views(),
+            keypoints: detected,
+            clusters: kept,
+            source: MapSource::Floor {
+                region_m: self.grid.region_m,
+                view_step_m: self.grid.step_m,
+                heading_rad: self.heading_rad,
+                speed_m_s: self.speed_m_s,
+            },
+        }
+    }
+
     fn views_in(&self, c: u64) -> u64 {
         (self.grid.views() - c * self.views_per_chunk).min(self.views_per_chunk)
     }
@@ -431,17 +449,7 @@ pub fn build_floor_map(
         calibration: plan.cal.clone(),
         keypoints,
         descriptors: DescriptorSet { kind: method.descriptor_kind(), data },
-        stats: MapStats {
-            frames: plan.grid.views(),
-            keypoints: detected,
-            clusters,
-            source: MapSource::Floor {
-                region_m: plan.grid.region_m,
-                view_step_m: plan.grid.step_m,
-                heading_rad: plan.heading_rad,
-                speed_m_s: plan.speed_m_s,
-            },
-        },
+        stats: plan.stats(detected, clusters),
         config: MapConfig::default(),
         models: plan.extractor.models(),
     })

@@ -42,13 +42,13 @@ pub const MAX_NLIST: usize = 1 << 20;
 /// Rows per transposed tile of a list (lists are padded to a multiple of it). 32, as in the
 /// exact index: LLVM vectorises the 32-lane kernel at opt-level 2 (the dev profile) but not
 /// the 16-lane one (measured 2.2 vs 10 ns per 30-d row).
-const IVF_TILE: usize = 32;
+pub(crate) const IVF_TILE: usize = 32;
 /// Rows per parallel assignment task, fixed so the split does not depend on the thread count.
 const ASSIGN_CHUNK: usize = 512;
 /// Queries per parallel search task.
 const QUERY_CHUNK: usize = 8;
 /// Marks a padding slot of a list.
-const PAD: u32 = u32::MAX;
+pub(crate) const PAD: u32 = u32::MAX;
 
 fn default_seed() -> u64 {
     DEFAULT_IVF_SEED
@@ -157,29 +157,8 @@ impl IvfIndex {
         let centroids = train(&rows, dim, nlist, params.seed);
         let centroid_tiles = to_tiles::<IVF_TILE>(&centroids, dim);
         let labels = assign(&rows, dim, &centroid_tiles, nlist);
-        // Bucket the rows by list, ascending row index within each list.
-        let mut counts = vec![0usize; nlist];
-        for &l in &labels {
-            counts[l as usize] += 1;
-        }
-        let mut list_starts = Vec::with_capacity(nlist + 1);
-        list_starts.push(0usize);
-        for &c in &counts {
-            list_starts.push(list_starts[list_starts.len() - 1] + c.div_ceil(IVF_TILE) * IVF_TILE);
-        }
+        let (list_starts, ids) = lists_of(&labels, nlist)?;
         let slots = list_starts[nlist];
-        if u32::try_from(slots).is_err() {
-            return Err(LocalizeError::invalid(
-                "knn.data",
-                format!("{slots} slots with padding: at most 2^32 - 1"),
-            ));
-        }
-        let mut ids = vec![PAD; slots];
-        let mut fill: Vec<usize> = list_starts[..nlist].to_vec();
-        for (i, &l) in labels.iter().enumerate() {
-            ids[fill[l as usize]] = i as u32;
-            fill[l as usize] += 1;
-        }
         let (tiles, sq8, pq4) = match params.codes {
             Codes::I8 => (Vec::new(), Some(Box::new(Sq8::new::<IVF_TILE>(rows, dim, &ids, PAD))), None),
             Codes::Pq4 => {
@@ -501,7 +480,7 @@ fn centroid_scores(centroid_tiles: &[f32], dim: usize, q: &[f32], out: &mut Vec<
 
 /// The nearest of `nlist` centroids of every row (ties to the lower centroid; a row whose
 /// scores are all NaN joins list 0), in parallel over fixed chunks of rows.
-fn assign(rows: &[f32], dim: usize, centroid_tiles: &[f32], nlist: usize) -> Vec<u32> {
+pub(crate) fn assign(rows: &[f32], dim: usize, centroid_tiles: &[f32], nlist: usize) -> Vec<u32> {
     rows.par_chunks(ASSIGN_CHUNK * dim)
         .flat_map_iter(|chunk| {
             let mut scores = Vec::with_capacity(centroid_tiles.len() / dim);
@@ -523,15 +502,13 @@ fn assign(rows: &[f32], dim: usize, centroid_tiles: &[f32], nlist: usize) -> Vec
         .collect()
 }
 
-/// Spherical k-means on a seeded sample of the normalised `rows`: `nlist` unit centroids,
-/// row-major. `nlist ≤ rows / dim`.
-fn train(rows: &[f32], dim: usize, nlist: usize, seed: u64) -> Vec<f32> {
-    let n = rows.len() / dim;
+/// The training sample of an index over `n` rows with `nlist` lists: row indices in sample
+/// order, `min(n, nlist × TRAIN_ROWS_PER_LIST)` of them, the first `nlist` distinct (the
+/// initial centroids). A partial Fisher–Yates shuffle seeded by `seed`.
+pub(crate) fn sample_indices(n: usize, nlist: usize, seed: u64) -> Vec<u32> {
     if nlist == 0 {
         return Vec::new();
     }
-    // A partial Fisher–Yates shuffle: the first m indices are a uniform sample, and the first
-    // nlist of them are distinct rows for the initial centroids.
     let m = n.min(nlist.saturating_mul(TRAIN_ROWS_PER_LIST));
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut perm: Vec<u32> = (0..n as u32).collect();
@@ -539,18 +516,35 @@ fn train(rows: &[f32], dim: usize, nlist: usize, seed: u64) -> Vec<f32> {
         let j = rng.random_range(i as u64..n as u64) as usize;
         perm.swap(i, j);
     }
-    let mut sample = Vec::with_capacity(m * dim);
-    for &i in &perm[..m] {
+    perm.truncate(m);
+    perm
+}
+
+/// Spherical k-means on a seeded sample of the normalised `rows`: `nlist` unit centroids,
+/// row-major. `nlist ≤ rows / dim`.
+fn train(rows: &[f32], dim: usize, nlist: usize, seed: u64) -> Vec<f32> {
+    let picks = sample_indices(rows.len() / dim, nlist, seed);
+    let mut sample = Vec::with_capacity(picks.len() * dim);
+    for &i in &picks {
         sample.extend_from_slice(&rows[i as usize * dim..(i as usize + 1) * dim]);
     }
-    drop(perm);
+    drop(picks);
+    train_on_sample(&sample, dim, nlist)
+}
+
+/// Spherical k-means on `sample` (normalised rows in [`sample_indices`] order): `nlist` unit
+/// centroids, row-major, starting from the first `nlist` rows.
+pub(crate) fn train_on_sample(sample: &[f32], dim: usize, nlist: usize) -> Vec<f32> {
+    if nlist == 0 {
+        return Vec::new();
+    }
     let mut centroids = sample[..nlist * dim].to_vec();
     let mut labels: Vec<u32> = Vec::new();
     let mut sums = vec![0.0f64; nlist * dim];
     let mut counts = vec![0usize; nlist];
     for _ in 0..KMEANS_ITERATIONS {
         let tiles = to_tiles::<IVF_TILE>(&centroids, dim);
-        let next = assign(&sample, dim, &tiles, nlist);
+        let next = assign(sample, dim, &tiles, nlist);
         if next == labels {
             break;
         }
@@ -574,6 +568,36 @@ fn train(rows: &[f32], dim: usize, nlist: usize, seed: u64) -> Vec<f32> {
         }
     }
     centroids
+}
+
+/// The lists of rows labelled `labels` (list of every row, `< nlist`): the slot range starts of
+/// every list (each padded to a multiple of `IVF_TILE`, `nlist + 1` of them) and the row of
+/// every slot (`PAD` in padding), ascending row index within each list. Errors: more slots than
+/// `u32` counts.
+pub(crate) fn lists_of(labels: &[u32], nlist: usize) -> Result<(Vec<usize>, Vec<u32>)> {
+    let mut counts = vec![0usize; nlist];
+    for &l in labels {
+        counts[l as usize] += 1;
+    }
+    let mut list_starts = Vec::with_capacity(nlist + 1);
+    list_starts.push(0usize);
+    for &c in &counts {
+        list_starts.push(list_starts[list_starts.len() - 1] + c.div_ceil(IVF_TILE) * IVF_TILE);
+    }
+    let slots = list_starts[nlist];
+    if u32::try_from(slots).is_err() {
+        return Err(LocalizeError::invalid(
+            "knn.data",
+            format!("{slots} slots with padding: at most 2^32 - 1"),
+        ));
+    }
+    let mut ids = vec![PAD; slots];
+    let mut fill: Vec<usize> = list_starts[..nlist].to_vec();
+    for (i, &l) in labels.iter().enumerate() {
+        ids[fill[l as usize]] = i as u32;
+        fill[l as usize] += 1;
+    }
+    Ok((list_starts, ids))
 }
 
 mod parts;

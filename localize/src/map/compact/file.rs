@@ -22,12 +22,12 @@ const ALIGN: usize = 64;
 /// The JSON header: the full map's, and the compact layout's counts.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct Header {
-    map: MapHeader,
-    origin_m: [f64; 2],
-    index: IvfParams,
-    lists: u64,
-    slots: u64,
+pub(super) struct Header {
+    pub(super) map: MapHeader,
+    pub(super) origin_m: [f64; 2],
+    pub(super) index: IvfParams,
+    pub(super) lists: u64,
+    pub(super) slots: u64,
 }
 
 impl Header {
@@ -38,21 +38,28 @@ impl Header {
 }
 
 /// Sections of the layout (the last two only with pq4 codes).
-const SECTIONS: usize = 10;
+pub(super) const SECTIONS: usize = 10;
 
 /// Byte ranges of the sections, in file order.
-struct Layout {
+pub(super) struct Layout {
     /// (start, length) of positions, members, spreads, centroids, list starts, scales, ids,
     /// i8 codes, then with pq4 codes the 4-bit codebooks and codes (empty, and not padded to,
     /// with i8 codes: such a file is laid out as before they existed).
-    sections: [(usize, usize); SECTIONS],
+    pub(super) sections: [(usize, usize); SECTIONS],
     /// Where the checksum starts.
-    end: usize,
+    pub(super) end: usize,
 }
 
 impl Layout {
     /// The layout for a header of `header_len` bytes and these counts; `None` on overflow.
-    fn new(header_len: usize, n: u64, dim: usize, lists: u64, slots: u64, pq4: bool) -> Option<Self> {
+    pub(super) fn new(
+        header_len: usize,
+        n: u64,
+        dim: usize,
+        lists: u64,
+        slots: u64,
+        pq4: bool,
+    ) -> Option<Self> {
         let (n, lists, slots) =
             (usize::try_from(n).ok()?, usize::try_from(lists).ok()?, usize::try_from(slots).ok()?);
         let padded = dim.checked_next_multiple_of(2)?;
@@ -109,7 +116,7 @@ fn encoded_header(map: &CompactMap) -> Result<(Vec<u8>, Layout)> {
     Ok((bytes, layout))
 }
 
-fn little_endian_only(path: &Path) -> Result<()> {
+pub(super) fn little_endian_only(path: &Path) -> Result<()> {
     if cfg!(target_endian = "big") {
         return Err(LocalizeError::map_file(
             path,

@@ -15,6 +15,7 @@
 //! [`CompactMap::save`].
 
 mod file;
+mod stream;
 #[cfg(test)]
 mod tests;
 
@@ -28,6 +29,7 @@ use crate::mapped::Slab;
 use crate::method::{Method, ModelStamp};
 
 pub use file::COMPACT_MAP_FILE_VERSION;
+pub use stream::{BatchFn, KeypointBatches, MapInfo, StreamedMap, write_streamed};
 
 /// The codes of a compact map's index when [`CompactMap::from_map`] is asked for f32.
 pub const COMPACT_CODES: Codes = Codes::I8;

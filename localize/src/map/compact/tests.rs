@@ -10,7 +10,7 @@ use crate::types::{DescriptorKind, DescriptorSet};
 
 /// A SEG-SIM-3 map of `n` keypoints: descriptors around `n / 8` centres (as a map's
 /// near-duplicate granules), random positions over 12 m.
-fn sim_map(n: usize, seed: u64) -> Map {
+pub(super) fn sim_map(n: usize, seed: u64) -> Map {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let dim = 30;
     let centres: Vec<f32> = (0..(n / 8).max(1) * dim).map(|_| rng.random::<f32>() - 0.5).collect();
