@@ -277,6 +277,15 @@ pub enum IndexArg {
     Ivf,
 }
 
+/// Which candidate matches go to RANSAC.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum FilterArg {
+    /// The paper's mode filter: the matches around the densest map location.
+    Mode,
+    /// Pose voting: the matches that vote for the most-voted camera pose (not in the paper).
+    Vote,
+}
+
 /// Position-estimation options beyond the paper's (which are the defaults).
 #[derive(Clone, Debug, Args)]
 pub struct EstimateArgs {
@@ -297,6 +306,10 @@ pub struct EstimateArgs {
     /// the paper's: no such rule). Off-map frames then fail instead of getting a wrong pose.
     #[arg(long)]
     pub min_inliers: Option<usize>,
+    /// Which candidate matches go to RANSAC (default: the scenario's `[estimate] filter`, else
+    /// `mode`, the paper's).
+    #[arg(long, value_enum)]
+    pub filter: Option<FilterArg>,
 }
 
 /// `koala eval`.

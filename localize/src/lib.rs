@@ -33,7 +33,7 @@ pub mod sift;
 
 pub use calibration::{PixelCalibration, Pose2};
 pub use error::LocalizeError;
-pub use estimate::{EstimateConfig, FailureReason, Localizer, MAX_K, Prediction, StageTiming};
+pub use estimate::{EstimateConfig, FailureReason, Localizer, MAX_K, MatchFilter, Prediction, StageTiming};
 pub use learned::{SIM_DIM, SegDetector, SimDescriber};
 pub use map::{
     AnyMap, BatchFn, COMPACT_MAP_FILE_VERSION, COMPACT_MIN_NPROBE, COMPACT_NPROBE_DIVISOR, CompactMap,

@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use koala_localize::geometry::{IndexConfig, IvfParams};
-use koala_localize::{AnyMap, EstimateConfig, Localizer, MapSource, Method};
+use koala_localize::{AnyMap, EstimateConfig, Localizer, MapSource, MatchFilter, Method};
 use koala_scenarios::localization::{
     FrameSource, MapOptions, Report, evaluate, localize_datasets, plot_run, read_predictions,
     run_scenario_many, stored_estimate, truth_from_datasets, write_predictions,
@@ -15,7 +15,7 @@ use koala_scenarios::outputs::{OutputLock, check_distinct, check_output};
 use super::map::codes_name;
 use super::models::extractor_options;
 use super::progress::StageBar;
-use crate::cli::{EstimateArgs, EvalArgs, IndexArg, LocalizeArgs, ModelArgs, RunArgs};
+use crate::cli::{EstimateArgs, EvalArgs, FilterArg, IndexArg, LocalizeArgs, ModelArgs, RunArgs};
 
 pub fn methods(args: &ModelArgs, json: bool) -> anyhow::Result<()> {
     let options = extractor_options(args, Method::SiftSift, true)?;
@@ -157,7 +157,7 @@ pub fn eval(args: &EvalArgs, json: bool) -> anyhow::Result<()> {
     emit(&report, args.out.as_deref(), json)
 }
 
-/// `--index`, `--nlist`, `--nprobe`, `--codes` and `--min-inliers` over `estimate`.
+/// `--index`, `--nlist`, `--nprobe`, `--codes`, `--min-inliers` and `--filter` over `estimate`.
 fn apply_estimate_args(args: &EstimateArgs, estimate: &mut EstimateConfig) -> anyhow::Result<()> {
     let ivf = match (args.nlist, args.nprobe) {
         (Some(nlist), Some(nprobe)) => {
@@ -175,6 +175,12 @@ fn apply_estimate_args(args: &EstimateArgs, estimate: &mut EstimateConfig) -> an
     }
     if let Some(n) = args.min_inliers {
         estimate.min_inliers = n;
+    }
+    if let Some(f) = args.filter {
+        estimate.filter = match f {
+            FilterArg::Mode => MatchFilter::Mode,
+            FilterArg::Vote => MatchFilter::Vote,
+        };
     }
     estimate.validate().context("--index/--nlist/--nprobe/--min-inliers")?;
     Ok(())

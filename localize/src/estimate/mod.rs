@@ -8,11 +8,13 @@
 //! neighbour is also kept is an outlier to that transform). Nothing forces one match per
 //! keypoint, as in the paper.
 //!
-//! Two named options leave the paper's behaviour by default: [`EstimateConfig::index`] picks
+//! Three named options leave the paper's behaviour by default: [`EstimateConfig::index`] picks
 //! the kNN index (exact on maps up to [`AUTO_EXACT_MAX_ROWS`](crate::geometry::AUTO_EXACT_MAX_ROWS)
-//! rows, IVF above; the paper's own search is approximate too), and
+//! rows, IVF above; the paper's own search is approximate too),
 //! [`EstimateConfig::min_inliers`] (off by default) refuses a refit with too few RANSAC inliers,
-//! which is how off-map frames get their wrong poses.
+//! which is how off-map frames get their wrong poses, and [`EstimateConfig::filter`] (`mode`
+//! by default) can replace the mode filter by pose voting ([`crate::geometry::vote_matches`]):
+//! the matches that agree on one camera pose, not merely on one map neighbourhood.
 
 use std::time::{Duration, Instant};
 
@@ -26,7 +28,8 @@ use crate::calibration::{PixelCalibration, Pose2};
 use crate::error::{LocalizeError, Result};
 pub use crate::failure::FailureReason;
 use crate::geometry::{
-    IndexConfig, ModeConfig, PAPER_KNN_K, RansacConfig, mode_of_matches, ransac_euclidean,
+    IndexConfig, ModeConfig, PAPER_KNN_K, RansacConfig, VoteConfig, mode_of_matches, ransac_euclidean,
+    vote_matches,
 };
 use crate::map::{AnyMap, CompactMap, Map};
 use crate::method::{Extractor, Method, ModelStamp};
@@ -57,6 +60,39 @@ pub struct EstimateConfig {
     /// map still get a pose from a handful of chance inliers, and a threshold above that count
     /// turns those wrong poses into failures (the tests use 15; frames on a map get 50 or more).
     pub min_inliers: usize,
+    /// Which matches go to RANSAC: `"mode"` (the default, the paper's mode filter) or
+    /// `"vote"` (pose voting, [`crate::geometry::vote_matches`]; not in the paper).
+    #[serde(skip_serializing_if = "MatchFilter::is_mode")]
+    pub filter: MatchFilter,
+    /// Pose-voting settings, with `filter = "vote"`. Default [`VoteConfig::default`] (72 yaw
+    /// bins, 2 mm cells).
+    #[serde(skip_serializing_if = "VoteConfig::is_default")]
+    pub vote: VoteConfig,
+}
+
+/// How the candidate matches are filtered before RANSAC.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MatchFilter {
+    /// The paper's: the matches whose map points lie around the densest map location.
+    #[default]
+    Mode,
+    /// The matches that vote for the most-voted camera pose.
+    Vote,
+}
+
+impl MatchFilter {
+    fn is_mode(&self) -> bool {
+        *self == Self::Mode
+    }
+
+    /// `"mode"` or `"vote"`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Mode => "mode",
+            Self::Vote => "vote",
+        }
+    }
 }
 
 impl Default for EstimateConfig {
@@ -67,12 +103,14 @@ impl Default for EstimateConfig {
             ransac: RansacConfig::default(),
             index: IndexConfig::default(),
             min_inliers: 0,
+            filter: MatchFilter::Mode,
+            vote: VoteConfig::default(),
         }
     }
 }
 
 impl EstimateConfig {
-    /// Checks the ranges; errors name `k`, `mode.<field>`, `ransac.<field>` or
+    /// Checks the ranges; errors name `k`, `mode.<field>`, `vote.<field>`, `ransac.<field>` or
     /// `index.<field>`.
     pub fn validate(&self) -> Result<()> {
         if self.k == 0 {
@@ -82,6 +120,7 @@ impl EstimateConfig {
             return Err(LocalizeError::invalid("k", format!("{} is above the largest k, {MAX_K}", self.k)));
         }
         self.mode.validate()?;
+        self.vote.validate()?;
         self.ransac.validate()?;
         self.index.validate()
     }
@@ -241,7 +280,8 @@ impl Localizer {
     /// Steps: extract; k nearest map descriptors of every frame keypoint; every (keypoint,
     /// neighbour) pair is a candidate match from the keypoint's camera-frame position (the
     /// map's calibration) to the neighbour's world position; keep the candidates near the mode
-    /// of the world positions; RANSAC Euclidean on them and a least-squares refit on the
+    /// of the world positions (or, with `filter = "vote"`, those voting for the most-voted
+    /// pose); RANSAC Euclidean on them and a least-squares refit on the
     /// inliers; with [`EstimateConfig::min_inliers`] set, a refit on fewer inliers fails. The
     /// frame should have the map calibration's size; it is not checked.
     ///
@@ -300,9 +340,15 @@ impl Localizer {
                 in_world.push(self.store.position(j as usize));
             }
         }
-        let kept = match mode_of_matches(&in_world, &self.config.mode) {
-            Ok(Some(m)) => m.kept,
-            _ => Vec::new(),
+        let kept = match self.config.filter {
+            MatchFilter::Mode => match mode_of_matches(&in_world, &self.config.mode) {
+                Ok(Some(m)) => m.kept,
+                _ => Vec::new(),
+            },
+            MatchFilter::Vote => match vote_matches(&in_camera, &in_world, &self.config.vote) {
+                Ok(Some(v)) => v.kept,
+                _ => Vec::new(),
+            },
         };
         if kept.len() < required {
             timing.ransac = t2.elapsed();

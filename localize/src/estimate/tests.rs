@@ -346,3 +346,38 @@ fn a_compact_map_localizes_the_held_out_frames_as_the_full_map() {
     let censure = localizer(Method::CensureSift).extractor().clone();
     assert!(Localizer::with_compact(compact(IvfParams::new(8, 8)), config, censure).is_err());
 }
+
+#[test]
+fn pose_voting_localizes_with_the_papers_k_where_the_mode_filter_needs_k_2() {
+    // On this 14 × 10 cm floor the mode filter keeps all 20 neighbours of every keypoint (the
+    // map is hardly larger than its radius), so the tests above use k = 2. Voting asks the
+    // matches to agree on the camera's pose, which the wrong neighbours do not.
+    let map = localizer(Method::SiftSift).map().unwrap().clone();
+    let vote = EstimateConfig { filter: MatchFilter::Vote, ..Default::default() };
+    assert_eq!(vote.k, PAPER_KNN_K);
+    let loc = Localizer::new(map.clone(), vote).unwrap();
+    let (ok, predicted) = held_out_with(&loc, 12, false, 77);
+    eprintln!("sift-sift, vote, k = 20: {ok}/12 within 1 cm / 2°, {predicted} predictions");
+    assert!(ok >= 10, "{ok}/12");
+    let mode = Localizer::new(map, EstimateConfig::default()).unwrap();
+    let (mode_ok, _) = held_out_with(&mode, 12, false, 77);
+    eprintln!("sift-sift, mode, k = 20: {mode_ok}/12");
+    assert!(ok > mode_ok, "voting {ok} against the mode filter's {mode_ok}");
+}
+
+#[test]
+fn the_filter_is_named_in_files_only_when_it_is_not_the_papers() {
+    let text = serde_json::to_string(&EstimateConfig::default()).unwrap();
+    assert!(!text.contains("filter") && !text.contains("vote"), "{text}");
+    let c = EstimateConfig { filter: MatchFilter::Vote, ..Default::default() };
+    let text = serde_json::to_string(&c).unwrap();
+    assert!(text.contains(r#""filter":"vote""#), "{text}");
+    assert_eq!(serde_json::from_str::<EstimateConfig>(&text).unwrap(), c);
+    let e = serde_json::from_str::<EstimateConfig>(r#"{"filter": "median"}"#).unwrap_err().to_string();
+    assert!(e.contains("median") && e.contains("vote"), "{e}");
+    let bad = EstimateConfig { vote: crate::geometry::VoteConfig { yaw_bins: 0, ..Default::default() }, ..c };
+    match bad.validate() {
+        Err(LocalizeError::InvalidParameter { field, .. }) => assert_eq!(field, "vote.yaw_bins"),
+        other => panic!("{other:?}"),
+    }
+}

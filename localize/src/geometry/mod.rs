@@ -44,6 +44,7 @@ mod outliers;
 pub(crate) mod pq4;
 mod ransac;
 pub(crate) mod sq8;
+mod vote;
 
 pub use cluster::{
     Cluster, ClusterConfig, MergedKeypoint, PAPER_CLUSTER_RADIUS_M, PAPER_MAX_COSINE_DISTANCE,
@@ -75,6 +76,7 @@ pub use ransac::{
     RansacResult, fit_euclidean, ransac_euclidean,
 };
 pub use sq8::{Codes, RERANK_MIN, RERANK_PER_K, rerank_candidates};
+pub use vote::{DEFAULT_VOTE_CELL_M, DEFAULT_YAW_BINS, MAX_YAW_BINS, VoteConfig, VoteResult, vote_matches};
 
 /// What the geometry tests share.
 #[cfg(test)]
