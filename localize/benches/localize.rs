@@ -5,7 +5,8 @@
 //! [`StageTiming`](koala_localize::StageTiming).
 //!
 //! - Localization: `tests/data/frame-a.png` against a map of 10⁵ synthetic map points (random
-//!   unit descriptors, positions over 12 × 12 m): extraction, kNN (k = 20) and mode + RANSAC.
+//!   unit descriptors, positions over 12 × 12 m): extraction, kNN (k = 20) and mode (or pose
+//!   voting) + RANSAC.
 //! - Map building: frames/s of `MapBuilder::add_frames` + `finish` for both methods over
 //!   frame-a and frame-b at 32 poses.
 //! - kNN: one frame's 70 queries against 10⁵ and 10⁶ rows. Brute force is exact, so its
@@ -17,7 +18,7 @@ use std::time::{Duration, Instant};
 use koala_localize::geometry::{BruteForceIndex, KnnIndex, normalize};
 use koala_localize::{
     DescriptorSet, EstimateConfig, Extractor, ExtractorOptions, Localizer, Map, MapBuilder, MapConfig,
-    MapFrame, MapKeypoint, MapStats, Method, PixelCalibration, Pose2, RgbImageView,
+    MapFrame, MapKeypoint, MapStats, MatchFilter, Method, PixelCalibration, Pose2, RgbImageView,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -90,21 +91,26 @@ fn extractor(method: Method) -> Extractor {
 fn bench_localize(frame: &(u32, u32, Vec<u8>)) {
     let view = RgbImageView::new(frame.0, frame.1, &frame.2).expect("frame size");
     for &method in Method::ALL {
-        let ex = extractor(method);
-        let mut map = synthetic_map(method, 100_000);
-        map.models = ex.models();
-        let loc = Localizer::with_extractor(map, EstimateConfig::default(), ex).expect("localizer");
-        let runs: Vec<_> = (0..15).map(|s| loc.localize(view, s).timing).collect();
-        let p = loc.localize(view, 0);
-        println!(
-            "localize {method:>12} vs 1e5 map points: extract {:6.2} ms  knn {:6.2} ms  mode+ransac {:6.2} ms  total {:6.2} ms  ({} keypoints, {} matches)",
-            ms(median(runs.iter().map(|t| t.extract).collect())),
-            ms(median(runs.iter().map(|t| t.knn).collect())),
-            ms(median(runs.iter().map(|t| t.ransac).collect())),
-            ms(median(runs.iter().map(|t| t.total()).collect())),
-            p.keypoints,
-            p.matches,
-        );
+        for filter in [MatchFilter::Mode, MatchFilter::Vote] {
+            let ex = extractor(method);
+            let mut map = synthetic_map(method, 100_000);
+            map.models = ex.models();
+            let config = EstimateConfig { filter, ..EstimateConfig::default() };
+            let loc = Localizer::with_extractor(map, config, ex).expect("localizer");
+            let runs: Vec<_> = (0..15).map(|s| loc.localize(view, s).timing).collect();
+            let p = loc.localize(view, 0);
+            println!(
+                "localize {method:>12} vs 1e5 map points, {} filter: extract {:6.2} ms  knn {:6.2} ms  {}+ransac {:6.2} ms  total {:6.2} ms  ({} keypoints, {} matches)",
+                filter.name(),
+                ms(median(runs.iter().map(|t| t.extract).collect())),
+                ms(median(runs.iter().map(|t| t.knn).collect())),
+                filter.name(),
+                ms(median(runs.iter().map(|t| t.ransac).collect())),
+                ms(median(runs.iter().map(|t| t.total()).collect())),
+                p.keypoints,
+                p.matches,
+            );
+        }
     }
 }
 

@@ -88,31 +88,64 @@ pub struct VoteResult {
     pub kept: Vec<usize>,
 }
 
-/// The best 2 × 2 block of one yaw bin: (votes, its lower-left cell).
-fn best_block(keys: &[(i64, i64)]) -> Option<(usize, (i64, i64))> {
-    // `keys` sorted: runs are cells with their counts.
-    let mut cells: Vec<((i64, i64), usize)> = Vec::new();
-    for &k in keys {
-        match cells.last_mut() {
-            Some((c, n)) if *c == k => *n += 1,
-            _ => cells.push((k, 1)),
+/// Vote counts by block key, for one yaw bin at a time: open addressing with a multiplicative
+/// hash, cleared between bins by a generation stamp instead of a pass over the table.
+struct BlockCounts {
+    keys: Vec<u64>,
+    counts: Vec<u32>,
+    stamps: Vec<u32>,
+    generation: u32,
+    mask: usize,
+}
+
+impl BlockCounts {
+    /// A table for `inserts` keys a bin (kept at most half full).
+    fn new(inserts: usize) -> Self {
+        let size = (2 * inserts).next_power_of_two().max(16);
+        Self {
+            keys: vec![0; size],
+            counts: vec![0; size],
+            stamps: vec![0; size],
+            generation: 0,
+            mask: size - 1,
         }
     }
-    let count = |c: (i64, i64)| cells.binary_search_by(|(k, _)| k.cmp(&c)).map_or(0, |i| cells[i].1);
-    let mut best: Option<(usize, (i64, i64))> = None;
-    // Every block that holds a vote has one of its four cells in `cells`: try each occupied cell
-    // as each of the four corners.
-    for &((x, y), _) in &cells {
-        for corner in [(x, y), (x - 1, y), (x, y - 1), (x - 1, y - 1)] {
-            let (cx, cy) = corner;
-            let n = count((cx, cy)) + count((cx + 1, cy)) + count((cx, cy + 1)) + count((cx + 1, cy + 1));
-            // Most votes; ties to the lower cell.
-            if best.is_none_or(|(b, c)| n > b || (n == b && corner < c)) {
-                best = Some((n, corner));
+
+    /// Starts the next bin's counts.
+    fn clear(&mut self) {
+        self.generation += 1;
+    }
+
+    /// Adds a vote to `key`'s block; returns its count.
+    #[inline]
+    fn add(&mut self, key: u64) -> u32 {
+        let mut at = (key.wrapping_mul(0x9e37_79b9_7f4a_7c15) >> 20) as usize & self.mask;
+        loop {
+            if self.stamps[at] != self.generation {
+                self.stamps[at] = self.generation;
+                self.keys[at] = key;
+                self.counts[at] = 1;
+                return 1;
             }
+            if self.keys[at] == key {
+                self.counts[at] += 1;
+                return self.counts[at];
+            }
+            at = (at + 1) & self.mask;
         }
     }
-    best
+}
+
+/// A cell's key, ordered as `(x, y)`: each coordinate offset into `u32`.
+#[inline]
+fn key(x: i64, y: i64) -> u64 {
+    let u = |v: i64| (v.clamp(i64::from(i32::MIN), i64::from(i32::MAX)) - i64::from(i32::MIN)) as u64;
+    (u(x) << 32) | u(y)
+}
+
+/// The cell of a key.
+fn cell_of(key: u64) -> (i64, i64) {
+    ((key >> 32) as i64 + i64::from(i32::MIN), (key & 0xffff_ffff) as i64 + i64::from(i32::MIN))
 }
 
 /// The camera position the match `(c, w)` implies at yaw `(cos, sin)`.
@@ -142,19 +175,27 @@ pub fn vote_matches(
     let k = cfg.yaw_bins;
     let yaw = |b: usize| (b as f64 + 0.5) * std::f64::consts::TAU / k as f64;
     let cell = |v: f64| (v / cfg.cell_m).floor() as i64;
-    let mut keys = Vec::with_capacity(usable.len());
-    // (votes, cell, bin) of every yaw bin's best block.
+    // Each vote counts in the four 2 × 2 blocks that hold its cell, keyed by their lower-left
+    // cells; a bin's best block has the most votes, ties to the lower key.
+    let mut counts = BlockCounts::new(4 * usable.len());
+    // (votes, lower-left cell) of every yaw bin's best block.
     let mut per_bin: Vec<(usize, (i64, i64))> = Vec::with_capacity(k);
     for b in 0..k {
-        let rot = yaw(b).sin_cos();
-        let rot = (rot.1, rot.0);
-        keys.clear();
-        keys.extend(usable.iter().map(|&i| {
-            let t = implied(in_camera[i], in_world[i], rot);
-            (cell(t[0]), cell(t[1]))
-        }));
-        keys.sort_unstable();
-        per_bin.push(best_block(&keys).expect("at least one vote"));
+        let (sin, cos) = yaw(b).sin_cos();
+        counts.clear();
+        let mut best = (0u32, u64::MAX);
+        for &i in &usable {
+            let t = implied(in_camera[i], in_world[i], (cos, sin));
+            let (x, y) = (cell(t[0]), cell(t[1]));
+            for (dx, dy) in [(0, 0), (-1, 0), (0, -1), (-1, -1)] {
+                let k = key(x + dx, y + dy);
+                let n = counts.add(k);
+                if n > best.0 || (n == best.0 && k < best.1) {
+                    best = (n, k);
+                }
+            }
+        }
+        per_bin.push((best.0 as usize, cell_of(best.1)));
     }
     // The peak: most votes, ties to the lower bin (then the lower cell, within the bin).
     let (peak_bin, &(votes, corner)) = per_bin
