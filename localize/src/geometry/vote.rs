@@ -91,9 +91,8 @@ pub struct VoteResult {
 /// Vote counts by block key, for one yaw bin at a time: open addressing with a multiplicative
 /// hash, cleared between bins by a generation stamp instead of a pass over the table.
 struct BlockCounts {
-    keys: Vec<u64>,
-    counts: Vec<u32>,
-    stamps: Vec<u32>,
+    /// (key, count, generation) of every slot, together so a probe touches one cache line.
+    slots: Vec<(u64, u32, u32)>,
     generation: u32,
     mask: usize,
 }
@@ -102,13 +101,7 @@ impl BlockCounts {
     /// A table for `inserts` keys a bin (kept at most half full).
     fn new(inserts: usize) -> Self {
         let size = (2 * inserts).next_power_of_two().max(16);
-        Self {
-            keys: vec![0; size],
-            counts: vec![0; size],
-            stamps: vec![0; size],
-            generation: 0,
-            mask: size - 1,
-        }
+        Self { slots: vec![(0, 0, 0); size], generation: 0, mask: size - 1 }
     }
 
     /// Starts the next bin's counts.
@@ -121,19 +114,26 @@ impl BlockCounts {
     fn add(&mut self, key: u64) -> u32 {
         let mut at = (key.wrapping_mul(0x9e37_79b9_7f4a_7c15) >> 20) as usize & self.mask;
         loop {
-            if self.stamps[at] != self.generation {
-                self.stamps[at] = self.generation;
-                self.keys[at] = key;
-                self.counts[at] = 1;
+            let slot = &mut self.slots[at];
+            if slot.2 != self.generation {
+                *slot = (key, 1, self.generation);
                 return 1;
             }
-            if self.keys[at] == key {
-                self.counts[at] += 1;
-                return self.counts[at];
+            if slot.0 == key {
+                slot.1 += 1;
+                return slot.1;
             }
             at = (at + 1) & self.mask;
         }
     }
+}
+
+/// `v.floor() as i64` without a libm call (the baseline x86-64 target has no rounding
+/// instruction): a truncation, one lower for negative non-integers. Saturates as `as` does.
+#[inline]
+fn floor_i64(v: f64) -> i64 {
+    let t = v as i64;
+    if (t as f64) > v { t - 1 } else { t }
 }
 
 /// A cell's key, ordered as `(x, y)`: each coordinate offset into `u32`.
@@ -174,7 +174,7 @@ pub fn vote_matches(
     }
     let k = cfg.yaw_bins;
     let yaw = |b: usize| (b as f64 + 0.5) * std::f64::consts::TAU / k as f64;
-    let cell = |v: f64| (v / cfg.cell_m).floor() as i64;
+    let cell = |v: f64| floor_i64(v / cfg.cell_m);
     // Each vote counts in the four 2 × 2 blocks that hold its cell, keyed by their lower-left
     // cells; a bin's best block has the most votes, ties to the lower key.
     let mut counts = BlockCounts::new(4 * usable.len());
@@ -316,6 +316,27 @@ mod tests {
         let v = vote_matches(&cam, &world, &VoteConfig::default()).unwrap().unwrap();
         assert!(v.kept.iter().filter(|&&i| i < 15).count() >= 14, "{v:?}");
         assert!(v.kept.iter().all(|i| !(15..55).contains(i)), "no crowd member kept: {v:?}");
+    }
+
+    #[test]
+    fn the_cheap_floor_is_floor() {
+        for v in [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            -1.5,
+            2.999_999,
+            -2.000_001,
+            1e15 + 0.5,
+            -1e15 - 0.5,
+            4e18,
+            -4e18,
+        ] {
+            assert_eq!(floor_i64(v), v.floor() as i64, "{v}");
+        }
     }
 
     #[test]
