@@ -10,3 +10,4 @@ mod scenario;
 mod synth;
 mod train;
 mod util;
+mod vote;

@@ -159,6 +159,7 @@ mod tests {
             groups: groups.iter().map(|(g, t)| row(g, *t)).collect(),
             overall: row("all", 0.5),
             confidence: Default::default(),
+            filter: None,
         }
     }
 

@@ -118,8 +118,12 @@ pub fn localize(args: &LocalizeArgs, json: bool) -> anyhow::Result<()> {
             }
             _ => "exact search".to_owned(),
         };
+        let filter = match localizer.config().filter {
+            MatchFilter::Mode => String::new(),
+            f => format!(", matches filtered by `{}`", f.name()),
+        };
         eprintln!(
-            "{}: {kind} built from {source}, {} keypoints of `{}`, {index}",
+            "{}: {kind} built from {source}, {} keypoints of `{}`, {index}{filter}",
             args.map.display(),
             localizer.map_len(),
             localizer.method()

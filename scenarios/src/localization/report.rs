@@ -85,6 +85,10 @@ pub struct Report {
     /// (absent from reports written before it existed).
     #[serde(default)]
     pub confidence: ConfidenceCurve,
+    /// The match filter, when it is not the paper's mode filter (`"vote"`: pose voting);
+    /// absent for the mode filter, and from `koala eval`, which reads only predictions.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub filter: Option<String>,
 }
 
 fn metrics_row(name: &str, pairs: &[(Option<Pose2>, Pose2)], rows: &[&PredictionRow]) -> Result<MetricsRow> {
@@ -167,6 +171,7 @@ pub fn evaluate(
         groups,
         overall: metrics_row("all", &all.0, &all.1)?,
         confidence,
+        filter: None,
     })
 }
 
@@ -183,6 +188,12 @@ impl Report {
                 m.keypoints,
                 m.clusters,
                 m.bytes as f64 / 1e6
+            );
+        }
+        if let Some(f) = &self.filter {
+            let _ = writeln!(
+                s,
+                "Matches filtered by `{f}` (`[estimate] filter`), not the paper's mode filter.\n"
             );
         }
         s.push_str("| | frames | TSR | PSR | position error | angle error | p90 position | extract | kNN | RANSAC |\n");

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use koala_localize::{EstimateConfig, Localizer, Method};
+use koala_localize::{EstimateConfig, Localizer, MatchFilter, Method};
 use koala_synth::SynthError;
 use koala_synth::dataset::{DatasetFormat, RunKind, read_meta};
 
@@ -126,7 +126,11 @@ pub fn run_scenario_many(
         .map(|(localizer, predictions)| {
             let map = localizer.map().expect("the runner's localizers hold the full maps it built");
             let summary = MapSummary::of(map);
-            let report = evaluate(&scenario.name, map.method.name(), Some(summary), &predictions, &truth)?;
+            let mut report =
+                evaluate(&scenario.name, map.method.name(), Some(summary), &predictions, &truth)?;
+            if estimate.filter != MatchFilter::Mode {
+                report.filter = Some(estimate.filter.name().to_owned());
+            }
             Ok(RunOutput { report, localizer, predictions, truth: truth.clone() })
         })
         .collect()

@@ -1,0 +1,64 @@
+//! `--filter vote` (pose voting, `[estimate] filter`) end to end: `koala run` and `koala
+//! localize` on the same datasets give the same predictions, and both say which filter ran.
+
+use std::path::Path;
+
+use crate::util::{koala, koala_err, koala_ok};
+
+fn s(p: &Path) -> String {
+    p.to_str().unwrap().to_owned()
+}
+
+/// The predictions CSV without its three timing columns (the last three).
+fn without_timing(path: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    text.lines().map(|l| l.rsplitn(4, ',').last().unwrap().to_owned()).collect()
+}
+
+#[test]
+fn pose_voting_runs_the_same_from_run_and_localize_and_reports_say_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = s(&Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/tiny-dense.toml"));
+    let data = dir.path().join("data");
+    koala_ok(&["synth", "--scenario", &scenario, "--out", &s(&data)]);
+    let run = |filter: &str| {
+        let out = dir.path().join(format!("run-{filter}"));
+        let d = s(&data);
+        let o = s(&out);
+        let args = ["run", "--scenario", &scenario, "--data", &d, "--method", "sift-sift", "--out", &o];
+        koala_ok(&[&args[..], &["--filter", filter]].concat());
+        out
+    };
+    let (vote, mode) = (run("vote"), run("mode"));
+    let report = |dir: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
+    };
+    assert_eq!(report(&vote)["filter"], "vote");
+    assert!(report(&mode).get("filter").is_none(), "the paper's filter is the unnamed default");
+    let md = std::fs::read_to_string(vote.join("report.md")).unwrap();
+    assert!(md.contains("Matches filtered by `vote`"), "{md}");
+    let (v, m) =
+        (without_timing(&vote.join("predictions.csv")), without_timing(&mode.join("predictions.csv")));
+    assert_ne!(v, m, "voting changed no prediction: the comparison is vacuous");
+    assert!(v.iter().filter(|l| l.split(',').nth(3) == Some("1")).count() > 0, "voting localized nothing");
+
+    // `koala localize` with the flag on the same map and datasets: the run's predictions.
+    let pred = dir.path().join("pred.csv");
+    let map = s(&vote.join("map.koalamap"));
+    let eval = s(&data.join("eval.mcap"));
+    let out = koala(&["localize", "--map", &map, "--dataset", &eval, "--filter", "vote", "--out", &s(&pred)]);
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && log.contains("matches filtered by `vote`"), "{log}");
+    let from_run: Vec<String> = v
+        .iter()
+        .enumerate()
+        .filter(|(i, l)| *i == 0 || l.starts_with("eval,"))
+        .map(|(_, l)| l.clone())
+        .collect();
+    assert_eq!(without_timing(&pred), from_run);
+
+    // A filter that does not exist is refused, naming the flag and the choices.
+    let e =
+        koala_err(&["localize", "--map", &map, "--dataset", &eval, "--filter", "median", "--out", &s(&pred)]);
+    assert!(e.contains("--filter") && e.contains("vote"), "{e}");
+}
