@@ -37,6 +37,16 @@ fn pose_voting_runs_the_same_from_run_and_localize_and_reports_say_so() {
     assert!(report(&mode).get("filter").is_none(), "the paper's filter is the unnamed default");
     let md = std::fs::read_to_string(vote.join("report.md")).unwrap();
     assert!(md.contains("Matches filtered by `vote`"), "{md}");
+    // The comparison table of several methods says it too.
+    let reports: Vec<koala_scenarios::localization::Report> = [&vote, &mode]
+        .iter()
+        .map(|d| serde_json::from_str(&std::fs::read_to_string(d.join("report.json")).unwrap()).unwrap())
+        .collect();
+    let table = koala_scenarios::localization::Report::comparison_markdown(&reports);
+    assert!(table.contains("Matches filtered by `vote`"), "{table}");
+    assert!(
+        !koala_scenarios::localization::Report::comparison_markdown(&reports[1..]).contains("filtered by")
+    );
     let (v, m) =
         (without_timing(&vote.join("predictions.csv")), without_timing(&mode.join("predictions.csv")));
     assert_ne!(v, m, "voting changed no prediction: the comparison is vacuous");

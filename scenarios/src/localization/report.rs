@@ -319,6 +319,12 @@ impl Report {
             "\nOne pass over the frames for all methods: SEG runs once per frame, and its time is \
              charged to the first method that uses it.\n",
         );
+        if let Some(f) = reports.iter().find_map(|r| r.filter.as_deref()) {
+            let _ = writeln!(
+                s,
+                "\nMatches filtered by `{f}` (`[estimate] filter`), not the paper's mode filter."
+            );
+        }
         s
     }
 }
