@@ -2,7 +2,9 @@
 
 use std::path::Path;
 
-use crate::util::{blessing, golden_dir, koala, koala_err, koala_ok, tiny_scenario};
+use crate::util::{
+    blessing, golden_dir, koala, koala_err, koala_ok, predictions_without_timing, tiny_scenario,
+};
 
 fn report(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
@@ -118,28 +120,6 @@ fn run_ci_small_seg_sim_3_matches_the_golden_report() {
     // the last bits, which may move a frame across the success thresholds: 2 points of TSR or
     // PSR (6 of a run's 301 frames), 0.2 mm, 0.1°, both ways.
     check_ci_small_run("seg-sim-3", 0.9, [2.0, 2.0, 0.2, 0.1]);
-}
-
-/// predictions.csv without its timing columns (`extract_ms`, `knn_ms`, `ransac_ms`).
-fn predictions_without_timing(path: &Path) -> Vec<String> {
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let timing: Vec<usize> =
-        header.iter().enumerate().filter(|(_, h)| h.ends_with("_ms")).map(|(i, _)| i).collect();
-    assert_eq!(timing.len(), 3, "{header:?}");
-    lines
-        .map(|l| {
-            let cells: Vec<&str> = l.split(',').collect();
-            cells
-                .iter()
-                .enumerate()
-                .filter(|(i, _)| !timing.contains(i))
-                .map(|(_, c)| *c)
-                .collect::<Vec<_>>()
-                .join(",")
-        })
-        .collect()
 }
 
 #[test]

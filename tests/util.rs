@@ -80,3 +80,25 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
 pub fn blessing() -> bool {
     std::env::var("KOALA_BLESS").is_ok_and(|v| v == "1")
 }
+
+/// predictions.csv without its timing columns (`extract_ms`, `knn_ms`, `ransac_ms`).
+pub fn predictions_without_timing(path: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let timing: Vec<usize> =
+        header.iter().enumerate().filter(|(_, h)| h.ends_with("_ms")).map(|(i, _)| i).collect();
+    assert_eq!(timing.len(), 3, "{header:?}");
+    lines
+        .map(|l| {
+            let cells: Vec<&str> = l.split(',').collect();
+            cells
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| !timing.contains(i))
+                .map(|(_, c)| *c)
+                .collect::<Vec<_>>()
+                .join(",")
+        })
+        .collect()
+}

@@ -3,16 +3,10 @@
 
 use std::path::Path;
 
-use crate::util::{koala, koala_err, koala_ok};
+use crate::util::{koala, koala_err, koala_ok, predictions_without_timing};
 
 fn s(p: &Path) -> String {
     p.to_str().unwrap().to_owned()
-}
-
-/// The predictions CSV without its three timing columns (the last three).
-fn without_timing(path: &Path) -> Vec<String> {
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    text.lines().map(|l| l.rsplitn(4, ',').last().unwrap().to_owned()).collect()
 }
 
 #[test]
@@ -47,8 +41,10 @@ fn pose_voting_runs_the_same_from_run_and_localize_and_reports_say_so() {
     assert!(
         !koala_scenarios::localization::Report::comparison_markdown(&reports[1..]).contains("filtered by")
     );
-    let (v, m) =
-        (without_timing(&vote.join("predictions.csv")), without_timing(&mode.join("predictions.csv")));
+    let (v, m) = (
+        predictions_without_timing(&vote.join("predictions.csv")),
+        predictions_without_timing(&mode.join("predictions.csv")),
+    );
     assert_ne!(v, m, "voting changed no prediction: the comparison is vacuous");
     assert!(v.iter().filter(|l| l.split(',').nth(3) == Some("1")).count() > 0, "voting localized nothing");
 
@@ -59,13 +55,9 @@ fn pose_voting_runs_the_same_from_run_and_localize_and_reports_say_so() {
     let out = koala(&["localize", "--map", &map, "--dataset", &eval, "--filter", "vote", "--out", &s(&pred)]);
     let log = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success() && log.contains("matches filtered by `vote`"), "{log}");
-    let from_run: Vec<String> = v
-        .iter()
-        .enumerate()
-        .filter(|(i, l)| *i == 0 || l.starts_with("eval,"))
-        .map(|(_, l)| l.clone())
-        .collect();
-    assert_eq!(without_timing(&pred), from_run);
+    let from_run: Vec<String> = v.iter().filter(|l| l.starts_with("eval,")).cloned().collect();
+    assert!(!from_run.is_empty());
+    assert_eq!(predictions_without_timing(&pred), from_run);
 
     // A filter that does not exist is refused, naming the flag and the choices.
     let e =

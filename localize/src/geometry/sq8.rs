@@ -71,13 +71,7 @@ impl Sq8 {
     /// row of each slot, `pad` marks an empty slot (zero codes).
     pub(crate) fn new<const T: usize>(rows: Vec<f32>, dim: usize, ids: &[u32], pad: u32) -> Self {
         let mut max_abs = vec![0.0f32; dim];
-        for row in rows.chunks_exact(dim) {
-            for (m, v) in max_abs.iter_mut().zip(row) {
-                if v.abs() > *m {
-                    *m = v.abs();
-                }
-            }
-        }
+        Self::fold_max_abs(&mut max_abs, &rows);
         let scale = Self::scales(&max_abs);
         let padded = Self::padded_dim(dim);
         let mut tiles = vec![0i8; ids.len() * padded];
@@ -96,6 +90,18 @@ impl Sq8 {
             padded,
             tiles: tiles.into(),
             rows: Some(rows),
+        }
+    }
+
+    /// Raises `max_abs` (one value a dimension) to each dimension's largest magnitude over
+    /// `rows` (row-major, `max_abs.len()` values a row; NaN ignored).
+    pub(crate) fn fold_max_abs(max_abs: &mut [f32], rows: &[f32]) {
+        for row in rows.chunks_exact(max_abs.len()) {
+            for (m, v) in max_abs.iter_mut().zip(row) {
+                if v.abs() > *m {
+                    *m = v.abs();
+                }
+            }
         }
     }
 

@@ -108,8 +108,12 @@ fn header_of(map: &CompactMap) -> Header {
 
 /// The header's bytes and the layout they give the sections.
 fn encoded_header(map: &CompactMap) -> Result<(Vec<u8>, Layout)> {
-    let h = header_of(map);
-    let bytes = serde_json::to_vec(&h)
+    encode_header(&header_of(map))
+}
+
+/// `h`'s bytes and the layout they give the sections (also the streamed writer's).
+pub(super) fn encode_header(h: &Header) -> Result<(Vec<u8>, Layout)> {
+    let bytes = serde_json::to_vec(h)
         .map_err(|e| LocalizeError::invalid("map", format!("header does not serialise: {e}")))?;
     let layout = Layout::new(bytes.len(), h.map.keypoint_count, h.map.dim, h.lists, h.slots, h.is_pq4())
         .ok_or_else(|| LocalizeError::invalid("map", "sizes overflow"))?;

@@ -15,7 +15,7 @@ use std::path::Path;
 use sha2::{Digest, Sha256};
 
 use super::COMPACT_CODES;
-use super::file::{Header, Layout, little_endian_only};
+use super::file::{Header, Layout, encode_header, little_endian_only};
 use crate::calibration::PixelCalibration;
 use crate::error::{LocalizeError, Result};
 use crate::geometry::ivf::{IVF_TILE, assign, lists_of, sample_indices, train_on_sample};
@@ -139,13 +139,7 @@ pub fn write_streamed(
     let mut max_abs = vec![0.0f32; dim];
     source.for_each_batch(&mut |_, desc| {
         let rows = normalised(desc, dim);
-        for row in rows.chunks_exact(dim) {
-            for (m, v) in max_abs.iter_mut().zip(row) {
-                if v.abs() > *m {
-                    *m = v.abs();
-                }
-            }
-        }
+        Sq8::fold_max_abs(&mut max_abs, &rows);
         labels.extend(assign(&rows, dim, &centroid_tiles, nlist));
         Ok(())
     })?;
@@ -173,10 +167,7 @@ pub fn write_streamed(
         lists: nlist as u64,
         slots: ids.len() as u64,
     };
-    let header_bytes = serde_json::to_vec(&header)
-        .map_err(|e| LocalizeError::invalid("map", format!("header does not serialise: {e}")))?;
-    let layout = Layout::new(header_bytes.len(), n as u64, dim, nlist as u64, ids.len() as u64, false)
-        .ok_or_else(|| LocalizeError::invalid("map", "sizes overflow"))?;
+    let (header_bytes, layout) = encode_header(&header)?;
     let total = layout.end + CHECKSUM_LEN;
     let mut failure = None;
     let written = write_atomically(path, |f| {
