@@ -378,6 +378,9 @@ pub enum FormatArg {
     Mcap,
     /// One folder per run: PNG frames, TUM/CSV poses, JSON calibration.
     Folder,
+    /// One ROS 2 bag per run: MCAP with CDR messages (sensor_msgs, geometry_msgs, tf2_msgs) that
+    /// `ros2 bag play` replays.
+    Ros2,
 }
 
 /// `koala synth`.

@@ -6,6 +6,7 @@ mod golden;
 mod localize;
 mod properties;
 mod render;
+mod ros2;
 mod scenario;
 mod synth;
 mod train;

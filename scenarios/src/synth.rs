@@ -136,7 +136,7 @@ pub fn select_runs(scenario: &Scenario, options: &SynthOptions) -> Result<Vec<Ru
 /// The final path of a run's dataset.
 pub fn run_path(out_dir: &Path, run: &str, format: DatasetFormat) -> PathBuf {
     match format {
-        DatasetFormat::Mcap => out_dir.join(format!("{run}.mcap")),
+        DatasetFormat::Mcap | DatasetFormat::Ros2 => out_dir.join(format!("{run}.mcap")),
         DatasetFormat::Folder => out_dir.join(run),
     }
 }

@@ -18,6 +18,7 @@ pub fn run(args: &SynthArgs, json: bool) -> anyhow::Result<()> {
         format: args.format.map(|f| match f {
             FormatArg::Mcap => DatasetFormat::Mcap,
             FormatArg::Folder => DatasetFormat::Folder,
+            FormatArg::Ros2 => DatasetFormat::Ros2,
         }),
         runs: args.runs.clone(),
         shard,

@@ -1,4 +1,5 @@
-//! Dataset I/O: one MCAP file (Foxglove protobuf schemas) or one plain folder per run.
+//! Dataset I/O: one MCAP file (Foxglove protobuf schemas), one ROS 2 bag (MCAP, CDR; see
+//! [`ros2`]) or one plain folder per run.
 //!
 //! - [`DatasetWriter`] writes a run: [`RunMeta`] first, the run's motion-capture samples
 //!   ([`MocapRecord`]), then [`FrameRecord`]s in time order. Images arrive already encoded
@@ -6,8 +7,9 @@
 //!   parallel by [`DatasetWriter::write_frames`]; one thread writes. The output is written to a
 //!   hidden sibling of the writer's own (`.NAME.<pid>.<random>.partial`) and renamed on
 //!   [`DatasetWriter::finish`], so a final name always means a complete run ([`is_complete`]).
-//! - [`DatasetReader`] opens either format (auto-detected), gives the [`RunMeta`] and mocap,
-//!   and streams frames with their images still encoded ([`decode`] gives rgb8).
+//! - [`DatasetReader`] opens any of them (auto-detected), koala's or a real robot's, gives the
+//!   [`RunMeta`] and mocap, and streams frames with their images still encoded ([`decode`]
+//!   gives rgb8).
 //!
 //! Output is deterministic: the same records give the same bytes (no wall clock anywhere).
 //!
@@ -46,6 +48,7 @@ mod mcap_io;
 mod partial;
 mod proto;
 mod records;
+pub mod ros2;
 
 use std::path::{Path, PathBuf};
 
@@ -76,6 +79,8 @@ pub enum DatasetFormat {
     Mcap,
     /// One folder (see the layout above).
     Folder,
+    /// One ROS 2 bag: an `.mcap` file with `ros2msg` schemas and CDR messages ([`ros2`]).
+    Ros2,
 }
 
 /// Whether a finished dataset exists at `path` (writers only create the final name on
@@ -101,6 +106,7 @@ pub(crate) fn encode_labels(frame: &FrameRecord) -> Result<EncodedLabels> {
 
 enum WriterInner {
     Mcap(Box<mcap_io::McapRunWriter>),
+    Ros2(Box<ros2::Ros2RunWriter>),
     Folder(Box<folder::FolderRunWriter>),
 }
 
@@ -134,6 +140,9 @@ impl DatasetWriter {
             DatasetFormat::Folder => {
                 WriterInner::Folder(Box::new(folder::FolderRunWriter::create(path, meta, mocap)?))
             }
+            DatasetFormat::Ros2 => {
+                WriterInner::Ros2(Box::new(ros2::Ros2RunWriter::create(path, meta, mocap)?))
+            }
         };
         Ok(Self { inner, meta: meta.clone(), checker: FrameChecker::default() })
     }
@@ -161,6 +170,7 @@ impl DatasetWriter {
     fn write_checked(&mut self, frame: &FrameRecord, labels: EncodedLabels) -> Result<()> {
         match &mut self.inner {
             WriterInner::Mcap(w) => w.write_frame(frame, labels),
+            WriterInner::Ros2(w) => w.write_frame(frame, labels),
             WriterInner::Folder(w) => w.write_frame(frame, labels),
         }
     }
@@ -170,6 +180,7 @@ impl DatasetWriter {
     pub fn finish(self) -> Result<PathBuf> {
         match self.inner {
             WriterInner::Mcap(w) => w.finish(),
+            WriterInner::Ros2(w) => w.finish(),
             WriterInner::Folder(w) => w.finish(),
         }
     }
@@ -182,14 +193,39 @@ pub fn read_meta(path: impl AsRef<Path>) -> Result<RunMeta> {
     let path = path.as_ref();
     let md = std::fs::metadata(path).map_err(|e| SynthError::io(path, e))?;
     if md.is_dir() {
-        Ok(folder::FolderRunReader::open(path)?.meta().clone())
+        Ok(folder::FolderRunReader::open(checked_folder(path)?)?.meta().clone())
+    } else if ros2::is_ros2_mcap(path)? {
+        match mcap_io::read_mcap_meta_if_any(path)? {
+            Some(meta) => Ok(meta),
+            None => Ok(ros2::Ros2RunReader::open(path)?.meta().clone()),
+        }
     } else {
         mcap_io::read_mcap_meta(path)
     }
 }
 
+/// `path`, unless it is a rosbag2 folder (`metadata.yaml` beside its storage files), which koala
+/// reads by its `.mcap` file instead.
+fn checked_folder(path: &Path) -> Result<&Path> {
+    if path.join("metadata.yaml").is_file() && !path.join("frames.csv").exists() {
+        let mcap = std::fs::read_dir(path)
+            .ok()
+            .and_then(|d| d.flatten().map(|e| e.path()).find(|p| p.extension().is_some_and(|x| x == "mcap")));
+        let hint = match mcap {
+            Some(p) => format!("give its MCAP file instead: {}", p.display()),
+            None => {
+                "koala reads rosbag2's MCAP storage; this folder has no .mcap file (record with `-s mcap`)"
+                    .into()
+            }
+        };
+        return Err(SynthError::dataset(path, format!("a rosbag2 folder (metadata.yaml): {hint}")));
+    }
+    Ok(path)
+}
+
 enum ReaderInner {
     Mcap(mcap_io::McapRunReader),
+    Ros2(Box<ros2::Ros2RunReader>),
     Folder(folder::FolderRunReader),
 }
 
@@ -199,7 +235,9 @@ pub struct DatasetReader {
 }
 
 impl DatasetReader {
-    /// Opens a dataset: a folder is read as the folder layout, a file as MCAP.
+    /// Opens a dataset: a folder is read as the folder layout, a file as MCAP: koala's, or a ROS
+    /// 2 bag when its header's profile is `ros2` (koala's own by its metadata, a foreign one
+    /// through its [`ros2::Ros2Import`] file).
     ///
     /// MCAP files are validated in one streaming pass at open (structure, CRCs, channels,
     /// metadata, times, the per-frame join and the poses), without decoding images; it keeps
@@ -209,7 +247,9 @@ impl DatasetReader {
         let path = path.as_ref();
         let md = std::fs::metadata(path).map_err(|e| SynthError::io(path, e))?;
         let inner = if md.is_dir() {
-            ReaderInner::Folder(folder::FolderRunReader::open(path)?)
+            ReaderInner::Folder(folder::FolderRunReader::open(checked_folder(path)?)?)
+        } else if ros2::is_ros2_mcap(path)? {
+            ReaderInner::Ros2(Box::new(ros2::Ros2RunReader::open(path)?))
         } else {
             ReaderInner::Mcap(mcap_io::McapRunReader::open(path)?)
         };
@@ -220,6 +260,7 @@ impl DatasetReader {
     pub fn format(&self) -> DatasetFormat {
         match self.inner {
             ReaderInner::Mcap(_) => DatasetFormat::Mcap,
+            ReaderInner::Ros2(_) => DatasetFormat::Ros2,
             ReaderInner::Folder(_) => DatasetFormat::Folder,
         }
     }
@@ -228,6 +269,7 @@ impl DatasetReader {
     pub fn meta(&self) -> &RunMeta {
         match &self.inner {
             ReaderInner::Mcap(r) => r.meta(),
+            ReaderInner::Ros2(r) => r.meta(),
             ReaderInner::Folder(r) => r.meta(),
         }
     }
@@ -236,6 +278,7 @@ impl DatasetReader {
     pub fn frame_count(&self) -> usize {
         match &self.inner {
             ReaderInner::Mcap(r) => r.frame_count(),
+            ReaderInner::Ros2(r) => r.frame_count(),
             ReaderInner::Folder(r) => r.frame_count(),
         }
     }
@@ -244,6 +287,7 @@ impl DatasetReader {
     pub fn mocap(&self) -> Result<Vec<MocapRecord>> {
         match &self.inner {
             ReaderInner::Mcap(r) => Ok(r.mocap().to_vec()),
+            ReaderInner::Ros2(r) => Ok(r.mocap().to_vec()),
             ReaderInner::Folder(r) => Ok(r.mocap().to_vec()),
         }
     }
@@ -253,6 +297,7 @@ impl DatasetReader {
     pub fn poses(&self) -> &[FramePoses] {
         match &self.inner {
             ReaderInner::Mcap(r) => r.poses(),
+            ReaderInner::Ros2(r) => r.poses(),
             ReaderInner::Folder(r) => r.poses(),
         }
     }
@@ -261,6 +306,7 @@ impl DatasetReader {
     pub fn frames(&self) -> Frames<'_> {
         let inner: Box<dyn Iterator<Item = Result<FrameRecord>> + Send + '_> = match &self.inner {
             ReaderInner::Mcap(r) => Box::new(r.frames()),
+            ReaderInner::Ros2(r) => Box::new(r.frames()),
             ReaderInner::Folder(r) => Box::new(r.frames()),
         };
         Frames { inner, failed: false }

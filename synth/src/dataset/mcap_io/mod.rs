@@ -15,7 +15,7 @@ use super::{ImageFormat, RunKind, RunMeta};
 use crate::camera::Calibration;
 use crate::error::{Result, SynthError};
 
-pub(crate) use self::reader::{McapRunReader, read_mcap_meta};
+pub(crate) use self::reader::{McapRunReader, RecordStream, read_mcap_meta, read_mcap_meta_if_any};
 pub(crate) use self::writer::McapRunWriter;
 
 /// Topic of the frame images.
@@ -83,7 +83,7 @@ fn expected_schema(
 
 /// An MCAP error, with the I/O error inside it when there is one (the crate's own message for
 /// an I/O error names no cause: a full disk must say ENOSPC).
-fn mcap_err(path: &Path, what: &str, e: mcap::McapError) -> SynthError {
+pub(crate) fn mcap_err(path: &Path, what: &str, e: mcap::McapError) -> SynthError {
     match e {
         mcap::McapError::Io(io) => SynthError::io(path, io),
         e => SynthError::dataset(path, format!("MCAP {what}: {e}")),
@@ -97,7 +97,7 @@ fn to_json<T: serde::Serialize>(value: &T) -> Result<String> {
     serde_json::to_string(value).map_err(|e| SynthError::invalid("meta", e.to_string()))
 }
 
-fn meta_to_map(meta: &RunMeta) -> Result<BTreeMap<String, String>> {
+pub(crate) fn meta_to_map(meta: &RunMeta) -> Result<BTreeMap<String, String>> {
     let mut m = BTreeMap::new();
     m.insert("run_name".into(), meta.run_name.clone());
     m.insert("run_kind".into(), meta.run_kind.as_str().into());

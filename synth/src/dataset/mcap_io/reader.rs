@@ -21,14 +21,14 @@ use crate::dataset::{EncodedImage, FramePoses, FrameRecord, ImageFormat, MocapRe
 use crate::error::{Result, SynthError};
 
 /// A streaming MCAP record source: the file is read through a small buffer, never whole.
-struct RecordStream {
-    path: PathBuf,
+pub(crate) struct RecordStream {
+    pub(crate) path: PathBuf,
     file: BufReader<File>,
     reader: LinearReader,
 }
 
 impl RecordStream {
-    fn open(path: &Path) -> Result<Self> {
+    pub(crate) fn open(path: &Path) -> Result<Self> {
         let mut file = File::open(path).map_err(|e| SynthError::io(path, e))?;
         let len = file.metadata().map_err(|e| SynthError::io(path, e))?.len();
         check_magic(path, &mut file, len)?;
@@ -45,7 +45,7 @@ impl RecordStream {
         })
     }
 
-    fn next_record(&mut self) -> Option<Result<Record<'static>>> {
+    pub(crate) fn next_record(&mut self) -> Option<Result<Record<'static>>> {
         loop {
             match self.reader.next_event()? {
                 Ok(LinearReadEvent::ReadRequest(need)) => {
@@ -340,30 +340,31 @@ fn decode_mocap(path: &Path, seq: u32, ns: u64, data: &[u8]) -> Result<MocapReco
 /// The `koala` metadata record of an MCAP file, read from the file's start only (koala writes
 /// it before any channel); a channel or message before it is an error, as at open.
 pub(crate) fn read_mcap_meta(path: &Path) -> Result<RunMeta> {
+    read_mcap_meta_if_any(path)?.ok_or_else(|| {
+        SynthError::dataset(path, format!("metadata record `{}` missing", crate::dataset::MCAP_METADATA_NAME))
+    })
+}
+
+/// [`read_mcap_meta`], with `None` when the file has no `koala` metadata record before its
+/// first channel or message (a file koala did not write).
+pub(crate) fn read_mcap_meta_if_any(path: &Path) -> Result<Option<RunMeta>> {
     let mut stream = RecordStream::open(path)?;
     while let Some(record) = stream.next_record() {
         match record? {
             Record::Metadata(md) if md.name == crate::dataset::MCAP_METADATA_NAME => {
-                return meta_from_map(path, &md.metadata);
+                return meta_from_map(path, &md.metadata).map(Some);
             }
-            Record::Channel(ch) => {
-                return Err(SynthError::dataset(
-                    path,
-                    format!(
-                        "channel {} appears before the `{}` metadata record",
-                        ch.topic,
-                        crate::dataset::MCAP_METADATA_NAME
-                    ),
-                ));
+            Record::Channel(_)
+            | Record::Schema { .. }
+            | Record::Message { .. }
+            | Record::Chunk { .. }
+            | Record::DataEnd(_) => {
+                break;
             }
-            Record::Message { .. } | Record::Chunk { .. } | Record::DataEnd(_) => break,
             _ => {}
         }
     }
-    Err(SynthError::dataset(
-        path,
-        format!("metadata record `{}` missing", crate::dataset::MCAP_METADATA_NAME),
-    ))
+    Ok(None)
 }
 
 /// An opened, validated koala MCAP file.
