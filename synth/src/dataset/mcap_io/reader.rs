@@ -37,7 +37,11 @@ impl RecordStream {
             .with_validate_data_section_crc(true)
             .with_validate_summary_section_crc(true)
             .with_check_finishes_after_end_magic(true)
-            .with_record_length_limit(usize::try_from(len).unwrap_or(usize::MAX));
+            // No record is longer than the file, but a compressed chunk (rosbag2's zstd) opens
+            // to more: allow what zstd reaches on images, and never less than 256 MiB.
+            .with_record_length_limit(
+                usize::try_from(len.saturating_mul(64).max(1 << 28)).unwrap_or(usize::MAX),
+            );
         Ok(Self {
             path: path.to_path_buf(),
             file: BufReader::with_capacity(1 << 16, file),
@@ -340,31 +344,42 @@ fn decode_mocap(path: &Path, seq: u32, ns: u64, data: &[u8]) -> Result<MocapReco
 /// The `koala` metadata record of an MCAP file, read from the file's start only (koala writes
 /// it before any channel); a channel or message before it is an error, as at open.
 pub(crate) fn read_mcap_meta(path: &Path) -> Result<RunMeta> {
-    read_mcap_meta_if_any(path)?.ok_or_else(|| {
-        SynthError::dataset(path, format!("metadata record `{}` missing", crate::dataset::MCAP_METADATA_NAME))
-    })
+    match scan_meta(path)? {
+        (Some(meta), _) => Ok(meta),
+        (None, Some(topic)) => Err(SynthError::dataset(
+            path,
+            format!(
+                "channel {topic} appears before the `{}` metadata record",
+                crate::dataset::MCAP_METADATA_NAME
+            ),
+        )),
+        (None, None) => Err(SynthError::dataset(
+            path,
+            format!("metadata record `{}` missing", crate::dataset::MCAP_METADATA_NAME),
+        )),
+    }
 }
 
 /// [`read_mcap_meta`], with `None` when the file has no `koala` metadata record before its
 /// first channel or message (a file koala did not write).
 pub(crate) fn read_mcap_meta_if_any(path: &Path) -> Result<Option<RunMeta>> {
+    Ok(scan_meta(path)?.0)
+}
+
+/// The `koala` metadata record at the file's start, or the topic of the channel found first.
+fn scan_meta(path: &Path) -> Result<(Option<RunMeta>, Option<String>)> {
     let mut stream = RecordStream::open(path)?;
     while let Some(record) = stream.next_record() {
         match record? {
             Record::Metadata(md) if md.name == crate::dataset::MCAP_METADATA_NAME => {
-                return meta_from_map(path, &md.metadata).map(Some);
+                return Ok((Some(meta_from_map(path, &md.metadata)?), None));
             }
-            Record::Channel(_)
-            | Record::Schema { .. }
-            | Record::Message { .. }
-            | Record::Chunk { .. }
-            | Record::DataEnd(_) => {
-                break;
-            }
+            Record::Channel(ch) => return Ok((None, Some(ch.topic))),
+            Record::Message { .. } | Record::Chunk { .. } | Record::DataEnd(_) => break,
             _ => {}
         }
     }
-    Ok(None)
+    Ok((None, None))
 }
 
 /// An opened, validated koala MCAP file.

@@ -74,9 +74,9 @@ const EPOCH_NS: u64 = 1_734_000_000_000_000_000;
 
 /// A bag as a robot would record it: other topic names, bgr8 frames, a 200 Hz ground truth in
 /// the camera's optical frame, no koala metadata.
-fn foreign_bag(path: &Path, image_type: &str) {
+fn foreign_bag(path: &Path, image_type: &str, compression: Option<mcap::Compression>) {
     let file = BufWriter::new(File::create(path).unwrap());
-    let mut w = mcap::WriteOptions::new().compression(None).profile("ros2").create(file).unwrap();
+    let mut w = mcap::WriteOptions::new().compression(compression).profile("ros2").create(file).unwrap();
     let none = BTreeMap::new();
     let schema = |w: &mut mcap::Writer<_>, name: &str| {
         w.add_schema(name, "ros2msg", msgs::schema_text(name).as_bytes()).unwrap()
@@ -128,7 +128,7 @@ fn foreign_bag(path: &Path, image_type: &str) {
 fn a_foreign_bag_reads_through_its_import_file() {
     let dir = tempfile::tempdir().unwrap();
     let bag = dir.path().join("robot.mcap");
-    foreign_bag(&bag, msgs::IMAGE);
+    foreign_bag(&bag, msgs::IMAGE, None);
     let why = dataset_reason(DatasetReader::open(&bag).map(|_| ()));
     assert!(why.contains("robot.koala.toml") && why.contains(FOLDER_IMPORT_FILE), "{why}");
 
@@ -169,6 +169,26 @@ fn a_foreign_bag_reads_through_its_import_file() {
     .unwrap();
     let why = dataset_reason(DatasetReader::open(&bag).map(|_| ()));
     assert!(why.contains("/vicon/cam") && why.contains("geometry_msgs/msg/PoseStamped"), "{why}");
+}
+
+#[test]
+fn compressed_chunks_read_as_rosbag2_writes_them_by_default() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join(FOLDER_IMPORT_FILE),
+        "image = \"/robot/cam/image\"\ncamera_info = \"/robot/cam/info\"\npose = \"/vicon/cam\"\nheight_m = 0.05\n",
+    )
+    .unwrap();
+    let read = |compression| {
+        let bag = dir.path().join("run.mcap");
+        let _ = std::fs::remove_file(&bag);
+        foreign_bag(&bag, msgs::IMAGE, compression);
+        read_everything(&bag).unwrap()
+    };
+    let plain = read(None);
+    assert_eq!(plain.2.len(), 4);
+    assert_eq!(read(Some(mcap::Compression::Zstd)), plain);
+    assert_eq!(read(Some(mcap::Compression::Lz4)), plain);
 }
 
 #[test]
