@@ -74,7 +74,7 @@ pub enum ImageKind {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DatasetOptions {
-    /// Container: `"mcap"` (default) or `"folder"`. `koala synth --format` overrides it.
+    /// Container: `"mcap"` (default), `"ros2"` (a ROS 2 bag) or `"folder"`. `koala synth --format` overrides it.
     pub format: DatasetFormat,
     /// Frame encoding: `"png"` (default), `"jpeg"` or `"raw"`.
     pub image: ImageKind,
