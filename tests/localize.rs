@@ -66,7 +66,10 @@ fn check_ci_small_run(method: &str, min_tsr: f64, tolerance: [f64; 4]) {
         "predictions.csv",
         "map.koalamap",
         "map-view.png",
+        "map-view.svg",
         "trajectory-eval-a.png",
+        "trajectory-eval-a.svg",
+        "confidence.svg",
     ] {
         assert!(out.join(file).is_file(), "{file} missing");
     }

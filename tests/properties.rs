@@ -258,6 +258,8 @@ fn predictions_csv_mutations_are_an_error_or_rows() {
                 knn_ms: 0.3,
                 ransac_ms: 0.05,
                 matched_map_points: Vec::new(),
+                inlier_mask: Vec::new(),
+                keypoints_in_camera_m: Vec::new(),
             }
         })
         .collect();

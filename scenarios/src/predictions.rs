@@ -41,6 +41,12 @@ pub struct PredictionRow {
     /// not written to the predictions CSV).
     #[serde(skip)]
     pub matched_map_points: Vec<[f64; 2]>,
+    /// Which of `matched_map_points` RANSAC kept as inliers (for plots; not written).
+    #[serde(skip)]
+    pub inlier_mask: Vec<bool>,
+    /// The frame's keypoints in the camera floor frame, metres (for plots; not written).
+    #[serde(skip)]
+    pub keypoints_in_camera_m: Vec<[f64; 2]>,
 }
 
 impl PredictionRow {
@@ -59,6 +65,8 @@ impl PredictionRow {
             knn_ms: ms(p.timing.knn),
             ransac_ms: ms(p.timing.ransac),
             matched_map_points: p.matched_in_world_m.clone(),
+            inlier_mask: p.inlier_mask.clone(),
+            keypoints_in_camera_m: p.keypoints_in_camera_m.clone(),
         }
     }
 }
@@ -186,6 +194,8 @@ pub fn read_predictions(path: &Path) -> Result<Vec<PredictionRow>> {
             knn_ms: num(12, "knn_ms")?,
             ransac_ms: num(13, "ransac_ms")?,
             matched_map_points: Vec::new(),
+            inlier_mask: Vec::new(),
+            keypoints_in_camera_m: Vec::new(),
         });
     }
     Ok(rows)
@@ -209,6 +219,8 @@ mod tests {
             knn_ms: 0.1,
             ransac_ms: 0.1,
             matched_map_points: Vec::new(),
+            inlier_mask: Vec::new(),
+            keypoints_in_camera_m: Vec::new(),
         }
     }
 

@@ -162,6 +162,12 @@ pub struct Prediction {
     /// World positions of the map keypoints of the matches kept by the mode filter (the
     /// "queried matches" of the paper's Figure 7).
     pub matched_in_world_m: Vec<[f64; 2]>,
+    /// Which of [`Self::matched_in_world_m`] RANSAC kept as inliers (empty when RANSAC did not
+    /// run or found no fit).
+    pub inlier_mask: Vec<bool>,
+    /// The frame's keypoints in the camera floor frame, metres (place them in the world with
+    /// [`Self::world_from_camera`] or a true pose).
+    pub keypoints_in_camera_m: Vec<[f64; 2]>,
 }
 
 impl Prediction {
@@ -174,6 +180,8 @@ impl Prediction {
             failure: Some(failure),
             timing,
             matched_in_world_m: Vec::new(),
+            inlier_mask: Vec::new(),
+            keypoints_in_camera_m: Vec::new(),
         }
     }
 }
@@ -331,10 +339,11 @@ impl Localizer {
         timing.knn = t1.elapsed();
         let t2 = Instant::now();
         let cal = self.store.calibration();
+        let kp_cam: Vec<[f64; 2]> =
+            kps.iter().map(|kp| cal.pixel_to_camera([kp.x_px as f64, kp.y_px as f64])).collect();
         let mut in_camera = Vec::with_capacity(kps.len() * self.config.k);
         let mut in_world = Vec::with_capacity(kps.len() * self.config.k);
-        for (kp, list) in kps.iter().zip(&neighbours) {
-            let c = cal.pixel_to_camera([kp.x_px as f64, kp.y_px as f64]);
+        for (&c, list) in kp_cam.iter().zip(&neighbours) {
             for &(j, _) in list {
                 in_camera.push(c);
                 in_world.push(self.store.position(j as usize));
@@ -353,7 +362,10 @@ impl Localizer {
         if kept.len() < required {
             timing.ransac = t2.elapsed();
             let failure = FailureReason::TooFewMatches { required, actual: kept.len() };
-            return Prediction::failed(kps.len(), kept.len(), failure, timing);
+            return Prediction {
+                keypoints_in_camera_m: kp_cam,
+                ..Prediction::failed(kps.len(), kept.len(), failure, timing)
+            };
         }
         let src: Vec<[f64; 2]> = kept.iter().map(|&i| in_camera[i]).collect();
         let dst: Vec<[f64; 2]> = kept.iter().map(|&i| in_world[i]).collect();
@@ -369,6 +381,8 @@ impl Localizer {
                 Prediction {
                     inliers: fit.inlier_count,
                     matched_in_world_m: dst,
+                    inlier_mask: fit.inliers,
+                    keypoints_in_camera_m: kp_cam,
                     ..Prediction::failed(kps.len(), kept.len(), failure, timing)
                 }
             }
@@ -380,11 +394,14 @@ impl Localizer {
                 failure: None,
                 timing,
                 matched_in_world_m: dst,
+                inlier_mask: fit.inliers,
+                keypoints_in_camera_m: kp_cam,
             },
             // The config was validated and the count checked, so an error cannot occur here;
             // treat it as a failed RANSAC rather than panic.
             Ok(None) | Err(_) => Prediction {
                 matched_in_world_m: dst,
+                keypoints_in_camera_m: kp_cam,
                 ..Prediction::failed(kps.len(), kept.len(), FailureReason::RansacFailed, timing)
             },
         }

@@ -17,6 +17,8 @@ fn row(run: &str, predicted: Option<[f64; 3]>) -> PredictionRow {
         knn_ms: 0.1,
         ransac_ms: 0.1,
         matched_map_points: Vec::new(),
+        inlier_mask: Vec::new(),
+        keypoints_in_camera_m: Vec::new(),
     }
 }
 

@@ -6,7 +6,9 @@
 //! every byte before it. A row: run name (u32 length, UTF-8), index u64, t_s f64, a predicted
 //! flag u8 and x, y, yaw f64 (zeros without a prediction), keypoints, matches, inliers u64,
 //! failure as JSON (u32 length, UTF-8, empty without a failure), extract, kNN and RANSAC ms f64,
-//! matched map point count u64 and x, y f64 each.
+//! matched map point count u64 and x, y f64 each; since version 2 then the inlier mask (count
+//! u64, a u8 each) and the keypoints in the camera frame (count u64, x, y f64 each). Version 1
+//! files still read, with neither (their plots show no inliers or keypoints).
 
 use std::path::Path;
 
@@ -18,7 +20,7 @@ use crate::error::Result;
 use crate::predictions::PredictionRow;
 
 const MAGIC: &[u8; 8] = b"KOALAROW";
-const VERSION: u32 = 1;
+const VERSION: u32 = 2;
 
 pub(super) fn encode(provenance: &str, rows: &[Vec<PredictionRow>]) -> Vec<u8> {
     let mut w = Vec::new();
@@ -50,6 +52,13 @@ pub(super) fn encode(provenance: &str, rows: &[Vec<PredictionRow>]) -> Vec<u8> {
                 w.extend_from_slice(&p[0].to_le_bytes());
                 w.extend_from_slice(&p[1].to_le_bytes());
             }
+            w.extend_from_slice(&(r.inlier_mask.len() as u64).to_le_bytes());
+            w.extend(r.inlier_mask.iter().map(|&k| u8::from(k)));
+            w.extend_from_slice(&(r.keypoints_in_camera_m.len() as u64).to_le_bytes());
+            for p in &r.keypoints_in_camera_m {
+                w.extend_from_slice(&p[0].to_le_bytes());
+                w.extend_from_slice(&p[1].to_le_bytes());
+            }
         }
     }
     let digest = Sha256::digest(&w);
@@ -72,11 +81,12 @@ pub(super) fn decode(bytes: &[u8], path: &Path) -> Result<(String, Vec<Vec<Predi
     if Sha256::digest(body).as_slice() != &bytes[body.len()..] {
         return Err(bad("checksum mismatch: the file is corrupt or truncated").into());
     }
-    let mut r = Reader { bytes: body, at: 8 };
+    let mut r = Reader { bytes: body, at: 8, version: 0 };
     let overrun = || bad("shorter than its counts say");
     let version = r.u32().ok_or_else(overrun)?;
-    if version != VERSION {
-        return Err(bad(&format!("unknown version {version} (this build reads {VERSION})")).into());
+    r.version = version;
+    if !(1..=VERSION).contains(&version) {
+        return Err(bad(&format!("unknown version {version} (this build reads 1 to {VERSION})")).into());
     }
     let provenance = r.text().ok_or_else(overrun)?;
     let methods = r.u32().ok_or_else(overrun)?;
@@ -98,6 +108,8 @@ pub(super) fn decode(bytes: &[u8], path: &Path) -> Result<(String, Vec<Vec<Predi
 struct Reader<'a> {
     bytes: &'a [u8],
     at: usize,
+    /// The file's version (rows of version 1 have no inlier mask and no keypoints).
+    version: u32,
 }
 
 impl Reader<'_> {
@@ -151,6 +163,24 @@ impl Reader<'_> {
             let (Some(px), Some(py)) = (self.f64(), self.f64()) else { return Ok(None) };
             matched_map_points.push([px, py]);
         }
+        let (mut inlier_mask, mut keypoints_in_camera_m) = (Vec::new(), Vec::new());
+        if self.version >= 2 {
+            let Some(n) = self.count().filter(|&n| n <= self.bytes.len()) else { return Ok(None) };
+            for _ in 0..n {
+                match self.take::<1>() {
+                    Some([k @ (0 | 1)]) => inlier_mask.push(k == 1),
+                    Some([k]) => {
+                        return Err(bad(&format!("run `{run}` frame {index}: inlier flag {k}")).into());
+                    }
+                    None => return Ok(None),
+                }
+            }
+            let Some(n) = self.count().filter(|&n| n <= self.bytes.len() / 16) else { return Ok(None) };
+            for _ in 0..n {
+                let (Some(x), Some(y)) = (self.f64(), self.f64()) else { return Ok(None) };
+                keypoints_in_camera_m.push([x, y]);
+            }
+        }
         let failure = match code.as_str() {
             "" => None,
             c => Some(
@@ -182,6 +212,8 @@ impl Reader<'_> {
             knn_ms,
             ransac_ms,
             matched_map_points,
+            inlier_mask,
+            keypoints_in_camera_m,
         }))
     }
 }

@@ -20,6 +20,8 @@ fn row(run: &str, index: u64, failure: Option<FailureReason>) -> PredictionRow {
         knn_ms: 0.25,
         ransac_ms: 0.125,
         matched_map_points: vec![[0.1, 0.2], [1.0 / 3.0, 2.0 / 3.0]],
+        inlier_mask: vec![true, false],
+        keypoints_in_camera_m: vec![[0.01, -1.0 / 7.0]],
     }
 }
 
