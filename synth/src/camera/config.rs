@@ -187,11 +187,27 @@ pub struct LedRingConfig {
     pub beam_exponent: f64,
     /// Angle of the first LED from the image x axis, radians. Default 0.0.
     pub phase_rad: f64,
+    /// LEDs that have failed (dark), the first `failed` of the ring from `phase_rad` on, at most
+    /// `count`. The exposure stays calibrated for the whole ring, so the frame darkens where
+    /// they lit it. Default 0 (written only when set).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub failed: u32,
+}
+
+fn is_zero(n: &u32) -> bool {
+    *n == 0
 }
 
 impl Default for LedRingConfig {
     fn default() -> Self {
-        Self { count: 12, radius_m: 0.012, height_offset_m: 0.0, beam_exponent: 1.0, phase_rad: 0.0 }
+        Self {
+            count: 12,
+            radius_m: 0.012,
+            height_offset_m: 0.0,
+            beam_exponent: 1.0,
+            phase_rad: 0.0,
+            failed: 0,
+        }
     }
 }
 
@@ -204,6 +220,9 @@ impl LedRingConfig {
         check_range("camera.leds.height_offset_m", self.height_offset_m, -0.9 * height_m, 0.5)?;
         check_range("camera.leds.beam_exponent", self.beam_exponent, 0.0, 100.0)?;
         check_range("camera.leds.phase_rad", self.phase_rad, -10.0, 10.0)?;
+        if self.failed > self.count {
+            return Err(invalid("camera.leds.failed", &format!("{} of {} LEDs", self.failed, self.count)));
+        }
         Ok(())
     }
 }

@@ -107,13 +107,14 @@ impl Plan {
         }
 
         // Irradiance scales with the LED ring's distance to the floor.
-        let led_height_gain = if effects.led_falloff && centre_pose.dz_m != 0.0 {
-            let h_led = g.height_m + config.leds.height_offset_m;
-            let e = |h: f64| optics::led_irradiance(&config.leds, &tables.led_positions, h, [0.0, 0.0]);
-            e(h_led + centre_pose.dz_m) / e(h_led)
-        } else {
-            1.0
-        };
+        let led_height_gain =
+            if effects.led_falloff && centre_pose.dz_m != 0.0 && !tables.led_positions.is_empty() {
+                let h_led = g.height_m + config.leds.height_offset_m;
+                let e = |h: f64| optics::led_irradiance(&config.leds, &tables.led_positions, h, [0.0, 0.0]);
+                e(h_led + centre_pose.dz_m) / e(h_led)
+            } else {
+                1.0
+            };
         Self { samples, homographies, offsets_m, defocus_radius_m, led_height_gain }
     }
 

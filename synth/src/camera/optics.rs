@@ -53,6 +53,11 @@ pub(crate) fn led_positions(leds: &LedRingConfig) -> Vec<[f64; 2]> {
         .collect()
 }
 
+/// Positions of the LEDs that light ([`led_positions`] without the `failed` first ones).
+pub(crate) fn lit_led_positions(leds: &LedRingConfig) -> Vec<[f64; 2]> {
+    led_positions(leds).split_off(leds.failed.min(leds.count) as usize)
+}
+
 /// LED-ring irradiance at a floor point (camera floor frame, metres), up to the factor I₀:
 /// `E = Σ cosᵐθᵢ · cos φᵢ / dᵢ²` with both cosines `h_led / dᵢ` for a horizontal floor and
 /// LEDs pointing straight down.

@@ -130,8 +130,10 @@ impl Tables {
         // Gain maps.
         let r_corner = (cx / fx).hypot(cy / fy);
         let h_led = g.height_m + config.leds.height_offset_m;
-        let led_positions = optics::led_positions(&config.leds);
-        let e_centre = optics::led_irradiance(&config.leds, &led_positions, h_led, [0.0, 0.0]);
+        // The exposure is calibrated for the whole ring; failed LEDs only take their light away.
+        let e_centre =
+            optics::led_irradiance(&config.leds, &optics::led_positions(&config.leds), h_led, [0.0, 0.0]);
+        let led_positions = optics::lit_led_positions(&config.leds);
         let mut lens = Vec::with_capacity(rays.len());
         let mut led = Vec::with_capacity(rays.len());
         let mut glare = Vec::with_capacity(rays.len());

@@ -304,6 +304,49 @@ fn led_and_vignetting_profile_matches_the_model() {
 }
 
 #[test]
+fn failed_leds_darken_the_side_they_lit() {
+    let mut config = CameraConfig::default();
+    config.effects = Effects { shot_noise: false, read_noise: false, quantisation: false, ..config.effects };
+    let fl = floor(flat_recipe());
+    let render = |failed: u32| {
+        let mut c = config.clone();
+        c.leds.failed = failed;
+        let camera = Camera::new(c).expect("valid");
+        let raw = camera.render_raw(&mut camera.tile_cache(fl.clone()), &still(start()), &request(0));
+        let w = raw.width_px as usize;
+        let black = config.sensor.black_level_dn;
+        // Mean over a 20 × 20 block of green photosites around (x, y).
+        let at = move |x: usize, y: usize| {
+            let mut sum = 0.0;
+            let mut n = 0.0;
+            for yy in y - 10..y + 10 {
+                for xx in x - 10..x + 10 {
+                    if (xx + yy) % 2 == 1 {
+                        sum += f64::from(raw.dn[yy * w + xx]) - black;
+                        n += 1.0;
+                    }
+                }
+            }
+            sum / n
+        };
+        (at, raw.width_px as usize, raw.height_px as usize)
+    };
+    let (full, w, h) = render(0);
+    let (half, _, _) = render(6);
+    // LEDs 0..6 sit at 0°–150° from the image x axis, y against rows: the top right.
+    let (top_right, bottom_left) = ((w * 3 / 4, h / 4), (w / 4, h * 3 / 4));
+    let ratio = |p: (usize, usize)| half(p.0, p.1) / full(p.0, p.1);
+    let centre = ratio((w / 2, h / 2));
+    assert!((0.4..0.6).contains(&centre), "half the ring gives about half the light: {centre}");
+    assert!(ratio(top_right) < ratio(bottom_left) - 0.1, "{} {}", ratio(top_right), ratio(bottom_left));
+    let (dark, _, _) = render(12);
+    assert!(dark(w / 2, h / 2) < 0.05 * full(w / 2, h / 2), "all failed: dark");
+    let mut bad = config.clone();
+    bad.leds.failed = 13;
+    assert!(Camera::new(bad).unwrap_err().to_string().contains("camera.leds.failed"));
+}
+
+#[test]
 fn frames_are_deterministic_and_order_independent() {
     let camera = Camera::new(CameraConfig::default()).expect("valid");
     let fl = floor(FloorRecipe::default());
