@@ -8,6 +8,7 @@ mod properties;
 mod render;
 mod ros2;
 mod scenario;
+mod sweep;
 mod synth;
 mod train;
 mod util;

@@ -30,6 +30,7 @@ mod predictions;
 mod registry;
 mod render_pool;
 mod scenario;
+pub mod sweep;
 pub mod synth;
 pub mod training;
 

@@ -162,7 +162,7 @@ pub fn eval(args: &EvalArgs, json: bool) -> anyhow::Result<()> {
 }
 
 /// `--index`, `--nlist`, `--nprobe`, `--codes`, `--min-inliers` and `--filter` over `estimate`.
-fn apply_estimate_args(args: &EstimateArgs, estimate: &mut EstimateConfig) -> anyhow::Result<()> {
+pub(super) fn apply_estimate_args(args: &EstimateArgs, estimate: &mut EstimateConfig) -> anyhow::Result<()> {
     let ivf = match (args.nlist, args.nprobe) {
         (Some(nlist), Some(nprobe)) => {
             Some(IvfParams::new(nlist, nprobe).with_codes(args.codes.map(Into::into).unwrap_or_default()))

@@ -7,6 +7,7 @@ mod models;
 mod progress;
 mod render;
 mod scenario;
+mod sweep;
 mod synth;
 mod train;
 
@@ -22,6 +23,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Localize(args) => localize::localize(&args, cli.json),
         Command::Eval(args) => localize::eval(&args, cli.json),
         Command::Run(args) => localize::run(&args, cli.json),
+        Command::Sweep(args) => sweep::run(&args, cli.json),
         Command::Bench(args) => bench::run(&args, cli.json),
         Command::Train(cmd) => train::run(&cmd, cli.json),
         Command::Methods(args) => localize::methods(&args, cli.json),

@@ -34,7 +34,9 @@ pub(crate) use mapping::recorded_poses;
 pub use mapping::{MapOptions, build_map_from_datasets, build_maps_from_datasets};
 pub use plots::{footprint, plot_run};
 pub use report::{MapSummary, MetricsRow, Report, evaluate};
-pub use run::{FrameSource, RunOutput, run_scenario, run_scenario_many};
+pub use run::{
+    FrameSource, RunOutput, evaluate_scenario, run_scenario, run_scenario_many, scenario_localizers,
+};
 pub use shards::{ShardSummary, build_shard, merge_shards, part_path};
 
 pub use crate::predictions::{PREDICTIONS_HEADER, PredictionRow, read_predictions, write_predictions};

@@ -217,3 +217,54 @@ fn scenario_datasets(
     }
     Ok((mapping, evaluation))
 }
+
+/// The mapping half of [`run_scenario_many`], rendered in memory: a localizer per method, each
+/// holding the map of `scenario`'s mapping runs. A sweep builds them once and evaluates several
+/// scenarios against them ([`evaluate_scenario`]).
+pub fn scenario_localizers(
+    scenario: &Scenario,
+    methods: &[Method],
+    options: &MapOptions,
+    estimate: &EstimateConfig,
+    progress: &(dyn Fn(Stage<'_>) + Sync),
+) -> Result<Vec<Localizer>> {
+    let world = World::new(scenario)?;
+    let mut mapping: Vec<Box<dyn RunSource>> = Vec::new();
+    for plan in scenario.runs()?.iter().filter(|p| p.kind == RunKind::Mapping) {
+        mapping.push(Box::new(RenderedRun::new(scenario, &world, plan)?));
+    }
+    let extractors = extractors_for(methods, options, &mapping)?;
+    progress(plan(&mapping, &[], options, None));
+    let maps = build_maps(&mapping, &extractors, options, None, progress)?;
+    localizers(maps.into_iter().zip(extractors).collect(), estimate)
+}
+
+/// The evaluation half of [`run_scenario_many`], rendered in memory: `scenario`'s evaluation
+/// runs localized against `localizers` (built from this or another scenario's mapping runs)
+/// and evaluated, a report and the predictions per localizer, in order.
+pub fn evaluate_scenario(
+    scenario: &Scenario,
+    localizers: &[Localizer],
+    progress: &(dyn Fn(Stage<'_>) + Sync),
+) -> Result<Vec<(Report, Vec<PredictionRow>)>> {
+    let world = World::new(scenario)?;
+    let mut evaluation: Vec<Box<dyn RunSource>> = Vec::new();
+    for plan in scenario.runs()?.iter().filter(|p| p.kind == RunKind::Evaluation) {
+        evaluation.push(Box::new(RenderedRun::new(scenario, &world, plan)?));
+    }
+    progress(plan(&[], &evaluation, &MapOptions::default(), None));
+    let (rows, truth) = localize_runs(localizers, &evaluation, None, progress)?;
+    localizers
+        .iter()
+        .zip(rows)
+        .map(|(localizer, predictions)| {
+            let map = localizer.map().expect("the runner's localizers hold the full maps it built");
+            let mut report =
+                evaluate(&scenario.name, map.method.name(), Some(MapSummary::of(map)), &predictions, &truth)?;
+            if localizer.config().filter != MatchFilter::Mode {
+                report.filter = Some(localizer.config().filter.name().to_owned());
+            }
+            Ok((report, predictions))
+        })
+        .collect()
+}

@@ -5,6 +5,7 @@
 //! (registered once; never a system font), so the same data draw the same bytes anywhere.
 
 mod figures;
+mod sweep;
 #[cfg(test)]
 mod tests;
 
@@ -15,6 +16,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 pub use self::figures::{FrameMark, MapViewFrame, confidence_curve, map_view, trajectory};
+pub use self::sweep::{SweepLine, sweep_plot};
 use crate::error::{Result, ScenarioError};
 use crate::outputs::write_atomic;
 

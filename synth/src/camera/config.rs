@@ -221,7 +221,7 @@ impl LedRingConfig {
         check_range("camera.leds.beam_exponent", self.beam_exponent, 0.0, 100.0)?;
         check_range("camera.leds.phase_rad", self.phase_rad, -10.0, 10.0)?;
         if self.failed > self.count {
-            return Err(invalid("camera.leds.failed", &format!("{} of {} LEDs", self.failed, self.count)));
+            return Err(invalid("camera.leds.failed", format!("{} of {} LEDs", self.failed, self.count)));
         }
         Ok(())
     }

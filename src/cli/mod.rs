@@ -12,6 +12,8 @@ use parsers::{Region, at_least_one, job_count, method_list, one_method, pose, re
 pub use train::*;
 
 mod parsers;
+mod sweep;
+pub use sweep::SweepArgs;
 #[cfg(test)]
 mod tests;
 mod train;
@@ -47,6 +49,10 @@ pub enum Command {
     Eval(EvalArgs),
     /// Synthesise, map, localize and evaluate a scenario in one go, in memory.
     Run(RunArgs),
+    /// Robustness sweeps: run a scenario once per value of a field (`--set FIELD=v1,v2,…`, or
+    /// a named `--sweep`) with every method; a table and a plot of TSR, PSR and error against
+    /// the value, one line per method.
+    Sweep(SweepArgs),
     /// Benchmarks: `koala bench` times the whole path (camera, `koala synth`, SEG and SIM on
     /// every backend, SIFT and CenSure against OpenCV, kNN, RANSAC, one frame end to end, map
     /// building) in one table, then sets issue 12's throughput targets against it (met, or
