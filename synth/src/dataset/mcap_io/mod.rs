@@ -2,6 +2,7 @@
 //! topics, schemas and metadata both sides share. The writer is in [`writer`], the reader in
 //! [`reader`].
 
+mod file;
 mod reader;
 #[cfg(test)]
 mod tests;
@@ -15,6 +16,7 @@ use super::{ImageFormat, RunKind, RunMeta};
 use crate::camera::Calibration;
 use crate::error::{Result, SynthError};
 
+pub(crate) use self::file::{MocapQueue, PartialMcap};
 pub(crate) use self::reader::{McapRunReader, RecordStream, read_mcap_meta, read_mcap_meta_if_any};
 pub(crate) use self::writer::McapRunWriter;
 

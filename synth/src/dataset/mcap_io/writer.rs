@@ -1,17 +1,15 @@
 //! Writes one run's MCAP file: a partial file, renamed when the run is finished.
 
 use std::collections::BTreeMap;
-use std::fs::File;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
-use mcap::records::{MessageHeader, Metadata};
 use prost::Message as _;
 
+use super::file::{MocapQueue, PartialMcap};
 use super::{
     CAMERA_FRAME_ID, FRAME_TOPICS, ID_TABLE_JSON_SCHEMA, SLOT_CALIBRATION, SLOT_CLASS_MASK, SLOT_ID_MASK,
     SLOT_ID_TABLE, SLOT_IMAGE, SLOT_POSE_EXACT, SLOT_POSE_RECORDED, TOPIC_IMAGE, TOPIC_MOCAP, WORLD_FRAME_ID,
-    calibration_message, expected_schema, mcap_err, meta_to_map,
+    calibration_message, expected_schema,
 };
 use crate::dataset::proto::{self, CompressedImage, PoseInFrame, RawImage, Timestamp};
 use crate::dataset::{EncodedLabels, FrameRecord, ImageFormat, MocapRecord, RunMeta};
@@ -26,38 +24,16 @@ struct ChannelIds {
 /// Writes one run to its own `.NAME.<pid>.<random>.partial`, renamed to NAME on
 /// [`McapRunWriter::finish`].
 pub(crate) struct McapRunWriter {
-    writer: Option<mcap::Writer<BufWriter<File>>>,
-    partial: PathBuf,
-    final_path: PathBuf,
+    file: PartialMcap,
     channels: ChannelIds,
     meta: RunMeta,
-    mocap: Vec<MocapRecord>,
-    next_mocap: usize,
+    mocap: MocapQueue,
 }
 
 impl McapRunWriter {
     pub fn create(path: &Path, meta: &RunMeta, mocap: &[MocapRecord]) -> Result<Self> {
-        let (partial, file) = crate::dataset::create_partial_file(path)?;
-        let mut this = Self {
-            writer: None,
-            partial: partial.clone(),
-            final_path: path.to_path_buf(),
-            channels: ChannelIds { frame: [0; FRAME_TOPICS.len()], mocap: 0 },
-            meta: meta.clone(),
-            mocap: mocap.to_vec(),
-            next_mocap: 0,
-        };
-        let err = |e: mcap::McapError| mcap_err(&partial, "write", e);
-        let options = mcap::WriteOptions::new()
-            .compression(None)
-            .profile("")
-            .library(format!("koala-synth/{}", env!("CARGO_PKG_VERSION")));
-        let mut w = options.create(BufWriter::new(file)).map_err(err)?;
-        w.write_metadata(&Metadata {
-            name: crate::dataset::MCAP_METADATA_NAME.into(),
-            metadata: meta_to_map(meta)?,
-        })
-        .map_err(err)?;
+        let mut file = PartialMcap::create(path, "", meta)?;
+        let mut channels = ChannelIds { frame: [0; FRAME_TOPICS.len()], mocap: 0 };
         let mut schema_ids: BTreeMap<&str, u16> = BTreeMap::new();
         let topics = FRAME_TOPICS.iter().copied().chain([TOPIC_MOCAP]);
         for topic in topics {
@@ -74,7 +50,7 @@ impl McapRunWriter {
                         "foxglove.PoseInFrame" => proto::POSE_IN_FRAME_FDS,
                         _ => ID_TABLE_JSON_SCHEMA.as_bytes(),
                     };
-                    let id = w.add_schema(schema, schema_enc, data).map_err(err)?;
+                    let id = file.add_schema(schema, schema_enc, data)?;
                     schema_ids.insert(schema, id);
                     id
                 }
@@ -85,39 +61,26 @@ impl McapRunWriter {
             {
                 channel_meta.insert("koala.jpeg_quality".to_string(), quality.to_string());
             }
-            let id = w.add_channel(schema_id, topic, msg_enc, &channel_meta).map_err(err)?;
+            let id = file.add_channel(schema_id, topic, msg_enc, &channel_meta)?;
             match FRAME_TOPICS.iter().position(|t| *t == topic) {
-                Some(slot) => this.channels.frame[slot] = id,
-                None => this.channels.mocap = id,
+                Some(slot) => channels.frame[slot] = id,
+                None => channels.mocap = id,
             }
         }
-        this.writer = Some(w);
-        Ok(this)
+        Ok(Self { file, channels, meta: meta.clone(), mocap: MocapQueue::new(mocap) })
     }
 
     fn put(&mut self, channel_id: u16, sequence: u32, ns: u64, data: &[u8]) -> Result<()> {
-        let w = self
-            .writer
-            .as_mut()
-            .ok_or_else(|| SynthError::dataset(&self.partial, "writer already finished"))?;
-        let header = MessageHeader { channel_id, sequence, log_time: ns, publish_time: ns };
-        w.write_to_known_channel(&header, data).map_err(|e| mcap_err(&self.partial, "write", e))
+        self.file.put(channel_id, sequence, ns, data)
     }
 
     /// Writes the mocap samples up to and including `until_ns` (all if `None`).
     fn flush_mocap(&mut self, until_ns: Option<u64>) -> Result<()> {
-        while let Some(m) = self.mocap.get(self.next_mocap).copied() {
-            let ns = crate::dataset::t_to_ns(m.t_s)?;
-            if until_ns.is_some_and(|u| ns > u) {
-                break;
-            }
-            let seq = u32::try_from(self.next_mocap)
-                .map_err(|_| SynthError::invalid("mocap", "more than u32::MAX samples"))?;
+        let (file, channel) = (&mut self.file, self.channels.mocap);
+        self.mocap.flush(until_ns, |seq, ns, m| {
             let msg = PoseInFrame::planar(ns, WORLD_FRAME_ID, [m.x_m, m.y_m, m.yaw_rad]);
-            self.put(self.channels.mocap, seq, ns, &msg.encode_to_vec())?;
-            self.next_mocap += 1;
-        }
-        Ok(())
+            file.put(channel, seq, ns, &msg.encode_to_vec())
+        })
     }
 
     pub fn write_frame(&mut self, frame: &FrameRecord, labels: EncodedLabels) -> Result<()> {
@@ -173,27 +136,7 @@ impl McapRunWriter {
 
     pub fn finish(mut self) -> Result<PathBuf> {
         self.flush_mocap(None)?;
-        let mut w = self
-            .writer
-            .take()
-            .ok_or_else(|| SynthError::dataset(&self.partial, "writer already finished"))?;
-        w.finish().map_err(|e| mcap_err(&self.partial, "finish", e))?;
-        let file = w.into_inner().into_inner().map_err(|e| SynthError::io(&self.partial, e.into_error()))?;
-        file.sync_all().map_err(|e| SynthError::io(&self.partial, e))?;
-        drop(file);
-        std::fs::rename(&self.partial, &self.final_path).map_err(|e| SynthError::io(&self.final_path, e))?;
-        super::super::partial::sync_parent_dir(&self.final_path);
-        Ok(self.final_path.clone())
-    }
-}
-
-impl Drop for McapRunWriter {
-    fn drop(&mut self) {
-        if let Some(w) = self.writer.take() {
-            // Unfinished: close the partial file and remove it (best effort).
-            drop(w);
-            let _ = std::fs::remove_file(&self.partial);
-        }
+        self.file.finish()
     }
 }
 

@@ -3,11 +3,7 @@
 //! run is finished, as for koala's own MCAP.
 
 use std::collections::BTreeMap;
-use std::fs::File;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
-
-use mcap::records::{MessageHeader, Metadata};
 
 use super::msgs::{
     self, CameraInfo, CompressedImage, Header, Image, PoseStamped, TfMessage, TransformStamped,
@@ -17,7 +13,7 @@ use super::{
     TOPIC_IMAGE_COMPRESSED, TOPIC_IMAGE_RAW, TOPIC_MOCAP, TOPIC_POSE_EXACT, TOPIC_POSE_RECORDED, TOPIC_TF,
     TOPIC_TF_STATIC, camera_pose, planar_pose, robot_from_world_camera,
 };
-use crate::dataset::mcap_io::{mcap_err, meta_to_map};
+use crate::dataset::mcap_io::{MocapQueue, PartialMcap};
 use crate::dataset::{EncodedLabels, FrameRecord, ImageFormat, MocapRecord, RunMeta};
 use crate::error::{Result, SynthError};
 
@@ -37,30 +33,16 @@ impl Channels {
 /// Writes one run to its own `.NAME.<pid>.<random>.partial`, renamed to NAME on
 /// [`Ros2RunWriter::finish`].
 pub(crate) struct Ros2RunWriter {
-    writer: Option<mcap::Writer<BufWriter<File>>>,
-    partial: PathBuf,
-    final_path: PathBuf,
+    file: PartialMcap,
     channels: Channels,
     meta: RunMeta,
-    mocap: Vec<MocapRecord>,
-    next_mocap: usize,
+    mocap: MocapQueue,
     wrote_static: bool,
 }
 
 impl Ros2RunWriter {
     pub fn create(path: &Path, meta: &RunMeta, mocap: &[MocapRecord]) -> Result<Self> {
-        let (partial, file) = crate::dataset::create_partial_file(path)?;
-        let err = |e: mcap::McapError| mcap_err(&partial, "write", e);
-        let options = mcap::WriteOptions::new()
-            .compression(None)
-            .profile("ros2")
-            .library(format!("koala-synth/{}", env!("CARGO_PKG_VERSION")));
-        let mut w = options.create(BufWriter::new(file)).map_err(err)?;
-        w.write_metadata(&Metadata {
-            name: crate::dataset::MCAP_METADATA_NAME.into(),
-            metadata: meta_to_map(meta)?,
-        })
-        .map_err(err)?;
+        let mut file = PartialMcap::create(path, "ros2", meta)?;
         let image = match meta.image_format {
             ImageFormat::Raw => (TOPIC_IMAGE_RAW, msgs::IMAGE),
             _ => (TOPIC_IMAGE_COMPRESSED, msgs::COMPRESSED_IMAGE),
@@ -83,8 +65,7 @@ impl Ros2RunWriter {
             let schema_id = match schemas.get(schema) {
                 Some(&id) => id,
                 None => {
-                    let id =
-                        w.add_schema(schema, "ros2msg", msgs::schema_text(schema).as_bytes()).map_err(err)?;
+                    let id = file.add_schema(schema, "ros2msg", msgs::schema_text(schema).as_bytes())?;
                     schemas.insert(schema, id);
                     id
                 }
@@ -98,47 +79,22 @@ impl Ros2RunWriter {
             {
                 channel_meta.insert("koala.jpeg_quality".to_string(), quality.to_string());
             }
-            channels.0.insert(topic, w.add_channel(schema_id, topic, "cdr", &channel_meta).map_err(err)?);
+            channels.0.insert(topic, file.add_channel(schema_id, topic, "cdr", &channel_meta)?);
         }
-        Ok(Self {
-            writer: Some(w),
-            partial,
-            final_path: path.to_path_buf(),
-            channels,
-            meta: meta.clone(),
-            mocap: mocap.to_vec(),
-            next_mocap: 0,
-            wrote_static: false,
-        })
+        Ok(Self { file, channels, meta: meta.clone(), mocap: MocapQueue::new(mocap), wrote_static: false })
     }
 
     fn put(&mut self, topic: &str, sequence: u32, ns: u64, data: &[u8]) -> Result<()> {
-        let channel_id = self.channels.get(topic);
-        let w = self
-            .writer
-            .as_mut()
-            .ok_or_else(|| SynthError::dataset(&self.partial, "writer already finished"))?;
-        let header = MessageHeader { channel_id, sequence, log_time: ns, publish_time: ns };
-        w.write_to_known_channel(&header, data).map_err(|e| mcap_err(&self.partial, "write", e))
+        self.file.put(self.channels.get(topic), sequence, ns, data)
     }
 
     /// Writes the mocap samples up to and including `until_ns` (all if `None`).
     fn flush_mocap(&mut self, until_ns: Option<u64>) -> Result<()> {
-        while let Some(m) = self.mocap.get(self.next_mocap).copied() {
-            let ns = crate::dataset::t_to_ns(m.t_s)?;
-            if until_ns.is_some_and(|u| ns > u) {
-                break;
-            }
-            let seq = u32::try_from(self.next_mocap)
-                .map_err(|_| SynthError::invalid("mocap", "more than u32::MAX samples"))?;
-            let msg = PoseStamped {
-                header: Header::new(ns, MAP_FRAME),
-                pose: planar_pose([m.x_m, m.y_m, m.yaw_rad]),
-            };
-            self.put(TOPIC_MOCAP, seq, ns, &msg.encode())?;
-            self.next_mocap += 1;
-        }
-        Ok(())
+        let (file, channel) = (&mut self.file, self.channels.get(TOPIC_MOCAP));
+        self.mocap.flush(until_ns, |seq, ns, m| {
+            let pose = planar_pose([m.x_m, m.y_m, m.yaw_rad]);
+            file.put(channel, seq, ns, &PoseStamped { header: Header::new(ns, MAP_FRAME), pose }.encode())
+        })
     }
 
     /// `/tf_static`: the camera's mounting, once, at the first frame's time.
@@ -237,26 +193,6 @@ impl Ros2RunWriter {
 
     pub fn finish(mut self) -> Result<PathBuf> {
         self.flush_mocap(None)?;
-        let mut w = self
-            .writer
-            .take()
-            .ok_or_else(|| SynthError::dataset(&self.partial, "writer already finished"))?;
-        w.finish().map_err(|e| mcap_err(&self.partial, "finish", e))?;
-        let file = w.into_inner().into_inner().map_err(|e| SynthError::io(&self.partial, e.into_error()))?;
-        file.sync_all().map_err(|e| SynthError::io(&self.partial, e))?;
-        drop(file);
-        std::fs::rename(&self.partial, &self.final_path).map_err(|e| SynthError::io(&self.final_path, e))?;
-        crate::dataset::sync_parent_dir(&self.final_path);
-        Ok(self.final_path.clone())
-    }
-}
-
-impl Drop for Ros2RunWriter {
-    fn drop(&mut self) {
-        if let Some(w) = self.writer.take() {
-            // Unfinished: close the partial file and remove it (best effort).
-            drop(w);
-            let _ = std::fs::remove_file(&self.partial);
-        }
+        self.file.finish()
     }
 }
