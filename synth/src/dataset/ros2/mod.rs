@@ -6,6 +6,8 @@
 //! `camera_optical` the camera (x along image columns, y along rows, z into the floor).
 
 mod cdr;
+mod decode;
+mod frames;
 mod import;
 mod msgs;
 mod reader;
