@@ -66,7 +66,7 @@ pub use codec::{
     encoded_dimensions,
 };
 
-pub(crate) use records::{FrameChecker, check_mocap, ns_to_t, t_to_ns};
+pub(crate) use records::{FrameChecker, check_mocap, estimated_rate_hz, ns_to_t, t_to_ns};
 pub use records::{
     FramePoses, FrameRecord, MAX_T_S, MCAP_METADATA_NAME, MocapRecord, RunKind, RunMeta, validate_calibration,
 };

@@ -194,6 +194,12 @@ pub(crate) fn t_to_ns(t_s: f64) -> Result<u64> {
     Ok((t_s * 1e9).round() as u64)
 }
 
+/// The nominal rate of `n` samples spread over `span_s` seconds, for data that does not say it:
+/// `(n − 1) / span`, or 1 Hz when there are fewer than two samples or no span.
+pub(crate) fn estimated_rate_hz(n: usize, span_s: f64) -> f64 {
+    if n > 1 && span_s > 0.0 { (n - 1) as f64 / span_s } else { 1.0 }
+}
+
 /// Converts MCAP nanoseconds back to seconds.
 pub(crate) fn ns_to_t(ns: u64) -> f64 {
     ns as f64 * 1e-9

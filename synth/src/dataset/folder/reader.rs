@@ -297,8 +297,7 @@ impl FolderRunReader {
             }
             None => {
                 let span = rows[rows.len() - 1].t_s - rows[0].t_s;
-                let rate =
-                    |n: usize, span: f64| if n > 1 && span > 0.0 { (n - 1) as f64 / span } else { 1.0 };
+                let rate = crate::dataset::estimated_rate_hz;
                 let mocap_rate_hz = match (mocap.first(), mocap.last()) {
                     (Some(a), Some(b)) if mocap.len() > 1 => rate(mocap.len(), b.t_s - a.t_s),
                     _ => 0.0,

@@ -11,6 +11,7 @@ use crate::camera::Calibration;
 use crate::dataset::codec;
 use crate::dataset::{EncodedImage, ImageFormat, MocapRecord};
 use crate::error::{Result, SynthError};
+use crate::mocap::MocapSample;
 
 /// A pose stream, by stamp.
 pub(super) type Stream = Vec<(u64, [f64; 3])>;
@@ -94,41 +95,51 @@ pub(super) fn calibration_of(
     Ok(c)
 }
 
-pub(super) fn mocap_records(stream: &Stream, t0_ns: u64) -> Vec<MocapRecord> {
-    stream
-        .iter()
-        .filter(|(ns, _)| *ns >= t0_ns)
-        .map(|&(ns, [x_m, y_m, yaw_rad])| MocapRecord {
-            t_s: crate::dataset::ns_to_t(ns - t0_ns),
-            x_m,
-            y_m,
-            yaw_rad,
-        })
-        .collect()
+/// A pose stream as the motion-capture samples koala interpolates, times from `t0_ns`.
+pub(super) struct PoseTrack<'a> {
+    stream: &'a Stream,
+    t0_ns: u64,
+    samples: Vec<MocapSample>,
 }
 
-/// The stream's pose at `ns`: the sample stamped `ns`, else the two around it interpolated
-/// (yaw the short way round), when they are at most `max_gap_ns` apart.
-pub(super) fn interpolate(stream: &Stream, ns: u64, max_gap_ns: u64) -> Option<[f64; 3]> {
-    let i = stream.partition_point(|(t, _)| *t < ns);
-    let (tb, b) = *stream.get(i)?;
-    if tb == ns {
-        return Some(b);
+impl<'a> PoseTrack<'a> {
+    /// `stream`'s samples (none is before `t0_ns`, the earliest stamp read).
+    pub(super) fn new(stream: &'a Stream, t0_ns: u64) -> Self {
+        let samples = stream
+            .iter()
+            .map(|&(ns, [x_m, y_m, yaw_rad])| MocapSample {
+                t_s: crate::dataset::ns_to_t(ns - t0_ns),
+                x_m,
+                y_m,
+                yaw_rad,
+                outlier: false,
+            })
+            .collect();
+        Self { stream, t0_ns, samples }
     }
-    let (ta, a) = *stream.get(i.checked_sub(1)?)?;
-    if tb - ta > max_gap_ns {
-        return None;
+
+    /// The pose at stamp `ns`: the sample stamped `ns` exactly, else the two around it
+    /// interpolated by [`crate::mocap::interpolate_pose_within`] (yaw the short way round) when
+    /// they are at most `max_gap_s` apart.
+    pub(super) fn at(&self, ns: u64, max_gap_s: f64) -> Option<[f64; 3]> {
+        let i = self.stream.partition_point(|(t, _)| *t < ns);
+        if let Some(&(t, p)) = self.stream.get(i)
+            && t == ns
+        {
+            return Some(p);
+        }
+        let t_s = crate::dataset::ns_to_t(ns.checked_sub(self.t0_ns)?);
+        crate::mocap::interpolate_pose_within(&self.samples, t_s, max_gap_s)
+            .map(|r| [r.x_m, r.y_m, r.yaw_rad])
     }
-    let f = (ns - ta) as f64 / (tb - ta) as f64;
-    let turn = std::f64::consts::TAU;
-    let dyaw = (b[2] - a[2] + std::f64::consts::PI).rem_euclid(turn) - std::f64::consts::PI;
-    let mut yaw = a[2] + f * dyaw;
-    if yaw > std::f64::consts::PI {
-        yaw -= turn;
-    } else if yaw <= -std::f64::consts::PI {
-        yaw += turn;
+
+    /// The samples as a run's motion capture.
+    pub(super) fn records(&self) -> Vec<MocapRecord> {
+        self.samples
+            .iter()
+            .map(|s| MocapRecord { t_s: s.t_s, x_m: s.x_m, y_m: s.y_m, yaw_rad: s.yaw_rad })
+            .collect()
     }
-    Some([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), yaw])
 }
 
 /// A frame's image message, decoded to the stored [`EncodedImage`] (raw images become rgb8).
@@ -180,16 +191,21 @@ pub(super) fn decode_image(msg: &Msg) -> std::result::Result<(EncodedImage, u64)
 
 #[cfg(test)]
 mod tests {
-    use super::interpolate;
+    use super::PoseTrack;
 
     #[test]
     fn poses_interpolate_the_short_way_round_and_not_across_gaps() {
-        let s = vec![(0, [0.0, 0.0, 3.0]), (10, [1.0, 2.0, -3.0]), (1000, [5.0, 5.0, 0.0])];
-        assert_eq!(interpolate(&s, 10, 5), Some([1.0, 2.0, -3.0]));
-        let mid = interpolate(&s, 5, 20).unwrap();
-        assert!((mid[0] - 0.5).abs() < 1e-12 && (mid[1] - 1.0).abs() < 1e-12);
-        assert!((mid[2].abs() - std::f64::consts::PI).abs() < 1e-12, "{mid:?}");
-        assert_eq!(interpolate(&s, 500, 20), None);
-        assert_eq!(interpolate(&s, 1001, 20), None);
+        let s = vec![(100, [0.0, 0.0, 3.0]), (110, [1.0, 2.0, -3.0]), (1100, [5.0, 5.0, 0.0])];
+        let track = PoseTrack::new(&s, 100);
+        let gap = |ns: u64| ns as f64 * 1e-9;
+        assert_eq!(track.at(110, gap(5)), Some([1.0, 2.0, -3.0]), "a stamped sample, exactly");
+        assert_eq!(track.at(1100, gap(5)), Some([5.0, 5.0, 0.0]), "the last one too");
+        let mid = track.at(105, gap(20)).unwrap();
+        assert!((mid[0] - 0.5).abs() < 1e-6 && (mid[1] - 1.0).abs() < 1e-6, "{mid:?}");
+        assert!((mid[2].abs() - std::f64::consts::PI).abs() < 1e-6, "{mid:?}");
+        assert_eq!(track.at(600, gap(20)), None, "a gap wider than allowed");
+        assert_eq!(track.at(1101, gap(2000)), None, "after the stream");
+        assert_eq!(track.at(99, gap(2000)), None, "before it");
+        assert_eq!(track.records()[1].t_s, 10e-9);
     }
 }

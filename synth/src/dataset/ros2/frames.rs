@@ -125,10 +125,10 @@ impl Iterator for Ros2Frames<'_> {
                 Some(Err(e)) => return Some(Err(e)),
                 Some(Ok(m)) => m,
             };
-            let koala = state.reader.layout.koala.is_some();
+            // Only koala's layout has label topics.
             let item = match msg.role {
                 Role::Image => Some(state.frame(msg)),
-                Role::ClassMask | Role::IdMask | Role::IdTable if koala => state.label(msg).err().map(Err),
+                Role::ClassMask | Role::IdMask | Role::IdTable => state.label(msg).err().map(Err),
                 _ => None,
             };
             if let Some(item) = item {

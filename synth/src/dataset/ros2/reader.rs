@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use mcap::records::Record;
 
 use super::cdr::CdrReader;
-use super::decode::{Msg, Role, Stream, calibration_of, decode_image, interpolate, mocap_records};
+use super::decode::{Msg, PoseTrack, Role, Stream, calibration_of, decode_image};
 use super::msgs::{self, CameraInfo, Header, PoseStamped};
 use super::{
     Ros2Import, TOPIC_CAMERA_INFO, TOPIC_CLASS_MASK, TOPIC_ID_MASK, TOPIC_ID_TABLE, TOPIC_IMAGE_COMPRESSED,
@@ -24,13 +24,20 @@ use crate::dataset::mcap_io::{RecordStream, read_mcap_meta_if_any};
 use crate::dataset::{EncodedImage, FramePoses, ImageFormat, MocapRecord, RunMeta};
 use crate::error::{Result, SynthError};
 
-/// Which topic plays which role, and how frames are numbered.
+/// Which topic plays which role, and whose bag it is.
 #[derive(Clone, Debug)]
 pub(super) struct Layout {
     topics: Vec<(String, Role)>,
-    /// koala's own bag: frames are numbered by MCAP sequence, times are stamps as written.
-    pub(super) koala: Option<RunMeta>,
-    import: Option<Ros2Import>,
+    source: Source,
+}
+
+/// Whose bag, and so how its frames are numbered and timed.
+#[derive(Clone, Debug)]
+enum Source {
+    /// koala's own: frames numbered by MCAP sequence, times the stamps as written.
+    Koala(RunMeta),
+    /// A robot's, read through its import file: frames in order, times from the first stamp.
+    Import(Ros2Import),
 }
 
 impl Layout {
@@ -49,8 +56,7 @@ impl Layout {
         ];
         Self {
             topics: topics.iter().map(|(t, r)| (t.to_string(), *r)).collect(),
-            koala: Some(meta),
-            import: None,
+            source: Source::Koala(meta),
         }
     }
 
@@ -59,7 +65,7 @@ impl Layout {
             vec![(import.image.clone(), Role::Image), (import.camera_info.clone(), Role::CameraInfo)];
         topics.extend(import.pose.clone().map(|t| (t, Role::PoseRecorded)));
         topics.extend(import.mocap.clone().map(|t| (t, Role::Mocap)));
-        Self { topics, koala: None, import: Some(import) }
+        Self { topics, source: Source::Import(import) }
     }
 
     fn role(&self, topic: &str) -> Option<Role> {
@@ -268,15 +274,11 @@ impl Ros2RunReader {
                 if images.is_empty() { layout.topic(Role::Image) } else { layout.topic(Role::CameraInfo) };
             return Err(SynthError::dataset(path, format!("{topic} has no message")));
         };
-        match (&layout.koala, &layout.import) {
-            (Some(meta), _) => {
-                Self::koala(path, layout.clone(), meta.clone(), &info, images, exact, recorded, mocap)
-            }
-            (None, Some(import)) => {
-                let import = import.clone();
+        match layout.source.clone() {
+            Source::Koala(meta) => Self::koala(path, layout, meta, &info, images, exact, recorded, mocap),
+            Source::Import(import) => {
                 Self::imported(path, layout, &import, &info, first_image, images, recorded, mocap)
             }
-            (None, None) => unreachable!("a layout is koala's or imported"),
         }
     }
 
@@ -320,7 +322,7 @@ impl Ros2RunReader {
                 })
             })
             .collect::<Result<_>>()?;
-        let mocap = mocap_records(&mocap, 0);
+        let mocap = PoseTrack::new(&mocap, 0).records();
         Ok(Self { path: path.to_path_buf(), layout, meta, mocap, poses, t0_ns: 0 })
     }
 
@@ -351,15 +353,15 @@ impl Ros2RunReader {
         }
         let firsts = [images.first().map(|i| i.1), recorded.first().map(|p| p.0), mocap.first().map(|p| p.0)];
         let t0_ns = firsts.into_iter().flatten().min().unwrap_or(0);
-        let gap_ns = (import.max_pose_gap_s * 1e9) as u64;
+        let (recorded_t, mocap_t) = (PoseTrack::new(&recorded, t0_ns), PoseTrack::new(&mocap, t0_ns));
         let poses = images
             .iter()
             .enumerate()
             .map(|(i, &(_, ns))| {
                 let rec = if import.pose.is_some() {
-                    interpolate(&recorded, ns, gap_ns)
+                    recorded_t.at(ns, import.max_pose_gap_s)
                 } else {
-                    interpolate(&mocap, ns, gap_ns).map(|m| compose(m, import.robot_from_camera))
+                    mocap_t.at(ns, import.max_pose_gap_s).map(|m| compose(m, import.robot_from_camera))
                 };
                 FramePoses {
                     index: i as u64,
@@ -370,7 +372,7 @@ impl Ros2RunReader {
             })
             .collect::<Vec<_>>();
         let rate = |n: usize, first: u64, last: u64| {
-            if n > 1 && last > first { (n - 1) as f64 / crate::dataset::ns_to_t(last - first) } else { 1.0 }
+            crate::dataset::estimated_rate_hz(n, crate::dataset::ns_to_t(last - first))
         };
         let fps = rate(images.len(), images[0].1, images[images.len() - 1].1);
         let mocap_rate_hz = match (mocap.first(), mocap.last()) {
@@ -388,7 +390,7 @@ impl Ros2RunReader {
             image_format: first_image.format,
             calibration,
         };
-        let mocap = mocap_records(&mocap, t0_ns);
+        let mocap = mocap_t.records();
         Ok(Self { path: path.to_path_buf(), layout, meta, mocap, poses, t0_ns })
     }
 
