@@ -143,7 +143,18 @@ fn meta_from_map(path: &Path, m: &BTreeMap<String, String>) -> Result<RunMeta> {
     Ok(meta)
 }
 
+/// The camera matrices both MCAP formats store for `c` (its images are already undistorted):
+/// K = `[fx 0 cx; 0 fy cy; 0 0 1]`, R = identity, P = `[K | 0]`.
+pub(crate) fn pinhole_matrices(c: &Calibration) -> ([f64; 9], [f64; 9], [f64; 12]) {
+    (
+        [c.fx_px, 0.0, c.cx_px, 0.0, c.fy_px, c.cy_px, 0.0, 0.0, 1.0],
+        [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        [c.fx_px, 0.0, c.cx_px, 0.0, 0.0, c.fy_px, c.cy_px, 0.0, 0.0, 0.0, 1.0, 0.0],
+    )
+}
+
 fn calibration_message(c: &Calibration, ns: u64) -> CameraCalibration {
+    let (k, r, p) = pinhole_matrices(c);
     CameraCalibration {
         timestamp: Some(Timestamp::from_ns(ns)),
         frame_id: CAMERA_FRAME_ID.into(),
@@ -151,8 +162,8 @@ fn calibration_message(c: &Calibration, ns: u64) -> CameraCalibration {
         height: c.height_px,
         distortion_model: "plumb_bob".into(),
         d: c.distortion.to_vec(),
-        k: vec![c.fx_px, 0.0, c.cx_px, 0.0, c.fy_px, c.cy_px, 0.0, 0.0, 1.0],
-        r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: vec![c.fx_px, 0.0, c.cx_px, 0.0, 0.0, c.fy_px, c.cy_px, 0.0, 0.0, 0.0, 1.0, 0.0],
+        k: k.to_vec(),
+        r: r.to_vec(),
+        p: p.to_vec(),
     }
 }

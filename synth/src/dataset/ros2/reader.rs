@@ -20,7 +20,7 @@ use super::{
     Ros2Import, TOPIC_CAMERA_INFO, TOPIC_CLASS_MASK, TOPIC_ID_MASK, TOPIC_ID_TABLE, TOPIC_IMAGE_COMPRESSED,
     TOPIC_IMAGE_RAW, TOPIC_MOCAP, TOPIC_POSE_EXACT, TOPIC_POSE_RECORDED, compose, yaw_of,
 };
-use crate::dataset::mcap_io::{RecordStream, read_mcap_meta_if_any};
+use crate::dataset::mcap_io::{RecordStream, pinhole_matrices, read_mcap_meta_if_any};
 use crate::dataset::{EncodedImage, FramePoses, ImageFormat, MocapRecord, RunMeta};
 use crate::error::{Result, SynthError};
 
@@ -294,7 +294,7 @@ impl Ros2RunReader {
         mocap: Stream,
     ) -> Result<Self> {
         let c = &meta.calibration;
-        let k = [c.fx_px, 0.0, c.cx_px, 0.0, c.fy_px, c.cy_px, 0.0, 0.0, 1.0];
+        let (k, _, _) = pinhole_matrices(c);
         if (info.width, info.height, info.k, info.d.as_slice())
             != (c.width_px, c.height_px, k, c.distortion.as_slice())
         {

@@ -13,7 +13,7 @@ use super::{
     TOPIC_IMAGE_COMPRESSED, TOPIC_IMAGE_RAW, TOPIC_MOCAP, TOPIC_POSE_EXACT, TOPIC_POSE_RECORDED, TOPIC_TF,
     TOPIC_TF_STATIC, camera_pose, planar_pose, robot_from_world_camera,
 };
-use crate::dataset::mcap_io::{MocapQueue, PartialMcap};
+use crate::dataset::mcap_io::{MocapQueue, PartialMcap, pinhole_matrices};
 use crate::dataset::{EncodedLabels, FrameRecord, ImageFormat, MocapRecord, RunMeta};
 use crate::error::{Result, SynthError};
 
@@ -131,15 +131,16 @@ impl Ros2RunWriter {
             }],
         };
         self.put(TOPIC_TF, seq, ns, &tf.encode())?;
+        let (k, r, p) = pinhole_matrices(&c);
         let info = CameraInfo {
             header: Header::new(ns, CAMERA_FRAME),
             height: c.height_px,
             width: c.width_px,
             distortion_model: "plumb_bob".into(),
             d: c.distortion.to_vec(),
-            k: [c.fx_px, 0.0, c.cx_px, 0.0, c.fy_px, c.cy_px, 0.0, 0.0, 1.0],
-            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            p: [c.fx_px, 0.0, c.cx_px, 0.0, 0.0, c.fy_px, c.cy_px, 0.0, 0.0, 0.0, 1.0, 0.0],
+            k,
+            r,
+            p,
         };
         self.put(TOPIC_CAMERA_INFO, seq, ns, &info.encode())?;
         let pose = |p: [f64; 3]| PoseStamped {
