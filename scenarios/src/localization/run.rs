@@ -124,13 +124,7 @@ pub fn run_scenario_many(
         .into_iter()
         .zip(rows)
         .map(|(localizer, predictions)| {
-            let map = localizer.map().expect("the runner's localizers hold the full maps it built");
-            let summary = MapSummary::of(map);
-            let mut report =
-                evaluate(&scenario.name, map.method.name(), Some(summary), &predictions, &truth)?;
-            if estimate.filter != MatchFilter::Mode {
-                report.filter = Some(estimate.filter.name().to_owned());
-            }
+            let report = report_of(&scenario.name, &localizer, &predictions, &truth)?;
             Ok(RunOutput { report, localizer, predictions, truth: truth.clone() })
         })
         .collect()
@@ -159,6 +153,23 @@ fn plan(
         }
     }
     Stage::Plan { runs: (mapping.len() + evaluation.len()) as u64, resumed, frames }
+}
+
+/// The report of one localizer's predictions: its map's summary, and the match filter when it
+/// is not the paper's.
+fn report_of(
+    scenario: &str,
+    localizer: &Localizer,
+    predictions: &[PredictionRow],
+    truth: &[TruthRow],
+) -> Result<Report> {
+    let map = localizer.map().expect("the runner's localizers hold the full maps it built");
+    let mut report = evaluate(scenario, map.method.name(), Some(MapSummary::of(map)), predictions, truth)?;
+    let filter = localizer.config().filter;
+    if filter != MatchFilter::Mode {
+        report.filter = Some(filter.name().to_owned());
+    }
+    Ok(report)
 }
 
 /// A localizer per built map, with the extractor (models loaded) that built it.
@@ -258,13 +269,7 @@ pub fn evaluate_scenario(
         .iter()
         .zip(rows)
         .map(|(localizer, predictions)| {
-            let map = localizer.map().expect("the runner's localizers hold the full maps it built");
-            let mut report =
-                evaluate(&scenario.name, map.method.name(), Some(MapSummary::of(map)), &predictions, &truth)?;
-            if localizer.config().filter != MatchFilter::Mode {
-                report.filter = Some(localizer.config().filter.name().to_owned());
-            }
-            Ok((report, predictions))
+            Ok((report_of(&scenario.name, localizer, &predictions, &truth)?, predictions))
         })
         .collect()
 }
