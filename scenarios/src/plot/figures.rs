@@ -7,7 +7,7 @@ use plotters::prelude::*;
 
 use super::{
     DrawResult, FONT, Figure, KEYPOINT, MAP_POINT, MARGIN, MATCH, MISSING, PREDICTED, TRUE_FOOTPRINT, TRUTH,
-    WRONG, X_LABELS, Y_LABELS, bounds, equal_scale, inside, render, titled,
+    WRONG, X_LABELS, Y_LABELS, bounds, equal_scale, inside, legend, render, titled,
 };
 use crate::error::Result;
 
@@ -53,19 +53,6 @@ fn metre_chart<'a, DB: DrawingBackend>(
         .draw()
         .map_err(|e| e.to_string())?;
     Ok(chart)
-}
-
-fn legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
-    chart: &mut ChartContext<'a, DB, CT>,
-) -> DrawResult {
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .label_font((FONT, 15))
-        .background_style(WHITE.mix(0.85))
-        .border_style(RGBColor(120, 120, 120))
-        .draw()
-        .map_err(|e| e.to_string())
 }
 
 struct Trajectory<'a> {
@@ -128,7 +115,7 @@ impl Figure for Trajectory<'_> {
             .map_err(e)?
             .label(format!("no prediction ({})", missing.len()))
             .legend(|(x, y)| TriangleMarker::new((x + 10, y), 5, MISSING.filled()));
-        legend(&mut chart)
+        legend(&mut chart, SeriesLabelPosition::UpperRight, 15)
     }
 }
 
@@ -215,7 +202,7 @@ impl Figure for MapView<'_> {
             .map_err(e)?
             .label(format!("frame keypoints ({})", f.keypoints.len()))
             .legend(|(x, y)| Cross::new((x + 10, y), 4, KEYPOINT.stroke_width(1)));
-        legend(&mut chart)
+        legend(&mut chart, SeriesLabelPosition::UpperRight, 15)
     }
 }
 
@@ -257,7 +244,7 @@ impl Figure for Confidence<'_> {
                 .label(format!("chosen threshold ({inliers} inliers)"))
                 .legend(|(x, y)| Circle::new((x + 10, y), 6, TRUTH.filled()));
         }
-        legend(&mut chart)
+        legend(&mut chart, SeriesLabelPosition::UpperRight, 15)
     }
 }
 

@@ -133,6 +133,22 @@ fn titled<DB: DrawingBackend>(
     Ok((area, (w.saturating_sub(2 * MARGIN + Y_LABELS), h.saturating_sub(2 * MARGIN + X_LABELS))))
 }
 
+/// The chart's legend at `position`, in the plots' font at `size`, on a light box.
+fn legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+    size: u32,
+) -> DrawResult {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .label_font((FONT, size))
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(120, 120, 120))
+        .draw()
+        .map_err(|e| e.to_string())
+}
+
 fn inside(p: &[f64; 2], lo: [f64; 2], hi: [f64; 2]) -> bool {
     p[0] >= lo[0] && p[1] >= lo[1] && p[0] <= hi[0] && p[1] <= hi[1]
 }

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::{DrawResult, FONT, Figure, MARGIN, X_LABELS, Y_LABELS, render};
+use super::{DrawResult, FONT, Figure, MARGIN, X_LABELS, Y_LABELS, legend, render};
 use crate::error::Result;
 
 /// Line colours, one per method in order (Okabe–Ito, then repeating).
@@ -87,14 +87,7 @@ impl Figure for Sweep<'_> {
                 }
             }
             if k == 0 {
-                chart
-                    .configure_series_labels()
-                    .position(SeriesLabelPosition::LowerLeft)
-                    .label_font((FONT, 13))
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(RGBColor(120, 120, 120))
-                    .draw()
-                    .map_err(|e| e.to_string())?;
+                legend(&mut chart, SeriesLabelPosition::LowerLeft, 13)?;
             }
         }
         Ok(())

@@ -178,6 +178,8 @@ struct ValueKey {
     map_scenario_sha256: String,
     methods: Vec<String>,
     estimate: String,
+    /// Map building, and where the models are and how they run.
+    options: String,
     koala: String,
 }
 
@@ -206,6 +208,7 @@ pub fn run_sweep(
             map_scenario_sha256: sha(map_scenario)?,
             methods: spec.methods.iter().map(|m| m.name().to_owned()).collect(),
             estimate: serde_json::to_string(spec.estimate).unwrap_or_default(),
+            options: format!("{:?}", spec.options),
             koala: env!("CARGO_PKG_VERSION").to_owned(),
         };
         let path = values_dir.join(format!("{i:03}.json"));
