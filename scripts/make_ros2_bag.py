@@ -20,10 +20,10 @@ bag with `--dataset OUT_DIR/NAME/NAME.mcap`. Requirements: scripts/requirements.
 """
 
 import json
-import math
 import sys
 from pathlib import Path
 
+import numpy as np
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -69,8 +69,6 @@ def write_bag(out_dir, src):
             pose=Pose(position=Point(x=p.pose.position.x, y=p.pose.position.y, z=0.0), orientation=Quat(x=q.x, y=q.y, z=q.z, w=q.w)),
         )
 
-    import numpy as np
-
     bag = Path(out_dir) / name
     messages = []
     for ns, m in run["/mocap/pose"]:
@@ -106,10 +104,10 @@ def write_bag(out_dir, src):
             conns[topic] = writer.add_connection(topic, msgtype, typestore=ts)
         for ns, topic, msgtype, msg in messages:
             writer.write(conns[topic], EPOCH_NS + ns, ts.serialize_cdr(msg, msgtype))
-    mcaps = sorted(bag.glob("*.mcap"))
-    if len(mcaps) != 1:
-        raise SystemExit(f"{bag}: expected one .mcap file, found {mcaps}")
-    mcap = mcaps[0].rename(bag / f"{name}.mcap")
+    # rosbags' MCAP storage is NAME/NAME.mcap, named in metadata.yaml.
+    mcap = bag / f"{name}.mcap"
+    if not mcap.is_file():
+        raise SystemExit(f"{bag}: rosbags wrote no {mcap.name}")
     settings = (
         f'image = "{IMAGE}"\ncamera_info = "{INFO}"\npose = "{POSE}"\nmocap = "{MOCAP}"\n'
         f'height_m = {cal["height_m"]!r}\nrobot_from_camera = {cal["robot_from_camera"]!r}\nkind = "{kind}"\n'
