@@ -23,9 +23,15 @@ const MAGIC: &[u8; 8] = b"KOALAROW";
 const VERSION: u32 = 2;
 
 pub(super) fn encode(provenance: &str, rows: &[Vec<PredictionRow>]) -> Vec<u8> {
+    encode_as(VERSION, provenance, rows)
+}
+
+/// [`encode`] in the layout of `version` (1 leaves out the inlier masks and the keypoints; the
+/// tests write it to check that such files still read).
+fn encode_as(version: u32, provenance: &str, rows: &[Vec<PredictionRow>]) -> Vec<u8> {
     let mut w = Vec::new();
     w.extend_from_slice(MAGIC);
-    w.extend_from_slice(&VERSION.to_le_bytes());
+    w.extend_from_slice(&version.to_le_bytes());
     text(&mut w, provenance);
     w.extend_from_slice(&(rows.len() as u32).to_le_bytes());
     for method in rows {
@@ -51,6 +57,9 @@ pub(super) fn encode(provenance: &str, rows: &[Vec<PredictionRow>]) -> Vec<u8> {
             for p in &r.matched_map_points {
                 w.extend_from_slice(&p[0].to_le_bytes());
                 w.extend_from_slice(&p[1].to_le_bytes());
+            }
+            if version < 2 {
+                continue;
             }
             w.extend_from_slice(&(r.inlier_mask.len() as u64).to_le_bytes());
             w.extend(r.inlier_mask.iter().map(|&k| u8::from(k)));
@@ -216,4 +225,43 @@ impl Reader<'_> {
             keypoints_in_camera_m,
         }))
     }
+}
+
+#[cfg(test)]
+#[test]
+fn version_1_files_read_without_masks_and_keypoints() {
+    let row = |i: u64| PredictionRow {
+        run: "eval".into(),
+        index: i,
+        t_s: i as f64 / 3.0,
+        predicted: Some([1.0 / 3.0, 0.5, -0.25]),
+        keypoints: 40,
+        matches: 2,
+        inliers: 1,
+        failure: None,
+        extract_ms: 1.0,
+        knn_ms: 0.5,
+        ransac_ms: 0.25,
+        matched_map_points: vec![[0.1, 0.2], [0.3, 0.4]],
+        inlier_mask: vec![true, false],
+        keypoints_in_camera_m: vec![[0.01, 0.02]],
+    };
+    let rows = vec![vec![row(0), row(1)]];
+    let path = Path::new("eval.koalarows");
+    let (_, now) = decode(&encode("p", &rows), path).unwrap();
+    assert_eq!(now, rows);
+    let (provenance, old) = decode(&encode_as(1, "p", &rows), path).unwrap();
+    let want: Vec<Vec<PredictionRow>> = vec![
+        rows[0]
+            .iter()
+            .map(|r| PredictionRow {
+                inlier_mask: Vec::new(),
+                keypoints_in_camera_m: Vec::new(),
+                ..r.clone()
+            })
+            .collect(),
+    ];
+    assert_eq!((provenance.as_str(), old), ("p", want));
+    let err = decode(&encode_as(3, "p", &rows), path).unwrap_err().to_string();
+    assert!(err.contains("unknown version 3"), "{err}");
 }
