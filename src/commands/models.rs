@@ -3,8 +3,9 @@
 
 use std::path::{Path, PathBuf};
 
-use koala_localize::model::{BACKEND_ENV, RuntimeOptions, native_refusal, runtime_notice};
+use koala_localize::model::{native_refusal, runtime_notice};
 use koala_localize::{ExtractorOptions, Method};
+use koala_scenarios::models::ModelsEnv;
 
 use crate::cli::ModelArgs;
 
@@ -31,27 +32,16 @@ pub(super) fn extractor_options(
     Ok(options)
 }
 
-/// The extractor options the environment and `--models` configure: the one place koala reads
-/// `KOALA_MODELS` ([`models_dir`]) and `KOALA_ONNX_BACKEND`; the libraries take the result.
+/// The extractor options `--models` and the environment configure: the one place the CLI
+/// reads `KOALA_MODELS` and `KOALA_ONNX_BACKEND`, under the rule of
+/// [`koala_scenarios::models::extractor_options`] (shared with the Python package).
 pub fn configured_extractor(args: &ModelArgs) -> anyhow::Result<ExtractorOptions> {
-    let backend = match std::env::var(BACKEND_ENV) {
-        Ok(v) => Some(v),
-        Err(std::env::VarError::NotPresent) => None,
-        Err(std::env::VarError::NotUnicode(v)) => anyhow::bail!("{BACKEND_ENV}: {v:?} is not UTF-8"),
-    };
-    let runtime = RuntimeOptions::from_backend_name(backend.as_deref())?;
-    Ok(ExtractorOptions { models_dir: models_dir(args), runtime, ..ExtractorOptions::default() })
+    let (models_var, backend_var) = ModelsEnv::NAMES;
+    let env = ModelsEnv { models_dir: std::env::var_os(models_var), backend: std::env::var_os(backend_var) };
+    Ok(koala_scenarios::models::extractor_options(args.models.as_deref(), &env, &source_models())?)
 }
 
-/// The models folder: `--models`, else `$KOALA_MODELS`, else `./models` when it exists, else
-/// the source tree's `models/`.
-pub fn models_dir(args: &ModelArgs) -> PathBuf {
-    match &args.models {
-        Some(dir) => dir.clone(),
-        None => match std::env::var_os(koala_localize::MODELS_DIR_ENV) {
-            Some(dir) if !dir.is_empty() => PathBuf::from(dir),
-            _ if Path::new("models").is_dir() => PathBuf::from("models"),
-            _ => Path::new(env!("CARGO_MANIFEST_DIR")).join("models"),
-        },
-    }
+/// The source tree's `models/`, the last place looked.
+fn source_models() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("models")
 }

@@ -1,13 +1,11 @@
 //! `koala render`: one frame, its masks, or the ideal floor, at a pose.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use anyhow::Context;
 use koala_scenarios::outputs::write_atomic;
-use koala_synth::camera::{Camera, FrameRequest};
-use koala_synth::rng::{derive_seed, mix64};
-use koala_synth::{ConstantVelocity, Floor};
+use koala_scenarios::still::{StillOptions, render_still};
+use koala_synth::rng::mix64;
 
 use crate::cli::RenderArgs;
 
@@ -17,22 +15,8 @@ const CLASS_COLOURS: [[u8; 3]; 5] =
 
 pub fn run(args: &RenderArgs, json: bool) -> anyhow::Result<()> {
     let scenario = koala_scenarios::load(&args.scenario)?;
-    let pose = args.pose;
-    let config = if args.clean { scenario.camera.clean() } else { scenario.camera.clone() };
-    let camera = Camera::new(config).context("camera configuration")?;
-    let mut floor = Floor::new(scenario.floor_seed(), scenario.floor.clone())?;
-    if args.worn {
-        floor = floor.with_wear(scenario.wear_seed(), scenario.wear.clone())?;
-    }
-    let mut cache = camera.tile_cache(Arc::new(floor));
-    let motion =
-        ConstantVelocity { start: pose, velocity_m_s: [0.0, 0.0], yaw_rate_rad_s: 0.0, duration_s: 1e6 };
-    let request = FrameRequest {
-        index: args.frame,
-        noise_seed: derive_seed(scenario.seed, "render-noise", &[args.frame]),
-        labels: args.labels,
-    };
-    let frame = camera.render(&mut cache, &motion, &request);
+    let options = StillOptions { frame: args.frame, labels: args.labels, clean: args.clean, worn: args.worn };
+    let frame = render_still(&scenario, args.pose, options).context("rendering the frame")?;
     let (w, h) = (frame.width_px, frame.height_px);
     let mut written = vec![args.out.clone()];
     save_rgb(&args.out, w, h, frame.rgb)?;

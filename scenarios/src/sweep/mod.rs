@@ -77,7 +77,17 @@ impl SweepAxis {
 /// `scenario` with `field` set to `value`, checked as a whole scenario: an unknown field or an
 /// out-of-range value is an error naming the field.
 pub fn set_field(scenario: &Scenario, field: &str, value: &toml::Value) -> Result<Scenario> {
-    let bad = |why: String| ScenarioError::option("--set", format!("`{field}`: {why}"));
+    set_field_for("--set", scenario, field, value)
+}
+
+/// [`set_field`], with errors under `option` (the caller's name for it, e.g. `with_field`).
+pub fn set_field_for(
+    option: &str,
+    scenario: &Scenario,
+    field: &str,
+    value: &toml::Value,
+) -> Result<Scenario> {
+    let bad = |why: String| ScenarioError::option(option, format!("`{field}`: {why}"));
     let mut root: toml::Value = toml::from_str(&scenario.to_toml()?).map_err(|e| bad(e.to_string()))?;
     let parts: Vec<&str> = field.split('.').collect();
     let mut found = false;
@@ -86,7 +96,7 @@ pub fn set_field(scenario: &Scenario, field: &str, value: &toml::Value) -> Resul
         return Err(bad("no such field in the resolved scenario (`koala scenario show` lists them)".into()));
     }
     let text = toml::to_string(&root).map_err(|e| bad(e.to_string()))?;
-    Scenario::from_toml_str(&text, Path::new("--set")).map_err(|e| bad(format!("= {value}: {e}")))
+    Scenario::from_toml_str(&text, Path::new(option)).map_err(|e| bad(format!("= {value}: {e}")))
 }
 
 /// Sets `path` under `node`, in every element of an array of tables on the way.
