@@ -86,6 +86,13 @@ def _settings(settings: Optional[dict]) -> Optional[str]:
     return None if settings is None else json.dumps(settings)
 
 
+def _wrapped(cls, inner):
+    """An instance of the wrapper ``cls`` around the extension's object ``inner``."""
+    obj = cls.__new__(cls)
+    obj._inner = inner
+    return obj
+
+
 def builtins() -> list:
     """The built-in scenarios' names, smallest first."""
     return list(_koala.builtins())
@@ -103,13 +110,7 @@ class Scenario:
     @classmethod
     def from_toml(cls, text: str, origin: str = "<string>") -> "Scenario":
         """A scenario from TOML text (``origin`` names it in errors)."""
-        return cls._wrap(_koala.Scenario.from_toml(text, origin))
-
-    @classmethod
-    def _wrap(cls, inner) -> "Scenario":
-        s = cls.__new__(cls)
-        s._inner = inner
-        return s
+        return _wrapped(cls, _koala.Scenario.from_toml(text, origin))
 
     @property
     def name(self) -> str:
@@ -135,7 +136,7 @@ class Scenario:
     def with_field(self, field: str, value: Any) -> "Scenario":
         """A copy with ``field`` set to ``value``, with ``koala sweep --set``'s rules: an
         unknown field or an out-of-range value raises :class:`KoalaError` naming it."""
-        return Scenario._wrap(self._inner.with_json(field, json.dumps(value)))
+        return _wrapped(Scenario, self._inner.with_json(field, json.dumps(value)))
 
     def runs(self) -> list:
         """The runs: dicts of name, kind (mapping or evaluation), group, seed, frame_stride,
@@ -258,12 +259,6 @@ class Map:
     def __init__(self, path: PathLike):
         self._inner = _koala.Map.open(os.fspath(path))
 
-    @classmethod
-    def _wrap(cls, inner) -> "Map":
-        m = cls.__new__(cls)
-        m._inner = inner
-        return m
-
     @property
     def method(self) -> str:
         return self._inner.method
@@ -298,7 +293,7 @@ def build_map(
     """The map of mapping datasets, as ``koala map``. ``options`` overrides the defaults:
     ``frame_step``, ``map`` (clustering), ``outliers``."""
     models = None if models is None else os.fspath(models)
-    return Map._wrap(_koala.build_map(_paths(datasets), method, models, _settings(options)))
+    return _wrapped(Map, _koala.build_map(_paths(datasets), method, models, _settings(options)))
 
 
 class Predictions:
