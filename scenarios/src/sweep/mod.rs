@@ -38,8 +38,9 @@ pub struct SweepAxis {
 }
 
 impl SweepAxis {
-    /// Parses `FIELD=v1,v2,…`; each value is a TOML literal (`0.3`, `true`, `"png"`; a bare word
-    /// is read as a string). Errors name `--set`.
+    /// Parses `FIELD=v1,v2,…`; each value is a TOML literal (`0.3`, `true`, `"png"`, an array
+    /// `[1.0, 2.0]` whose commas do not split values; a bare word is read as a string). Errors
+    /// name `--set`.
     pub fn parse(spec: &str) -> Result<Self> {
         let (field, values) = spec
             .split_once('=')
@@ -51,8 +52,8 @@ impl SweepAxis {
                 format!("`{spec}`: `{field}` is not a dotted field name"),
             ));
         }
-        let values: Vec<toml::Value> = values
-            .split(',')
+        let values: Vec<toml::Value> = top_level_items(values)
+            .into_iter()
             .map(|v| {
                 let v = v.trim();
                 toml::from_str::<toml::Table>(&format!("v = {v}"))
@@ -72,6 +73,27 @@ impl SweepAxis {
         let top = self.field.split('.').next().unwrap_or("");
         matches!(top, "evaluation" | "camera" | "wear")
     }
+}
+
+/// `text` split at the commas outside brackets, braces and quotes.
+fn top_level_items(text: &str) -> Vec<&str> {
+    let (mut items, mut depth, mut quote, mut start) = (Vec::new(), 0i32, None, 0);
+    for (i, c) in text.char_indices() {
+        match (quote, c) {
+            (Some(q), _) if c == q => quote = None,
+            (Some(_), _) => {}
+            (None, '"' | '\'') => quote = Some(c),
+            (None, '[' | '{') => depth += 1,
+            (None, ']' | '}') => depth -= 1,
+            (None, ',') if depth == 0 => {
+                items.push(&text[start..i]);
+                start = i + 1;
+            }
+            _ => {}
+        }
+    }
+    items.push(&text[start..]);
+    items
 }
 
 /// `scenario` with `field` set to `value`, checked as a whole scenario: an unknown field or an

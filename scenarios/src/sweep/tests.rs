@@ -14,6 +14,11 @@ fn sets_parse_as_toml_values_and_bad_ones_are_named() {
     let b = SweepAxis::parse("estimate.filter=vote,\"mode\"").unwrap();
     assert_eq!(b.values, [toml::Value::String("vote".into()), toml::Value::String("mode".into())]);
     assert!(!b.evaluation_only());
+    let c = SweepAxis::parse("floor.colour_weights=[1.0, 1, 1,1],[3.0,1.0,0.5,0.5]").unwrap();
+    assert_eq!(c.values.len(), 2, "an array's commas do not split values");
+    assert_eq!(c.values[1], toml::Value::try_from([3.0, 1.0, 0.5, 0.5]).unwrap());
+    let d = SweepAxis::parse("dataset.image=\"a,b\",png").unwrap();
+    assert_eq!(d.values, [toml::Value::String("a,b".into()), toml::Value::String("png".into())]);
     for bad in ["speed", "=1,2", "a..b=1", "a.b=1,,2"] {
         let e = SweepAxis::parse(bad).unwrap_err().to_string();
         assert!(e.contains("--set"), "{bad}: {e}");
