@@ -75,7 +75,7 @@ impl Dataset {
         let reader = Arc::clone(&self.reader);
         let path = self.path.clone();
         std::thread::spawn(move || read_frames(&reader, &path, &tx));
-        DatasetFrames { rx: Mutex::new(rx), done: Mutex::new(false) }
+        DatasetFrames { rx: Mutex::new(Some(rx)) }
     }
 }
 
@@ -112,8 +112,8 @@ fn poisoned<T>(_: T) -> PyErr {
 /// The frames of a [`Dataset`], as frame tuples (see the package).
 #[pyclass(module = "koala._koala")]
 pub struct DatasetFrames {
-    rx: Mutex<Receiver<Item>>,
-    done: Mutex<bool>,
+    /// `None` once the frames have ended or failed.
+    rx: Mutex<Option<Receiver<Item>>>,
 }
 
 #[pymethods]
@@ -123,21 +123,20 @@ impl DatasetFrames {
     }
 
     fn __next__<'py>(&self, py: Python<'py>) -> PyResult<Option<FrameTuple<'py>>> {
-        let mut done = self.done.lock().map_err(poisoned)?;
-        if *done {
-            return Ok(None);
-        }
-        let mut rx = self.rx.lock().map_err(poisoned)?;
-        let rx = &mut *rx;
+        let mut guard = self.rx.lock().map_err(poisoned)?;
+        let Some(rx) = guard.as_mut() else { return Ok(None) };
         let item = py.detach(move || rx.recv());
-        let Ok(item) = item else {
-            *done = true;
-            return Ok(None);
+        let d = match item {
+            Ok(Ok(d)) => d,
+            Ok(Err(e)) => {
+                *guard = None;
+                return Err(crate::KoalaError::new_err(e));
+            }
+            Err(_) => {
+                *guard = None;
+                return Ok(None);
+            }
         };
-        let d = item.map_err(|e| {
-            *done = true;
-            crate::KoalaError::new_err(e)
-        })?;
         let r = &d.record;
         Ok(Some(frame_tuple(
             py,

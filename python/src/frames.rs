@@ -96,14 +96,6 @@ pub fn render<'py>(
     clean: bool,
     worn: bool,
 ) -> PyResult<FrameTuple<'py>> {
-    for (name, v) in [("x_m", x_m), ("y_m", y_m), ("yaw_rad", yaw_rad)] {
-        if !v.is_finite() || (name != "yaw_rad" && v.abs() > koala_synth::MAX_FLOOR_COORD_M) {
-            return Err(crate::KoalaError::new_err(format!(
-                "render: {name} = {v} must be finite and within the floor's ±{:.0e} m",
-                koala_synth::MAX_FLOOR_COORD_M
-            )));
-        }
-    }
     let pose = RobotPose::planar(x_m, y_m, yaw_rad);
     let options = StillOptions { frame, labels, clean, worn };
     let inner = &scenario.inner;

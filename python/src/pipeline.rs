@@ -35,14 +35,12 @@ fn method(name: &str) -> PyResult<Method> {
 
 /// `base` with the keys of the JSON object `overrides` replaced (a shallow merge, checked by the
 /// type's own deserializer, so an unknown key or a bad value is an error naming it).
-fn merged<T: serde::Serialize + serde::de::DeserializeOwned>(
+fn merged<T: Clone + serde::Serialize + serde::de::DeserializeOwned>(
     what: &str,
     base: &T,
     overrides: Option<&str>,
 ) -> PyResult<T> {
-    let Some(text) = overrides else {
-        return serde_json::from_value(serde_json::to_value(base).map_err(koala_err)?).map_err(koala_err);
-    };
+    let Some(text) = overrides else { return Ok(base.clone()) };
     let mut value = serde_json::to_value(base).map_err(koala_err)?;
     let extra: serde_json::Value = serde_json::from_str(text).map_err(koala_err)?;
     let (Some(target), Some(extra)) = (value.as_object_mut(), extra.as_object()) else {

@@ -5,6 +5,7 @@ import json
 import math
 
 import numpy as np
+import pytest
 from PIL import Image
 
 import koala
@@ -72,12 +73,15 @@ def test_reading_a_damaged_dataset_names_the_file(tiny_mcap, tmp_path):
     broken = tmp_path / "broken.mcap"
     data = (tiny_mcap / "eval.mcap").read_bytes()
     broken.write_bytes(data[: len(data) // 2])
-    try:
+    with pytest.raises(koala.KoalaError, match="broken.mcap"):
         koala.Dataset(broken)
-    except koala.KoalaError as e:
-        assert "broken.mcap" in str(e)
-    else:
-        raise AssertionError("a truncated MCAP must be refused")
+
+
+def test_a_pose_off_the_floor_names_the_coordinate():
+    with pytest.raises(koala.KoalaError, match="x_m"):
+        koala.Scenario(TINY).render(float("nan"), 0.0, 0.0)
+    with pytest.raises(koala.KoalaError, match="y_m"):
+        koala.Scenario(TINY).render(0.0, 2e6, 0.0)
 
 
 def test_a_ros2_bag_from_python_reads_back(tmp_path):

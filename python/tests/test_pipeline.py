@@ -3,6 +3,8 @@ predictions CSV and the same report."""
 
 import json
 
+import pytest
+
 import koala
 from conftest import TINY
 
@@ -39,12 +41,8 @@ def test_map_localize_eval_equal_the_cli(cli, tiny_mcap, tmp_path):
     # The same map from its file, and an estimate override that is checked.
     again = koala.Localizer(tmp_path / "py.koalamap", estimate={"k": 5})
     assert again.estimate["k"] == 5
-    try:
+    with pytest.raises(koala.KoalaError, match="k"):
         koala.Localizer(m, estimate={"k": 0})
-    except koala.KoalaError as e:
-        assert "k" in str(e)
-    else:
-        raise AssertionError("k = 0 must be refused")
 
 
 def test_run_in_memory_gives_a_report():

@@ -5,9 +5,9 @@ use std::sync::Arc;
 
 use koala_synth::camera::{Camera, Frame, FrameRequest};
 use koala_synth::rng::derive_seed;
-use koala_synth::{ConstantVelocity, Floor, RobotPose};
+use koala_synth::{ConstantVelocity, Floor, MAX_FLOOR_COORD_M, RobotPose};
 
-use crate::error::Result;
+use crate::error::{Result, ScenarioError};
 use crate::scenario::Scenario;
 
 /// How a still frame is drawn.
@@ -24,8 +24,17 @@ pub struct StillOptions {
 }
 
 /// Renders the scenario's camera at `pose` (at rest) over its floor. The noise stream is
-/// `derive_seed(scenario.seed, "render-noise", [frame])`.
+/// `derive_seed(scenario.seed, "render-noise", [frame])`. A pose that is not finite, or lies
+/// beyond the floor's ±[`MAX_FLOOR_COORD_M`], is an error naming the coordinate.
 pub fn render_still(scenario: &Scenario, pose: RobotPose, options: StillOptions) -> Result<Frame> {
+    for (name, v) in [("x_m", pose.x_m), ("y_m", pose.y_m), ("yaw_rad", pose.yaw_rad)] {
+        if !v.is_finite() || (name != "yaw_rad" && v.abs() > MAX_FLOOR_COORD_M) {
+            return Err(ScenarioError::option(
+                "pose",
+                format!("{name} = {v} must be finite and within the floor's ±{MAX_FLOOR_COORD_M:.0e} m"),
+            ));
+        }
+    }
     let config = if options.clean { scenario.camera.clean() } else { scenario.camera.clone() };
     let camera = Camera::new(config)?;
     let mut floor = Floor::new(scenario.floor_seed(), scenario.floor.clone())?;
