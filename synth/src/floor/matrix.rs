@@ -54,8 +54,9 @@ pub(crate) fn worley_run(run: &MatrixRun, xs: &[f64], out: &mut [f32]) {
 
 /// Multiplies the Worley values `out` of texel centres `xs` (all in the noise cell whose
 /// corner values are `noise`) by the fine noise, and clamps at 0: the rest of
-/// [`Model::texture_from`].
-#[inline]
+/// [`Model::texture_from`]. [`apply_noise_row`] does the same for a whole row at once.
+/// Kept as the per-cell reference that the tests compare [`apply_noise_row`] with.
+#[cfg(test)]
 pub(crate) fn apply_noise(run: &MatrixRun, noise: &[f32; 4], xs: &[f64], out: &mut [f32]) {
     for (&x, value) in xs.iter().zip(out.iter_mut()) {
         let gx = x * run.inv_noise_m;
@@ -63,6 +64,36 @@ pub(crate) fn apply_noise(run: &MatrixRun, noise: &[f32; 4], xs: &[f64], out: &m
         let sx = tx * tx * (3.0 - 2.0 * tx);
         let n0 = noise[0] + (noise[1] - noise[0]) * sx;
         let n1 = noise[2] + (noise[3] - noise[2]) * sx;
+        let n = n0 + (n1 - n0) * run.sy;
+        *value *= 1.0 + run.noise_factor * n;
+        *value = value.max(0.0);
+    }
+}
+
+/// The fine-noise lattice values along one texel row: `lo[i]` and `hi[i]` are the values at
+/// lattice column `k0 + i` of the row's noise cell row and of the one above it.
+pub(crate) struct NoiseRow<'a> {
+    pub k0: i64,
+    pub lo: &'a [f32],
+    pub hi: &'a [f32],
+}
+
+/// [`apply_noise`] over a whole row of texel centres `xs` (increasing), each texel taking the
+/// corner values of its own noise cell from `row`: the same operations in the same order, so
+/// the same bits, without splitting the row at noise-cell borders (about every seven texels).
+/// `row` must hold lattice columns `floor(xs[0] · inv_noise_m)` to one past
+/// `floor(xs[last] · inv_noise_m)`.
+#[inline(always)]
+pub(crate) fn apply_noise_row(run: &MatrixRun, row: &NoiseRow<'_>, xs: &[f64], out: &mut [f32]) {
+    for (&x, value) in xs.iter().zip(out.iter_mut()) {
+        let gx = x * run.inv_noise_m;
+        let k = super::shape::floor_i64(gx);
+        let tx = (gx - k as f64) as f32;
+        let sx = tx * tx * (3.0 - 2.0 * tx);
+        let i = k.wrapping_sub(row.k0) as usize;
+        let (n00, n10, n01, n11) = (row.lo[i], row.lo[i + 1], row.hi[i], row.hi[i + 1]);
+        let n0 = n00 + (n10 - n00) * sx;
+        let n1 = n01 + (n11 - n01) * sx;
         let n = n0 + (n1 - n0) * run.sy;
         *value *= 1.0 + run.noise_factor * n;
         *value = value.max(0.0);
@@ -158,6 +189,32 @@ mod tests {
                     assert_eq!(t.to_bits(), want.to_bits(), "({x}, {y})");
                 }
                 i = e;
+            }
+        }
+    }
+
+    /// The whole-row noise pass gives the per-cell pass's bits, across noise-cell borders.
+    #[test]
+    fn the_row_noise_pass_matches_the_per_cell_pass() {
+        let model = Model::new(12, FloorRecipe::default());
+        let m = 2.9e-5;
+        for row in 0..40 {
+            let y = -1.0 + row as f64 * 5.3 * m;
+            let xs: Vec<f64> = (0..300).map(|i| -0.004 + i as f64 * m).collect();
+            let c = model.matrix_cell([xs[0], y]);
+            let run = MatrixRun::new(&model, y, model.features_around(c, |a, b| model.feature(a, b)));
+            let start: Vec<f32> = (0..xs.len()).map(|i| 0.8 + (i % 13) as f32 * 0.03).collect();
+            let (k0, ky) = model.noise_cell([xs[0], y]);
+            let k1 = model.noise_cell([xs[xs.len() - 1], y]).0;
+            let lo: Vec<f32> = (k0..=k1 + 1).map(|k| model.noise_value(k, ky)).collect();
+            let hi: Vec<f32> = (k0..=k1 + 1).map(|k| model.noise_value(k, ky + 1)).collect();
+            let mut whole = start.clone();
+            apply_noise_row(&run, &NoiseRow { k0, lo: &lo, hi: &hi }, &xs, &mut whole);
+            for (i, &x) in xs.iter().enumerate() {
+                let noise = model.noise_around(model.noise_cell([x, y]), |a, b| model.noise_value(a, b));
+                let mut one = [start[i]];
+                apply_noise(&run, &noise, std::slice::from_ref(&x), &mut one);
+                assert_eq!(whole[i].to_bits(), one[0].to_bits(), "({x}, {y})");
             }
         }
     }

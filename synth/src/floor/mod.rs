@@ -26,7 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SynthError};
 use crate::validate::check_range;
-pub(crate) use matrix::{MatrixRun, apply_noise};
+pub(crate) use matrix::{MatrixRun, NoiseRow, apply_noise_row};
 use model::Model;
 use shape::MAX_VERTICES;
 pub use tiles::TileCache;

@@ -12,7 +12,7 @@ use super::model::{Feature, Model};
 use super::shape::{self, MAX_VERTICES};
 use super::wear::Mark;
 use super::{FloorClass, FloorRaster, FloorWindow};
-use super::{MatrixRun, apply_noise};
+use super::{MatrixRun, NoiseRow, apply_noise_row};
 
 /// Subsamples per pixel along each axis (4 × 4 = 16 bits of a `u16` coverage mask).
 const SUB: usize = 4;
@@ -176,29 +176,34 @@ fn render_rows(model: &Model, m: f64, xs: &[f64], ys: &[f64]) -> (Vec<[f32; 3]>,
     if !model.matrix_is_uniform() {
         let cache = MatrixCache::new(model, xs, ys);
         // The Worley neighbourhood changes every few tens of pixels: each run of pixels that
-        // shares it goes through the batched loop, then the fine noise per noise cell.
+        // shares it goes through the batched loop; then the fine noise over the whole row.
         let mut t = vec![0.0_f32; w];
+        let (mut lo, mut hi) = (Vec::new(), Vec::new());
+        let mut row_run = None;
         for (j, row) in matrix.chunks_exact_mut(w).enumerate() {
             let y = ys[j];
             let mut i = 0;
             while i < w {
                 let c = model.matrix_cell([xs[i], y]);
-                let mut e = i + 1;
-                while e < w && model.matrix_cell([xs[e], y]) == c {
-                    e += 1;
-                }
+                // The run's end: the first texel of another cell (a row shares its cell row, and
+                // the cell column grows with x).
+                let e = i + 1 + xs[i + 1..].partition_point(|&x| model.matrix_cell([x, y]).0 == c.0);
                 let run = MatrixRun::new(model, y, model.features_around(c, |a, b| cache.feature(a, b)));
                 super::matrix::worley_run_best(&run, &xs[i..e], &mut t[i..e]);
-                while i < e {
-                    let k = model.noise_cell([xs[i], y]);
-                    let mut n_end = i + 1;
-                    while n_end < e && model.noise_cell([xs[n_end], y]) == k {
-                        n_end += 1;
-                    }
-                    let noise = model.noise_around(k, |a, b| cache.noise(a, b));
-                    apply_noise(&run, &noise, &xs[i..n_end], &mut t[i..n_end]);
-                    i = n_end;
+                row_run = Some(run);
+                i = e;
+            }
+            if let Some(run) = row_run.as_ref() {
+                let (k_first, ky) = model.noise_cell([xs[0], y]);
+                let k_last = model.noise_cell([xs[w - 1], y]).0;
+                lo.clear();
+                hi.clear();
+                for k in k_first..=k_last.saturating_add(1) {
+                    lo.push(cache.noise(k, ky));
+                    hi.push(cache.noise(k, ky.wrapping_add(1)));
                 }
+                let noise_row = NoiseRow { k0: k_first, lo: &lo, hi: &hi };
+                apply_noise_row(run, &noise_row, xs, &mut t);
             }
             for (px, &t) in row.iter_mut().zip(&t) {
                 *px = [base[0] * t, base[1] * t, base[2] * t];
