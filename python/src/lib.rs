@@ -41,8 +41,25 @@ pub(crate) fn source_models() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models")
 }
 
+/// `KOALA_NATIVE_SIMD=off` when the module is imported: every AVX2 loop on its baseline copy
+/// (the same results), as the CLI reads it.
+fn native_simd_off() -> bool {
+    std::env::var("KOALA_NATIVE_SIMD").is_ok_and(|v| v.trim().eq_ignore_ascii_case("off"))
+}
+
+/// The instruction set koala's inner loops run with: `"avx2"`, or `"baseline"` on a CPU without
+/// AVX2 or with `KOALA_NATIVE_SIMD=off`.
+#[pyfunction]
+fn native_simd() -> &'static str {
+    koala_synth::simd::isa()
+}
+
 #[pymodule]
 fn _koala(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    if native_simd_off() {
+        koala_synth::simd::force_baseline(true);
+        koala_localize::force_baseline_simd(true);
+    }
     m.add("KoalaError", m.py().get_type::<KoalaError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<scenario::Scenario>()?;
@@ -52,6 +69,7 @@ fn _koala(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<pipeline::Map>()?;
     m.add_class::<pipeline::Localizer>()?;
     m.add_class::<pipeline::Predictions>()?;
+    m.add_function(wrap_pyfunction!(native_simd, m)?)?;
     m.add_function(wrap_pyfunction!(scenario::builtins, m)?)?;
     m.add_function(wrap_pyfunction!(frames::render, m)?)?;
     m.add_function(wrap_pyfunction!(pipeline::synthesize, m)?)?;

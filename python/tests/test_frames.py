@@ -3,6 +3,9 @@ a run's frames against the files `koala synth` wrote, decoded here by Pillow and
 
 import json
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -94,3 +97,22 @@ def test_a_ros2_bag_from_python_reads_back(tmp_path):
     assert np.array_equal(first.rgb, next(iter(scenario.frames("eval"))).rgb)
     again = scenario.synthesize(tmp_path, runs=["eval"], format="ros2")
     assert again[0]["skipped"], "a complete run is kept, as `koala synth` keeps it"
+
+
+def test_native_simd_off_runs_the_baseline_loops_to_the_same_bytes(tmp_path):
+    script = (
+        "import math, sys, koala\n"
+        f"frame = koala.Scenario({str(TINY)!r}).render(0.03, 0.02, math.radians(30.0), frame=5, labels=False)\n"
+        "sys.stdout.write(koala.native_simd())\n"
+        "open(sys.argv[1], 'wb').write(frame.rgb.tobytes())\n"
+    )
+    out = {}
+    for setting in ("on", "off"):
+        env = dict(os.environ, KOALA_NATIVE_SIMD=setting)
+        path = tmp_path / f"{setting}.rgb"
+        done = subprocess.run([sys.executable, "-c", script, str(path)], env=env, capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+        out[setting] = (done.stdout.strip(), path.read_bytes())
+    assert out["off"][0] == "baseline"
+    assert out["on"][0] in ("avx2", "baseline")
+    assert out["on"][1] == out["off"][1]

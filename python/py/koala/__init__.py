@@ -36,6 +36,7 @@ __all__ = [
     "build_map",
     "builtins",
     "evaluate",
+    "native_simd",
 ]
 
 Pose = Tuple[float, float, float]
@@ -96,6 +97,13 @@ def _wrapped(cls, inner):
 def builtins() -> list:
     """The built-in scenarios' names, smallest first."""
     return list(_koala.builtins())
+
+
+def native_simd() -> str:
+    """The instruction set koala's inner loops run with: ``"avx2"``, or ``"baseline"`` on a CPU
+    without AVX2 or when ``KOALA_NATIVE_SIMD=off`` was set before ``import koala`` (the same
+    results either way)."""
+    return _koala.native_simd()
 
 
 class Scenario:
