@@ -17,8 +17,18 @@ pub struct BuiltinSweep {
 pub const BUILTIN_SWEEPS: &[BuiltinSweep] = &[
     BuiltinSweep {
         name: "speed",
-        about: "evaluation speed 0.1 to 1.0 m/s: how fast can the robot drive (the paper: 0.3 m/s was the most without much motion blur)",
-        sets: &["evaluation.path.speed_m_s=0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1.0"],
+        about: "evaluation speed 0.1 to 1.0 m/s: how fast can the robot drive (the paper: 0.3 m/s was the most without much motion blur); the path's limits scale with it, so every value drives the same path",
+        // The yaw-rate limit scales with the speed and the lateral and path accelerations with
+        // its square (from the defaults' 2 rad/s and 0.5 m/s² at 0.3 m/s), so the speed profile
+        // keeps its shape and every value drives the same path at its own pace. With the
+        // limits fixed, a small area's turns cap the speed: on ci-small's 0.5 m box a cruise
+        // speed of 1.0 m/s drove at a median 0.10 m/s, as 0.3 m/s did.
+        sets: &[
+            "evaluation.path.speed_m_s=0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1.0",
+            "evaluation.path.max_yaw_rate_rad_s=0.6667,1.3333,2.0,2.6667,3.3333,4.0,4.6667,5.3333,6.0,6.6667",
+            "evaluation.path.max_lateral_accel_m_s2=0.05556,0.22222,0.5,0.88889,1.38889,2.0,2.72222,3.55556,4.5,5.55556",
+            "evaluation.path.accel_m_s2=0.05556,0.22222,0.5,0.88889,1.38889,2.0,2.72222,3.55556,4.5,5.55556",
+        ],
     },
     BuiltinSweep {
         name: "exposure",

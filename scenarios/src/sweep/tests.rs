@@ -65,6 +65,43 @@ fn every_builtin_sweep_sets_real_fields() {
     assert!(!builtin_sweep("mocap-noise").unwrap().1[0].evaluation_only());
 }
 
+/// The named speed sweep drives the same path at each value's pace: with the path's limits
+/// left as they were, ci-small's 0.5 m box capped every cruise speed near 0.1 m/s.
+#[test]
+fn the_speed_sweep_really_drives_at_each_speed() {
+    let s = crate::load("ci-small").unwrap();
+    let (_, axes) = builtin_sweep("speed").unwrap();
+    let spec = SweepSpec {
+        scenario: &s,
+        axes: &axes,
+        methods: &[],
+        options: &MapOptions::default(),
+        estimate: &s.estimate,
+    };
+    let median_speed = |i: usize| {
+        let sc = spec.scenario_at(i).unwrap();
+        let plan = sc.runs().unwrap().into_iter().find(|p| p.name == "eval-a").unwrap();
+        let crate::scenario::RunPath::Evaluation(path) = plan.path else {
+            panic!("eval-a is an evaluation run")
+        };
+        let traj = koala_synth::Trajectory::evaluation(
+            &path,
+            koala_synth::rng::derive_seed(plan.seed, "trajectory", &[]),
+        )
+        .unwrap();
+        let mut v: Vec<f64> = traj.frame_times(60.0, 1).iter().map(|&t| traj.speed_at(t)).collect();
+        v.sort_by(f64::total_cmp);
+        (v[v.len() / 2], traj.path_length_m())
+    };
+    let (slow, slow_len) = median_speed(0);
+    let (paper, paper_len) = median_speed(2);
+    let (fast, _) = median_speed(9);
+    assert!(fast > 2.5 * paper && paper > 2.5 * slow, "median speeds {slow} / {paper} / {fast} m/s");
+    // Three times the pace covers about three times the path in the run's 10 s (a little more:
+    // the slower run's start and stop ramps take longer).
+    assert!((2.5..4.5).contains(&(paper_len / slow_len)), "{slow_len} / {paper_len} m");
+}
+
 #[test]
 fn a_sweep_reuses_its_map_writes_its_table_and_resumes() {
     let s = tiny();
