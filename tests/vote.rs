@@ -63,4 +63,47 @@ fn pose_voting_runs_the_same_from_run_and_localize_and_reports_say_so() {
     let e =
         koala_err(&["localize", "--map", &map, "--dataset", &eval, "--filter", "median", "--out", &s(&pred)]);
     assert!(e.contains("--filter") && e.contains("vote"), "{e}");
+
+    // The rolling-shutter refit runs on the same matches (the pose moves, the counts do not),
+    // and a line time out of range is refused, naming the field.
+    let refit = dir.path().join("refit.csv");
+    koala_ok(&[
+        "localize",
+        "--map",
+        &map,
+        "--dataset",
+        &eval,
+        "--rolling-shutter-line-s",
+        "9.45e-6",
+        "--out",
+        &s(&refit),
+    ]);
+    let plain = dir.path().join("plain.csv");
+    koala_ok(&["localize", "--map", &map, "--dataset", &eval, "--out", &s(&plain)]);
+    // Columns run, index, t_s, predicted, x, y, yaw, keypoints, matches, inliers, failure.
+    let counts = |p: &Path| -> Vec<String> {
+        let keep = |(i, f): (usize, &str)| [3, 7, 8, 9, 10].contains(&i).then_some(f.to_owned());
+        predictions_without_timing(p)
+            .iter()
+            .map(|l| l.split(',').enumerate().filter_map(keep).collect::<Vec<_>>().join(","))
+            .collect()
+    };
+    assert_eq!(counts(&refit), counts(&plain));
+    assert_ne!(
+        predictions_without_timing(&refit),
+        predictions_without_timing(&plain),
+        "the refit moved no pose"
+    );
+    let e = koala_err(&[
+        "localize",
+        "--map",
+        &map,
+        "--dataset",
+        &eval,
+        "--rolling-shutter-line-s",
+        "0.01",
+        "--out",
+        &s(&refit),
+    ]);
+    assert!(e.contains("rolling_shutter_line_s"), "{e}");
 }

@@ -316,6 +316,12 @@ pub struct EstimateArgs {
     /// `mode`, the paper's).
     #[arg(long, value_enum)]
     pub filter: Option<FilterArg>,
+    /// Refit each pose with the robot's velocity over a rolling shutter of this line time,
+    /// seconds (default: the scenario's `[estimate] rolling_shutter_line_s`, else 0, the paper's
+    /// rigid fit; koala's camera reads a row every 9.45e-6 s). Takes out the yaw the readout's
+    /// shear puts into the rigid fit (about 0.6° at 0.3 m/s).
+    #[arg(long, value_name = "SECONDS")]
+    pub rolling_shutter_line_s: Option<f64>,
 }
 
 /// `koala eval`.

@@ -161,7 +161,8 @@ pub fn eval(args: &EvalArgs, json: bool) -> anyhow::Result<()> {
     emit(&report, args.out.as_deref(), json)
 }
 
-/// `--index`, `--nlist`, `--nprobe`, `--codes`, `--min-inliers` and `--filter` over `estimate`.
+/// `--index`, `--nlist`, `--nprobe`, `--codes`, `--min-inliers`, `--filter` and
+/// `--rolling-shutter-line-s` over `estimate`.
 pub(super) fn apply_estimate_args(args: &EstimateArgs, estimate: &mut EstimateConfig) -> anyhow::Result<()> {
     let ivf = match (args.nlist, args.nprobe) {
         (Some(nlist), Some(nprobe)) => {
@@ -186,7 +187,10 @@ pub(super) fn apply_estimate_args(args: &EstimateArgs, estimate: &mut EstimateCo
             FilterArg::Vote => MatchFilter::Vote,
         };
     }
-    estimate.validate().context("--index/--nlist/--nprobe/--min-inliers")?;
+    if let Some(line) = args.rolling_shutter_line_s {
+        estimate.rolling_shutter_line_s = line;
+    }
+    estimate.validate().context("--index/--nlist/--nprobe/--min-inliers/--rolling-shutter-line-s")?;
     Ok(())
 }
 

@@ -29,7 +29,7 @@ use crate::error::{LocalizeError, Result};
 pub use crate::failure::FailureReason;
 use crate::geometry::{
     IndexConfig, ModeConfig, PAPER_KNN_K, RansacConfig, VoteConfig, mode_of_matches, ransac_euclidean,
-    vote_matches,
+    refit_rolling_shutter, vote_matches,
 };
 use crate::map::{AnyMap, CompactMap, Map};
 use crate::method::{Extractor, Method, ModelStamp};
@@ -68,7 +68,21 @@ pub struct EstimateConfig {
     /// bins, 2 mm cells).
     #[serde(skip_serializing_if = "VoteConfig::is_default")]
     pub vote: VoteConfig,
+    /// The camera's rolling-shutter line time, seconds (row `r` is read `r · line` after row 0).
+    /// Default 0: the paper's rigid fit. Above 0, RANSAC's inliers are refitted with the robot's
+    /// velocity over the readout ([`crate::geometry::refit_rolling_shutter`]; not in the paper),
+    /// and the pose is that of the principal point's row: the rigid fit takes the readout's
+    /// shear for about 0.6° of yaw at 0.3 m/s. koala's simulated camera has 9.45 µs.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub rolling_shutter_line_s: f64,
 }
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
+/// The largest rolling-shutter line time [`EstimateConfig::validate`] accepts, seconds.
+pub const MAX_ROLLING_SHUTTER_LINE_S: f64 = 1e-3;
 
 /// How the candidate matches are filtered before RANSAC.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -105,14 +119,22 @@ impl Default for EstimateConfig {
             min_inliers: 0,
             filter: MatchFilter::Mode,
             vote: VoteConfig::default(),
+            rolling_shutter_line_s: 0.0,
         }
     }
 }
 
 impl EstimateConfig {
-    /// Checks the ranges; errors name `k`, `mode.<field>`, `vote.<field>`, `ransac.<field>` or
-    /// `index.<field>`.
+    /// Checks the ranges; errors name `k`, `rolling_shutter_line_s`, `mode.<field>`,
+    /// `vote.<field>`, `ransac.<field>` or `index.<field>`.
     pub fn validate(&self) -> Result<()> {
+        let line = self.rolling_shutter_line_s;
+        if !(line.is_finite() && (0.0..=MAX_ROLLING_SHUTTER_LINE_S).contains(&line)) {
+            return Err(LocalizeError::invalid(
+                "rolling_shutter_line_s",
+                format!("{line} s is outside [0, {MAX_ROLLING_SHUTTER_LINE_S}] (0: the paper's rigid fit)"),
+            ));
+        }
         if self.k == 0 {
             return Err(LocalizeError::invalid("k", "must be at least 1"));
         }
@@ -343,10 +365,16 @@ impl Localizer {
             kps.iter().map(|kp| cal.pixel_to_camera([kp.x_px as f64, kp.y_px as f64])).collect();
         let mut in_camera = Vec::with_capacity(kps.len() * self.config.k);
         let mut in_world = Vec::with_capacity(kps.len() * self.config.k);
-        for (&c, list) in kp_cam.iter().zip(&neighbours) {
+        // Each match's read time relative to the principal point's row (rolling shutter).
+        let line_s = self.config.rolling_shutter_line_s;
+        let mut in_row_s = Vec::with_capacity(if line_s > 0.0 { kps.len() * self.config.k } else { 0 });
+        for ((&c, list), kp) in kp_cam.iter().zip(&neighbours).zip(kps.iter()) {
             for &(j, _) in list {
                 in_camera.push(c);
                 in_world.push(self.store.position(j as usize));
+                if line_s > 0.0 {
+                    in_row_s.push((kp.y_px as f64 - cal.cy_px) * line_s);
+                }
             }
         }
         let kept = match self.config.filter {
@@ -370,7 +398,17 @@ impl Localizer {
         let src: Vec<[f64; 2]> = kept.iter().map(|&i| in_camera[i]).collect();
         let dst: Vec<[f64; 2]> = kept.iter().map(|&i| in_world[i]).collect();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let fit = ransac_euclidean(&src, &dst, &self.config.ransac, &mut rng);
+        let mut fit = ransac_euclidean(&src, &dst, &self.config.ransac, &mut rng);
+        if let (true, Ok(Some(f))) = (line_s > 0.0, fit.as_mut()) {
+            // The inliers refitted with the velocity over the readout; the rigid pose stays
+            // where the rows cannot tell the velocity apart.
+            let idx: Vec<usize> = (0..kept.len()).filter(|&i| f.inliers[i]).collect();
+            let (cam, world): (Vec<_>, Vec<_>) = idx.iter().map(|&i| (src[i], dst[i])).unzip();
+            let rows: Vec<f64> = idx.iter().map(|&i| in_row_s[kept[i]]).collect();
+            if let Some((pose, _)) = refit_rolling_shutter(&cam, &world, &rows, &f.world_from_camera) {
+                f.world_from_camera = pose;
+            }
+        }
         timing.ransac = t2.elapsed();
         match fit {
             Ok(Some(fit)) if fit.inlier_count < self.config.min_inliers => {

@@ -381,3 +381,41 @@ fn the_filter_is_named_in_files_only_when_it_is_not_the_papers() {
         other => panic!("{other:?}"),
     }
 }
+
+/// The rolling-shutter refit (not in the paper) is named in files only when on, checked, and
+/// on frames without a shutter (these test frames are still) its two more unknowns cost little:
+/// the pose stays within 0.02 mm and 0.2° of the rigid fit's error.
+#[test]
+fn the_rolling_shutter_refit_keeps_still_frames_where_they_are() {
+    let text = serde_json::to_string(&EstimateConfig::default()).unwrap();
+    assert!(!text.contains("rolling_shutter"), "{text}");
+    let c = EstimateConfig { k: SMALL_MAP_K, rolling_shutter_line_s: 9.45e-6, ..Default::default() };
+    let text = serde_json::to_string(&c).unwrap();
+    assert!(text.contains(r#""rolling_shutter_line_s":9.45e-6"#), "{text}");
+    assert_eq!(serde_json::from_str::<EstimateConfig>(&text).unwrap(), c);
+    for bad in [-1e-6, 0.01, f64::NAN] {
+        match (EstimateConfig { rolling_shutter_line_s: bad, ..Default::default() }).validate() {
+            Err(LocalizeError::InvalidParameter { field, .. }) => assert_eq!(field, "rolling_shutter_line_s"),
+            other => panic!("{bad}: {other:?}"),
+        }
+    }
+    let base = localizer(Method::SiftSift);
+    let refit = Localizer::new(base.map().unwrap().clone(), c).unwrap();
+    let mut compared = 0;
+    for i in 0..4u64 {
+        let (p, q) = both(base, &refit, floor(), &on_map_pose(i), 80_000 + i);
+        let (Some(a), Some(b)) = (p.world_from_camera, q.world_from_camera) else { continue };
+        let truth = on_map_pose(i);
+        let ((pa, aa), (pb, ab)) = (pose_errors(&a, &truth), pose_errors(&b, &truth));
+        eprintln!(
+            "frame {i}: rigid {:.4} mm {aa:.3}°, refit {:.4} mm {ab:.3}° ({} inliers)",
+            pa * 1e3,
+            pb * 1e3,
+            p.inliers
+        );
+        assert!(pb < pa + 2e-5 && ab < aa + 0.2, "frame {i}: rigid {pa} m {aa}°, refit {pb} m {ab}°");
+        assert_eq!((q.inliers, q.matches), (p.inliers, p.matches));
+        compared += 1;
+    }
+    assert!(compared >= 3, "only {compared} frames localized");
+}

@@ -17,6 +17,8 @@
 //!   [`IndexConfig`] chooses (exact up to [`AUTO_EXACT_MAX_ROWS`] rows by default).
 //! - [`mode_of_matches`]: keep the matches within a footprint diagonal of the densest one.
 //! - [`ransac_euclidean`]: scikit-image's `measure.ransac(…, EuclideanTransform, 3, 0.002, 100)`.
+//! - [`refit_rolling_shutter`] (not in the paper): the pose refitted with the robot's velocity
+//!   over the rolling shutter's readout, which the rigid fit takes for a rotation.
 //! - [`Metrics`]: PSR, TSR (≤ 10 cm and ≤ 20°), mean errors and percentiles.
 //!
 //! ```
@@ -43,6 +45,7 @@ mod motion_outliers;
 mod outliers;
 pub(crate) mod pq4;
 mod ransac;
+mod shutter;
 pub(crate) mod sq8;
 mod vote;
 
@@ -75,6 +78,7 @@ pub use ransac::{
     PAPER_RANSAC_MAX_TRIALS, PAPER_RANSAC_MIN_SAMPLES, PAPER_RANSAC_RESIDUAL_THRESHOLD_M, RansacConfig,
     RansacResult, fit_euclidean, ransac_euclidean,
 };
+pub use shutter::{ROLLING_SHUTTER_MAX_SPEED_M_S, ROLLING_SHUTTER_MIN_POINTS, refit_rolling_shutter};
 pub use sq8::{Codes, RERANK_MIN, RERANK_PER_K, rerank_candidates};
 pub use vote::{DEFAULT_VOTE_CELL_M, DEFAULT_YAW_BINS, MAX_YAW_BINS, VoteConfig, VoteResult, vote_matches};
 
