@@ -239,3 +239,44 @@ fn train_sim_exports_trains_and_writes_a_model_koala_map_loads() {
     ]);
     assert!(out.is_file());
 }
+
+/// SIM labels are taken one floor at a time: two floors mapped at the same place (the same
+/// seed, another recipe) give the labels of each exported alone, side by side, where one
+/// clustering of both joined keypoints of different floors (1 413 labels against 477 + 1 035
+/// when this test was written).
+#[test]
+fn sim_labels_are_taken_one_floor_at_a_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = |p: &Path| p.to_str().unwrap().to_owned();
+    let a = synth_train_tiny(&dir.path().join("a"));
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/train-tiny.toml");
+    let other = dir.path().join("other.toml");
+    let text = std::fs::read_to_string(&fixture).unwrap();
+    std::fs::write(&other, format!("{text}\n[floor]\ncoloured_fraction = 0.2\n")).unwrap();
+    let data = dir.path().join("b/data");
+    koala_ok(&["synth", "--scenario", &s(&other), "--out", &s(&data)]);
+    let b = data.join("map.mcap");
+    let export = |labels: &str, datasets: &[&Path], out: &str| {
+        let out = dir.path().join(out);
+        let mut args: Vec<String> =
+            ["train", "export", "sim", "--from", "sift", "--labels", labels, "--models"]
+                .map(str::to_owned)
+                .to_vec();
+        args.push(s(&models()));
+        for d in datasets {
+            args.extend(["--dataset".to_owned(), s(d)]);
+        }
+        args.extend(["--out".to_owned(), s(&out)]);
+        koala_ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        let m = meta(&out);
+        (m["label_count"].as_u64().unwrap(), m["floors"].as_u64().unwrap(), m["keypoints"].as_u64().unwrap())
+    };
+    // The training chain's labels (clusters of SIFT here); granule-id labels are grouped by
+    // the same floors (`training/labels.rs`).
+    let (la, fa, ka) = export("clusters", &[&a], "sim-a");
+    let (lb, fb, kb) = export("clusters", &[&b], "sim-b");
+    let (lab, fab, kab) = export("clusters", &[&a, &b], "sim-ab");
+    assert_eq!((fa, fb, fab), (1, 1, 2));
+    assert_eq!(kab, ka + kb);
+    assert_eq!(lab, la + lb, "{la} + {lb} labels alone, {lab} together");
+}

@@ -9,10 +9,9 @@
 
 use std::path::{Path, PathBuf};
 
-use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use koala_localize::geometry::{ClusterConfig, OutlierConfig, WorldKeypoints, cluster_keypoints, normalize};
+use koala_localize::geometry::{ClusterConfig, OutlierConfig, normalize};
 use koala_localize::model::{ModelKind, ModelRequest, OnnxModel, PatchInput, PatchRotation, RuntimeOptions};
 use koala_localize::seg::{PatchSource, PatchSpec, SegConfig, cut_patches_u8};
 use koala_localize::sift::Sift;
@@ -26,6 +25,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::localization::{pixel_calibration, recorded_poses};
+
+mod labels;
 use crate::npy::NpyWriter;
 use crate::{Result, ScenarioError};
 
@@ -376,6 +377,8 @@ struct Observed {
     position_in_world_m: [f64; 2],
     frame: u32,
     granule: u64,
+    /// The floor of the observation's dataset ([`labels::Floors`]).
+    floor: u32,
 }
 
 /// One frame's keypoints: observations, unit descriptors and training patches.
@@ -433,8 +436,10 @@ pub fn export_sim(
     let mut descriptors: Vec<f32> = Vec::new();
     let mut patches: Vec<u8> = Vec::new();
     let mut frame_count = 0u32;
+    let mut floors = labels::Floors::default();
     for path in datasets {
         let reader = DatasetReader::open(path)?;
+        let floor = floors.index(reader.meta());
         if pixel_calibration(&reader.meta().calibration) != cal {
             return Err(SynthError::dataset(path, "its calibration differs from the first dataset's").into());
         }
@@ -465,7 +470,7 @@ pub fn export_sim(
             frame_count += 1;
             if batch.len() == 64 {
                 for out in process(path, &batch, &cal, &seg, &describe, &spec, dim)? {
-                    observed.extend(out.observed);
+                    observed.extend(out.observed.into_iter().map(|o| Observed { floor, ..o }));
                     descriptors.extend(out.descriptors);
                     patches.extend(out.patches);
                 }
@@ -473,47 +478,14 @@ pub fn export_sim(
             }
         }
         for out in process(path, &batch, &cal, &seg, &describe, &spec, dim)? {
-            observed.extend(out.observed);
+            observed.extend(out.observed.into_iter().map(|o| Observed { floor, ..o }));
             descriptors.extend(out.descriptors);
             patches.extend(out.patches);
         }
     }
 
-    // Labels: groups of keypoint indices.
-    let groups: Vec<Vec<u32>> = match options.labels {
-        SimLabels::Clusters => {
-            let positions: Vec<[f64; 2]> = observed.iter().map(|o| o.position_in_world_m).collect();
-            let frames: Vec<u32> = observed.iter().map(|o| o.frame).collect();
-            let kps = WorldKeypoints {
-                positions_in_world_m: &positions,
-                frame_ids: &frames,
-                descriptors: &descriptors,
-                dim,
-            };
-            cluster_keypoints(&kps, &options.cluster)
-                .map_err(loc("sim export: clustering"))?
-                .into_iter()
-                .map(|c| c.members)
-                .collect()
-        }
-        SimLabels::Oracle => {
-            let mut by_granule: BTreeMap<u64, Vec<u32>> = BTreeMap::new();
-            for (i, o) in observed.iter().enumerate() {
-                if o.granule != 0 {
-                    by_granule.entry(o.granule).or_default().push(i as u32);
-                }
-            }
-            by_granule
-                .into_values()
-                .map(|mut members| {
-                    // One observation per frame, as the clustering allows.
-                    members.dedup_by_key(|&mut i| observed[i as usize].frame);
-                    members
-                })
-                .filter(|m| m.len() >= options.cluster.min_members)
-                .collect()
-        }
-    };
+    // Labels: groups of keypoint indices, one floor at a time.
+    let groups = labels::label_groups(&observed, &descriptors, dim, options)?;
     let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
     let mut usable: Vec<Vec<u32>> = groups.into_iter().filter(|g| g.len() >= options.per_label).collect();
     for g in usable.iter_mut() {
@@ -572,6 +544,7 @@ pub fn export_sim(
         "datasets": source_of(datasets)?,
         "frames": frame_count,
         "keypoints": observed.len(),
+        "floors": floors.count(),
         "label_count": usable.len(),
         "train": train,
         "val": val,
@@ -625,7 +598,7 @@ fn process(
                         let (x, y) = (k.x_px.round() as usize, k.y_px.round() as usize);
                         ids.get(y * cal.width_px as usize + x).copied().unwrap_or(0)
                     });
-                    Observed { position_in_world_m: [p.x, p.y], frame: *frame_id, granule }
+                    Observed { position_in_world_m: [p.x, p.y], frame: *frame_id, granule, floor: 0 }
                 })
                 .collect();
             Ok(FrameOut { observed, descriptors: desc, patches: patches.data })
