@@ -67,17 +67,21 @@ fn pose_voting_runs_the_same_from_run_and_localize_and_reports_say_so() {
     // The rolling-shutter refit runs on the same matches (the pose moves, the counts do not),
     // and a line time out of range is refused, naming the field.
     let refit = dir.path().join("refit.csv");
-    koala_ok(&[
-        "localize",
-        "--map",
-        &map,
-        "--dataset",
-        &eval,
-        "--rolling-shutter-line-s",
-        "9.45e-6",
-        "--out",
-        &s(&refit),
-    ]);
+    let refit_out = s(&refit);
+    let with_line = |line: &'static str| {
+        [
+            "localize",
+            "--map",
+            map.as_str(),
+            "--dataset",
+            eval.as_str(),
+            "--rolling-shutter-line-s",
+            line,
+            "--out",
+            refit_out.as_str(),
+        ]
+    };
+    koala_ok(&with_line("9.45e-6"));
     let plain = dir.path().join("plain.csv");
     koala_ok(&["localize", "--map", &map, "--dataset", &eval, "--out", &s(&plain)]);
     // Columns run, index, t_s, predicted, x, y, yaw, keypoints, matches, inliers, failure.
@@ -94,16 +98,6 @@ fn pose_voting_runs_the_same_from_run_and_localize_and_reports_say_so() {
         predictions_without_timing(&plain),
         "the refit moved no pose"
     );
-    let e = koala_err(&[
-        "localize",
-        "--map",
-        &map,
-        "--dataset",
-        &eval,
-        "--rolling-shutter-line-s",
-        "0.01",
-        "--out",
-        &s(&refit),
-    ]);
+    let e = koala_err(&with_line("0.01"));
     assert!(e.contains("rolling_shutter_line_s"), "{e}");
 }

@@ -45,18 +45,24 @@ fn a_field_is_set_in_every_run_and_checked() {
     }
 }
 
+/// A sweep of `s` over `axes` with no methods and the default map options.
+fn spec_of<'a>(s: &'a Scenario, axes: &'a [SweepAxis]) -> SweepSpec<'a> {
+    static OPTIONS: std::sync::OnceLock<MapOptions> = std::sync::OnceLock::new();
+    SweepSpec {
+        scenario: s,
+        axes,
+        methods: &[],
+        options: OPTIONS.get_or_init(MapOptions::default),
+        estimate: &s.estimate,
+    }
+}
+
 #[test]
 fn every_builtin_sweep_sets_real_fields() {
     let s = crate::load("ci-small").unwrap();
     for b in BUILTIN_SWEEPS {
         let (_, axes) = builtin_sweep(b.name).unwrap();
-        let spec = SweepSpec {
-            scenario: &s,
-            axes: &axes,
-            methods: &[],
-            options: &MapOptions::default(),
-            estimate: &s.estimate,
-        };
+        let spec = spec_of(&s, &axes);
         for i in 0..spec.len().unwrap() {
             spec.scenario_at(i).unwrap_or_else(|e| panic!("{}: {e}", b.name));
         }
@@ -71,13 +77,7 @@ fn every_builtin_sweep_sets_real_fields() {
 fn the_speed_sweep_really_drives_at_each_speed() {
     let s = crate::load("ci-small").unwrap();
     let (_, axes) = builtin_sweep("speed").unwrap();
-    let spec = SweepSpec {
-        scenario: &s,
-        axes: &axes,
-        methods: &[],
-        options: &MapOptions::default(),
-        estimate: &s.estimate,
-    };
+    let spec = spec_of(&s, &axes);
     let median_speed = |i: usize| {
         let sc = spec.scenario_at(i).unwrap();
         let plan = sc.runs().unwrap().into_iter().find(|p| p.name == "eval-a").unwrap();
