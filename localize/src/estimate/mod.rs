@@ -365,16 +365,10 @@ impl Localizer {
             kps.iter().map(|kp| cal.pixel_to_camera([kp.x_px as f64, kp.y_px as f64])).collect();
         let mut in_camera = Vec::with_capacity(kps.len() * self.config.k);
         let mut in_world = Vec::with_capacity(kps.len() * self.config.k);
-        // Each match's read time relative to the principal point's row (rolling shutter).
-        let line_s = self.config.rolling_shutter_line_s;
-        let mut in_row_s = Vec::with_capacity(if line_s > 0.0 { kps.len() * self.config.k } else { 0 });
-        for ((&c, list), kp) in kp_cam.iter().zip(&neighbours).zip(kps.iter()) {
+        for (&c, list) in kp_cam.iter().zip(&neighbours) {
             for &(j, _) in list {
                 in_camera.push(c);
                 in_world.push(self.store.position(j as usize));
-                if line_s > 0.0 {
-                    in_row_s.push((kp.y_px as f64 - cal.cy_px) * line_s);
-                }
             }
         }
         let kept = match self.config.filter {
@@ -399,12 +393,19 @@ impl Localizer {
         let dst: Vec<[f64; 2]> = kept.iter().map(|&i| in_world[i]).collect();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut fit = ransac_euclidean(&src, &dst, &self.config.ransac, &mut rng);
+        let line_s = self.config.rolling_shutter_line_s;
         if let (true, Ok(Some(f))) = (line_s > 0.0, fit.as_mut()) {
             // The inliers refitted with the velocity over the readout; the rigid pose stays
-            // where the rows cannot tell the velocity apart.
-            let idx: Vec<usize> = (0..kept.len()).filter(|&i| f.inliers[i]).collect();
-            let (cam, world): (Vec<_>, Vec<_>) = idx.iter().map(|&i| (src[i], dst[i])).unzip();
-            let rows: Vec<f64> = idx.iter().map(|&i| in_row_s[kept[i]]).collect();
+            // where the rows cannot tell the velocity apart. A point's read time relative to the
+            // principal point's row follows from its camera y (rows grow against it).
+            let (cam, world): (Vec<_>, Vec<_>) = src
+                .iter()
+                .zip(&dst)
+                .zip(&f.inliers)
+                .filter(|(_, inl)| **inl)
+                .map(|(p, _)| (*p.0, *p.1))
+                .unzip();
+            let rows: Vec<f64> = cam.iter().map(|c| -c[1] / cal.m_per_px_y * line_s).collect();
             if let Some((pose, _)) = refit_rolling_shutter(&cam, &world, &rows, &f.world_from_camera) {
                 f.world_from_camera = pose;
             }
