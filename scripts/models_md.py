@@ -46,8 +46,12 @@ def main() -> int:
                 cmd += " --rotation learned"
             if meta.get("labels") == "oracle":
                 cmd += " --labels oracle"
+            floors = meta.get("floors", 1)
+            if floors > 1:
+                cmd += " --dataset (the recipes)"
+            where = f"{floors} floor recipes (train-recipes r0–r{floors - 1})" if floors > 1 else "train-small"
             data = (
-                f"train-small, {meta.get('label_count')} {meta.get('labels', 'clusters')} of "
+                f"{where}, {meta.get('label_count')} {meta.get('labels', 'clusters')} of "
                 f"{meta.get('frames')} frames, {meta.get('train')} + {meta.get('val')} patches"
             )
             m = r["best_metrics"]

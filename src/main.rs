@@ -26,7 +26,7 @@ fn main() -> ExitCode {
 
 /// `KOALA_NATIVE_SIMD=off`: every AVX2 loop on its baseline copy (the same results).
 fn native_simd_off() -> bool {
-    std::env::var("KOALA_NATIVE_SIMD").is_ok_and(|v| v.trim().eq_ignore_ascii_case("off"))
+    koala_localize::baseline_simd_requested(std::env::var(koala_localize::NATIVE_SIMD_ENV).ok().as_deref())
 }
 
 /// The error and its causes, joined by `: `, each cause left out when the text so far already

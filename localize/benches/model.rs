@@ -96,7 +96,8 @@ fn bench_sim(path: &Path, options: &RuntimeOptions) {
 
 fn main() {
     // The library never reads the environment: the bench honours KOALA_NATIVE_SIMD=off itself.
-    if std::env::var("KOALA_NATIVE_SIMD").is_ok_and(|v| v.trim().eq_ignore_ascii_case("off")) {
+    if koala_localize::baseline_simd_requested(std::env::var(koala_localize::NATIVE_SIMD_ENV).ok().as_deref())
+    {
         koala_localize::force_baseline_simd(true);
     }
     println!("native backend loops: {}", koala_localize::model::native_isa());

@@ -42,5 +42,8 @@ pub use map::{
     write_streamed,
 };
 pub use method::{Extraction, Extractor, ExtractorOptions, Features, MODELS_DIR_ENV, Method, ModelStamp};
-pub use simd::force_baseline as force_baseline_simd;
+pub use simd::{
+    BASELINE_ENV as NATIVE_SIMD_ENV, baseline_requested as baseline_simd_requested,
+    force_baseline as force_baseline_simd,
+};
 pub use types::{Describer, DescriptorKind, DescriptorSet, Detector, Keypoint, RgbImageView};

@@ -35,6 +35,17 @@ pub fn force_baseline(on: bool) {
     BASELINE_ONLY.store(on, Ordering::Relaxed);
 }
 
+/// The environment variable through which a front end (the CLI, the Python module, the
+/// benches) asks for [`force_baseline`]: `KOALA_NATIVE_SIMD=off`.
+pub const BASELINE_ENV: &str = "KOALA_NATIVE_SIMD";
+
+/// Whether a value of [`BASELINE_ENV`] asks for the baseline copies: `off`, in any case, spaces
+/// around it ignored. The library never reads the environment: the front end passes the value
+/// it read (`None` when the variable is unset), so every front end keeps the one rule.
+pub fn baseline_requested(value: Option<&str>) -> bool {
+    value.is_some_and(|v| v.trim().eq_ignore_ascii_case("off"))
+}
+
 /// Whether the AVX2 copies run: the CPU has AVX2 and [`force_baseline`] is off.
 pub(crate) fn avx2() -> bool {
     static AVX2: OnceLock<bool> = OnceLock::new();
@@ -225,6 +236,21 @@ mod x86 {
         for (j, a) in acc.iter().enumerate() {
             // SAFETY: `scores` holds 32 i32, so lanes 8j .. 8j + 8 are in bounds.
             unsafe { _mm256_storeu_si256(scores.as_mut_ptr().wrapping_add(8 * j).cast::<__m256i>(), *a) };
+        }
+    }
+}
+
+#[cfg(test)]
+mod env_tests {
+    use super::baseline_requested;
+
+    #[test]
+    fn only_off_in_any_case_asks_for_the_baseline() {
+        assert!(!baseline_requested(None));
+        assert!(baseline_requested(Some("off")));
+        assert!(baseline_requested(Some(" OFF\n")));
+        for other in ["", "on", "0", "false", "of"] {
+            assert!(!baseline_requested(Some(other)), "{other:?}");
         }
     }
 }

@@ -44,7 +44,7 @@ pub(crate) fn source_models() -> std::path::PathBuf {
 /// `KOALA_NATIVE_SIMD=off` when the module is imported: every AVX2 loop on its baseline copy
 /// (the same results), as the CLI reads it.
 fn native_simd_off() -> bool {
-    std::env::var("KOALA_NATIVE_SIMD").is_ok_and(|v| v.trim().eq_ignore_ascii_case("off"))
+    koala_localize::baseline_simd_requested(std::env::var(koala_localize::NATIVE_SIMD_ENV).ok().as_deref())
 }
 
 /// The instruction set koala's inner loops run with: `"avx2"`, or `"baseline"` on a CPU without
