@@ -4,8 +4,9 @@
     python3 scripts/floors_table.py out/floors out/floors-recipes
 
 Each argument is a folder of recipe folders (`default`, `fine`, ...), each holding the
-`summary.json` of one `koala run`; the first is labelled "shipped", the others by their
-folder name. Prints one Markdown row per recipe and model set.
+`summary.json` of one `koala run`, optionally as `LABEL=FOLDER`; without a label the first is
+the chain trained on one floor and the second the chain trained on the eight recipes. Prints
+one Markdown row per recipe and model set.
 """
 
 import json
@@ -31,15 +32,17 @@ def rows(folder):
 
 
 def main():
-    folders = sys.argv[1:] or ["out/floors", "out/floors-recipes"]
+    args = sys.argv[1:] or ["out/floors", "out/floors-recipes"]
+    defaults = ["one floor (train-small)", "eight recipes (shipped)"]
+    labels = [a.split("=", 1)[0] if "=" in a else (defaults[k] if k < 2 else a) for k, a in enumerate(args)]
+    folders = [a.split("=", 1)[1] if "=" in a else a for a in args]
     tables = [rows(f) for f in folders]
     print("| floor recipe | models | " + " | ".join(m.upper() for m in METHODS) + " |")
     print("|---|---|" + "---:|" * len(METHODS))
     for recipe in RECIPES:
-        for k, (folder, table) in enumerate(zip(folders, tables)):
+        for label, table in zip(labels, tables):
             if not any((recipe, m) in table for m in METHODS):
                 continue
-            label = "shipped (train-small)" if k == 0 else Path(folder).name
             cells = []
             for m in METHODS:
                 if (recipe, m) in table:
