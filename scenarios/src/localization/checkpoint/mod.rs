@@ -243,6 +243,12 @@ fn differences(at: &str, old: &Value, new: &Value, out: &mut Vec<String>) {
                 }
             }
         }
+        // Element by element, so that an array's read-back rounding is not named either.
+        (Value::Array(a), Value::Array(b)) if a.len() == b.len() => {
+            for (i, (x, y)) in a.iter().zip(b).enumerate() {
+                differences(&format!("{at}[{i}]"), x, y, out);
+            }
+        }
         (Value::Number(a), Value::Number(b)) => {
             // Within a read-back's rounding is not a difference worth naming.
             let (x, y) = (a.as_f64().unwrap_or(f64::NAN), b.as_f64().unwrap_or(f64::NAN));

@@ -93,3 +93,14 @@ fn a_folder_made_by_another_run_is_refused_with_the_fields_that_differ() {
     let e = open(dir.path(), &scenario, &estimate).unwrap_err().to_string();
     assert!(e.contains("not a key of koala"), "{e}");
 }
+
+#[test]
+fn a_key_difference_names_the_real_fields_not_a_read_back_rounding() {
+    let x = 2.173_913_043_478_260_8_f64;
+    let ulp = f64::from_bits(x.to_bits() + 1);
+    let old = serde_json::json!({"isp": {"white_balance": [1.0, ulp]}, "models": ["a"], "list": [1, 2]});
+    let new = serde_json::json!({"isp": {"white_balance": [1.0, x]}, "models": ["b"], "list": [1, 2, 3]});
+    let mut differ = Vec::new();
+    differences("", &old, &new, &mut differ);
+    assert_eq!(differ, vec!["list".to_owned(), "models[0]".to_owned()]);
+}
