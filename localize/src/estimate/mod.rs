@@ -396,8 +396,8 @@ impl Localizer {
         let line_s = self.config.rolling_shutter_line_s;
         if let (true, Ok(Some(f))) = (line_s > 0.0, fit.as_mut()) {
             // The inliers refitted with the velocity over the readout; the rigid pose stays
-            // where the rows cannot tell the velocity apart. A point's read time relative to the
-            // principal point's row follows from its camera y (rows grow against it).
+            // where the rows cannot tell the velocity apart. A point's read time is its row's,
+            // relative to the principal point's row.
             let (cam, world): (Vec<_>, Vec<_>) = src
                 .iter()
                 .zip(&dst)
@@ -405,7 +405,8 @@ impl Localizer {
                 .filter(|(_, inl)| **inl)
                 .map(|(p, _)| (*p.0, *p.1))
                 .unzip();
-            let rows: Vec<f64> = cam.iter().map(|c| -c[1] / cal.m_per_px_y * line_s).collect();
+            let rows: Vec<f64> =
+                cam.iter().map(|&c| (cal.camera_to_pixel(c)[1] - cal.cy_px) * line_s).collect();
             if let Some((pose, _)) = refit_rolling_shutter(&cam, &world, &rows, &f.world_from_camera) {
                 f.world_from_camera = pose;
             }
