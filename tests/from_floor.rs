@@ -252,3 +252,65 @@ fn floor_maps_shard_and_resume_to_the_same_bytes() {
     let e = koala_err(&[&args[..], &["--out", s(&assembled)]].concat());
     assert!(e.contains("views.00000000.koalachunk") && e.contains("checksum"), "{e}");
 }
+
+/// Several methods in one pass (`--method seg-sim-1,sift-sift,seg-sim-3`): one map each in the
+/// `--out` folder, each the bytes of its build alone. With `--checkpoints`, each method keeps its
+/// chunks in its own sub-folder, so the chunks of a method built before (here seg-sim-3's,
+/// alone, moved into its sub-folder) are read back, not rendered again. `--compact` writes each
+/// method's compact map, the bytes of its compact build alone. A map from datasets takes one
+/// method.
+#[test]
+fn several_methods_map_in_one_pass_to_their_own_bytes() {
+    use std::os::unix::fs::MetadataExt;
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = tiny_scenario();
+    let sc = s(&scenario);
+    let methods = ["seg-sim-1", "sift-sift", "seg-sim-3"];
+    let base = ["map", "--from-floor", "--scenario", sc, "--views-per-chunk", "4"];
+    let alone: Vec<Vec<u8>> = methods
+        .iter()
+        .map(|m| {
+            let out = dir.path().join(format!("{m}-alone.koalamap"));
+            koala_ok(&[&base[..], &["--method", m, "--out", s(&out)]].concat());
+            std::fs::read(out).unwrap()
+        })
+        .collect();
+
+    // seg-sim-3's chunks from a build alone, moved where a several-method build keeps them.
+    let chunks = dir.path().join("chunks");
+    let sim3 = chunks.join("seg-sim-3");
+    let once = dir.path().join("once.koalamap");
+    koala_ok(&[&base[..], &["--checkpoints", s(&sim3), "--out", s(&once)]].concat());
+    let first = sim3.join("views.00000000.koalachunk");
+    let inode = std::fs::metadata(&first).unwrap().ino();
+
+    let maps = dir.path().join("maps");
+    let list = methods.join(",");
+    let run = [&base[..], &["--method", &list, "--checkpoints", s(&chunks), "--out", s(&maps)]].concat();
+    koala_ok(&run);
+    for (m, want) in methods.iter().zip(&alone) {
+        let got = std::fs::read(maps.join(format!("{m}.koalamap"))).unwrap();
+        assert!(&got == want, "{m}: the one-pass map differs from its build alone");
+        assert!(chunks.join(m).join("key.json").is_file(), "{m}'s chunk folder");
+    }
+    assert_eq!(std::fs::metadata(&first).unwrap().ino(), inode, "seg-sim-3's kept chunk was rendered again");
+
+    // Compact maps of two of them from the same chunks, against each compact build alone.
+    let compact = dir.path().join("compact");
+    let two = "seg-sim-1,seg-sim-3";
+    koala_ok(
+        &[&base[..], &["--compact", "--method", two, "--checkpoints", s(&chunks), "--out", s(&compact)]]
+            .concat(),
+    );
+    for m in ["seg-sim-1", "seg-sim-3"] {
+        let one = dir.path().join(format!("{m}-compact-alone.koalamap"));
+        koala_ok(&[&base[..], &["--compact", "--method", m, "--out", s(&one)]].concat());
+        let got = std::fs::read(compact.join(format!("{m}.koalamap"))).unwrap();
+        assert!(got == std::fs::read(&one).unwrap(), "{m}: compact maps differ");
+    }
+
+    let e = koala_err(&["map", "--dataset", "x.mcap", "--method", "seg-sim-1,seg-sim-3", "--out", s(&once)]);
+    assert!(e.contains("--method") && e.contains("--from-floor"), "{e}");
+    let e = koala_err(&[&base[..], &["--method", "seg-sim-3,seg-sim-3", "--out", s(&maps)]].concat());
+    assert!(e.contains("--method") && e.contains("twice"), "{e}");
+}

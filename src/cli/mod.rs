@@ -116,10 +116,15 @@ pub struct MapArgs {
     /// shards (part of the folder's key).
     #[arg(long, requires = "from_floor", default_value_t = koala_scenarios::from_floor::DEFAULT_VIEWS_PER_CHUNK, value_parser = clap::value_parser!(u64).range(1..))]
     pub views_per_chunk: u64,
-    /// Detector-descriptor method (see `koala methods`).
-    #[arg(long, default_value = "seg-sim-3", value_parser = one_method)]
-    pub method: Method,
-    /// Output map file; with `--shard`, the folder of map parts that `koala map merge` joins.
+    /// Detector-descriptor method (see `koala methods`). With `--from-floor`, several
+    /// (comma-separated, or `all`) build in one pass, each view rendered once and SEG or SIFT
+    /// run once for the methods that share it: `--out` is then a folder holding
+    /// `METHOD.koalamap` for each, and `--checkpoints` (or the `--shard` folder) a sub-folder
+    /// per method; each map is the same bytes as its build alone.
+    #[arg(long, default_value = "seg-sim-3", value_parser = method_list)]
+    pub method: MethodList,
+    /// Output map file; with `--shard`, the folder of map parts that `koala map merge` joins;
+    /// with several `--method`s (and `--from-floor`), the folder of their maps.
     #[arg(long, required = true)]
     pub out: Option<PathBuf>,
     /// Build only shard I of N: the placed keypoints of the datasets at positions p with

@@ -13,7 +13,7 @@ use koala_scenarios::outputs::write_atomic;
 use koala_scenarios::outputs::{OutputLock, check_distinct, check_output};
 
 use super::map::codes_name;
-use super::models::extractor_options;
+use super::models::{extractor_options, methods_extractor_options};
 use super::progress::StageBar;
 use crate::cli::{EstimateArgs, EvalArgs, FilterArg, IndexArg, LocalizeArgs, ModelArgs, RunArgs};
 
@@ -212,11 +212,10 @@ pub fn run(args: &RunArgs, json: bool) -> anyhow::Result<()> {
     let pool =
         rayon::ThreadPoolBuilder::new().num_threads(args.jobs.unwrap_or(0)).build().context("--jobs")?;
     let bar = StageBar::new(json);
-    let seg = methods.iter().copied().find(|m| m.uses_seg()).unwrap_or(methods[0]);
     let options = MapOptions {
         frame_step: args.frame_step,
         outliers: args.outliers.config(),
-        extractor: Some(extractor_options(&args.models, seg, json)?),
+        extractor: Some(methods_extractor_options(&args.models, &methods, json)?),
         ..MapOptions::default()
     };
     let source = match &args.data {

@@ -5,14 +5,16 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use koala_localize::{CompactMap, Map, MapConfig, MapSource, compact_ivf_params, compact_nprobe};
-use koala_scenarios::from_floor::{FloorMapOptions, build_floor_compact, build_floor_map, build_floor_shard};
+use koala_scenarios::from_floor::{
+    FloorMapOptions, build_floor_compacts, build_floor_maps, build_floor_shard,
+};
 use koala_scenarios::localization::{
     MapOptions, MapSummary, build_map_from_datasets, build_shard, merge_shards,
 };
 use koala_scenarios::map_compare::compare_maps;
 use koala_scenarios::outputs::{check_distinct, check_output};
 
-use super::models::extractor_options;
+use super::models::{extractor_options, methods_extractor_options};
 use super::progress::StageBar;
 use crate::cli::{CompactArgs, CompareArgs, MapArgs, MapCommand, MergeArgs};
 
@@ -27,11 +29,18 @@ pub fn map(args: &MapArgs, json: bool) -> anyhow::Result<()> {
         Some(MapCommand::Compare(compare)) => return map_compare(compare, json),
         None => {}
     }
-    let method = args.method;
     let out = args.out.as_deref().context("--out is required")?;
     if args.from_floor {
         return map_from_floor(args, out, json);
     }
+    let method = match args.method.0.as_slice() {
+        [one] => *one,
+        several => anyhow::bail!(
+            "--method: {} methods given; a map from datasets takes one (several build in one pass \
+             only with --from-floor; `koala run --method` maps several from one pass over the frames)",
+            several.len()
+        ),
+    };
     let datasets: Vec<&Path> = args.dataset.iter().map(PathBuf::as_path).collect();
     check_distinct("--dataset", &datasets)?;
     check_output(out, "--out", &datasets)?;
@@ -65,12 +74,13 @@ pub fn map(args: &MapArgs, json: bool) -> anyhow::Result<()> {
 }
 
 /// `koala map --from-floor`: the map of a scenario's floor from rendered views, or with
-/// `--shard` one shard's chunks of views into the folder `out`.
+/// `--shard` one shard's chunks of views into the folder `out`. With several methods, one
+/// pass renders the views once for all of them and `out` is the folder of their maps.
 fn map_from_floor(args: &MapArgs, out: &Path, json: bool) -> anyhow::Result<()> {
-    let method = args.method;
+    let methods = args.method.0.as_slice();
     let options = FloorMapOptions {
         region_m: args.region.map(|r| r.0),
-        extractor: Some(extractor_options(&args.models, method, json)?),
+        extractor: Some(methods_extractor_options(&args.models, methods, json)?),
         checkpoints: args.checkpoints.clone(),
         views_per_chunk: args.views_per_chunk,
     };
@@ -80,11 +90,14 @@ fn map_from_floor(args: &MapArgs, out: &Path, json: bool) -> anyhow::Result<()> 
         bar.get_or_init(|| super::progress::Bar::new(json, "floor map views", 16, total, "views"))
             .set_position(done);
     };
-    if let Some(shard) = args.shard {
-        let s = build_floor_shard(&scenario, method, &options, shard, out, &progress)?;
+    let finish = || {
         if let Some(b) = bar.get() {
             b.finish();
         }
+    };
+    if let Some(shard) = args.shard {
+        let s = build_floor_shard(&scenario, methods, &options, shard, out, &progress)?;
+        finish();
         if json {
             println!("{}", serde_json::to_string_pretty(&s)?);
         } else {
@@ -103,36 +116,48 @@ fn map_from_floor(args: &MapArgs, out: &Path, json: bool) -> anyhow::Result<()> 
     if let Some(dir) = &args.checkpoints {
         check_output(out, "--out", &[dir.as_path()])?;
     }
+    // One method: `out` is the map. Several: `out` is their folder, `METHOD.koalamap` each.
+    let outs: Vec<PathBuf> = match methods {
+        [_] => vec![out.to_owned()],
+        _ => methods.iter().map(|m| out.join(format!("{}.koalamap", m.name()))).collect(),
+    };
+    if methods.len() > 1 {
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    }
     if args.compact {
-        if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        for o in &outs {
+            if let Some(dir) = o.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            }
         }
-        let m = build_floor_compact(&scenario, method, &options, out, &progress)?;
-        if let Some(b) = bar.get() {
-            b.finish();
-        }
-        if json {
-            let v = serde_json::json!({
-                "keypoints": m.keypoints, "bytes": m.bytes, "lists": m.lists, "out": out, "source": "floor model",
-            });
-            println!("{v}");
-        } else {
-            eprintln!(
-                "compact map {method} from the floor model: {} keypoints, {:.1} MB ({:.1} bytes a keypoint), i8 {} lists -> {}",
-                m.keypoints,
-                m.bytes as f64 / 1e6,
-                m.bytes as f64 / m.keypoints.max(1) as f64,
-                m.lists,
-                out.display()
-            );
+        let written = build_floor_compacts(&scenario, methods, &options, &outs, &progress)?;
+        finish();
+        for ((m, o), &method) in written.iter().zip(&outs).zip(methods) {
+            if json {
+                let v = serde_json::json!({
+                    "method": method.name(), "keypoints": m.keypoints, "bytes": m.bytes, "lists": m.lists,
+                    "out": o, "source": "floor model",
+                });
+                println!("{v}");
+            } else {
+                eprintln!(
+                    "compact map {method} from the floor model: {} keypoints, {:.1} MB ({:.1} bytes a keypoint), i8 {} lists -> {}",
+                    m.keypoints,
+                    m.bytes as f64 / 1e6,
+                    m.bytes as f64 / m.keypoints.max(1) as f64,
+                    m.lists,
+                    o.display()
+                );
+            }
         }
         return Ok(());
     }
-    let map = build_floor_map(&scenario, method, &options, &progress)?;
-    if let Some(b) = bar.get() {
-        b.finish();
+    let maps = build_floor_maps(&scenario, methods, &options, &progress)?;
+    finish();
+    for (map, o) in maps.iter().zip(&outs) {
+        save_map(map, o, json)?;
     }
-    save_map(&map, out, json)
+    Ok(())
 }
 
 /// `koala map compare`: two maps' keypoints, side by side.

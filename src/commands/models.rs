@@ -17,14 +17,24 @@ pub(super) fn extractor_options(
     method: Method,
     json: bool,
 ) -> anyhow::Result<ExtractorOptions> {
+    methods_extractor_options(args, &[method], json)
+}
+
+/// [`extractor_options`] for a run of several methods: the notice is printed once when any
+/// of them falls back to tract.
+pub(super) fn methods_extractor_options(
+    args: &ModelArgs,
+    methods: &[Method],
+    json: bool,
+) -> anyhow::Result<ExtractorOptions> {
     let options = configured_extractor(args)?;
     // The native backend runs the shipped models; warn only when one falls back to tract (the
     // files are read for that only when tract is what `auto` falls back to).
     if !json
         && let Some(notice) = runtime_notice(&options.runtime)
-        && method
-            .model_files()
+        && methods
             .iter()
+            .flat_map(|m| m.model_files())
             .any(|f| native_refusal(&options.models_dir.join(f)).is_ok_and(|why| why.is_some()))
     {
         eprintln!("{notice}");

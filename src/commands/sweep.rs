@@ -8,7 +8,7 @@ use koala_scenarios::outputs::OutputLock;
 use koala_scenarios::sweep::{BUILTIN_SWEEPS, SweepAxis, SweepSpec, builtin_sweep, run_sweep};
 
 use super::localize::apply_estimate_args;
-use super::models::extractor_options;
+use super::models::methods_extractor_options;
 use super::progress::StageBar;
 use crate::cli::SweepArgs;
 
@@ -27,9 +27,10 @@ pub fn run(args: &SweepArgs, json: bool) -> anyhow::Result<()> {
     let out =
         args.out.clone().unwrap_or_else(|| PathBuf::from(format!("out/sweep-{}-{field}", scenario.name)));
     let _lock = OutputLock::acquire(&out)?;
-    let seg = methods.iter().copied().find(|m| m.uses_seg()).unwrap_or(methods[0]);
-    let options =
-        MapOptions { extractor: Some(extractor_options(&args.models, seg, json)?), ..MapOptions::default() };
+    let options = MapOptions {
+        extractor: Some(methods_extractor_options(&args.models, &methods, json)?),
+        ..MapOptions::default()
+    };
     let mut estimate = scenario.estimate.clone();
     apply_estimate_args(&args.estimate, &mut estimate)?;
     let pool =

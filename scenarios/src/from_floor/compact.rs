@@ -4,15 +4,16 @@
 //! memory (the 10 000 m² hall's are about 36 GB). The file's bytes are those of `koala map
 //! compact` on the full floor map.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use koala_localize::{
     BatchFn, KeypointBatches, LocalizeError, MapConfig, MapInfo, MapKeypoint, Method, StreamedMap,
     compact_ivf_params, write_streamed,
 };
 
+use super::FloorMapOptions;
 use super::chunks::ChunkStore;
-use super::{FloorMapOptions, Plan};
+use super::plan::Plan;
 use crate::error::{Result, ScenarioError};
 use crate::scenario::Scenario;
 
@@ -52,11 +53,31 @@ pub fn build_floor_compact(
     out: &Path,
     progress: &(dyn Fn(u64, u64) + Sync),
 ) -> Result<StreamedMap> {
-    let plan = Plan::new(scenario, method, options)?;
+    let mut maps = build_floor_compacts(scenario, &[method], options, &[out.to_owned()], progress)?;
+    Ok(maps.pop().expect("one map a method"))
+}
+
+/// [`build_floor_compact`] for several methods in one pass (each view rendered once): method
+/// `methods[i]`'s compact map is written to `outs[i]`, its chunks kept in
+/// [`super::method_folder`] of `options.checkpoints` (or of a temporary folder beside the
+/// first output).
+pub fn build_floor_compacts(
+    scenario: &Scenario,
+    methods: &[Method],
+    options: &FloorMapOptions,
+    outs: &[PathBuf],
+    progress: &(dyn Fn(u64, u64) + Sync),
+) -> Result<Vec<StreamedMap>> {
+    assert_eq!(methods.len(), outs.len(), "one output a method");
+    let plan = Plan::new(scenario, methods, options)?;
     let temporary = match &options.checkpoints {
         Some(_) => None,
         None => {
-            let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+            let parent = outs
+                .first()
+                .and_then(|o| o.parent())
+                .filter(|p| !p.as_os_str().is_empty())
+                .unwrap_or(Path::new("."));
             let dir =
                 tempfile::Builder::new().prefix(".koala-floor-chunks-").tempdir_in(parent).map_err(|e| {
                     ScenarioError::Output {
@@ -68,22 +89,34 @@ pub fn build_floor_compact(
         }
     };
     let dir = options.checkpoints.as_deref().or(temporary.as_ref().map(|t| t.path())).expect("a folder");
-    let store = plan.store(Some(dir))?.expect("a folder was given");
+    let stores = plan.stores(Some(dir))?;
     let all: Vec<u64> = (0..plan.chunks()).collect();
-    let (mut detected, mut kept) = (0u64, 0u64);
-    plan.for_chunks(&all, Some(&store), progress, |_, chunk, _| {
-        detected += chunk.detected;
-        kept += chunk.positions.len() as u64;
+    let mut counts = vec![(0u64, 0u64); methods.len()];
+    plan.for_chunks(&all, &stores, progress, |_, found| {
+        for ((detected, kept), (chunk, _)) in counts.iter_mut().zip(found) {
+            *detected += chunk.detected;
+            *kept += chunk.positions.len() as u64;
+        }
     })?;
-    let info = MapInfo {
-        method,
-        calibration: plan.cal.clone(),
-        stats: plan.stats(detected, kept),
-        config: MapConfig::default(),
-        models: plan.extractor.models(),
-    };
-    let source = StoredChunks { store: &store, chunks: plan.chunks() };
-    write_streamed(&info, &source, compact_ivf_params(kept as usize), out).map_err(|e| {
-        ScenarioError::Localize { context: format!("compact floor map {}", out.display()), source: e }
-    })
+    let mut written = Vec::with_capacity(methods.len());
+    for (((extractor, store), &(detected, kept)), out) in
+        plan.extractors.iter().zip(&stores).zip(&counts).zip(outs)
+    {
+        let info = MapInfo {
+            method: extractor.method(),
+            calibration: plan.cal.clone(),
+            stats: plan.stats(detected, kept),
+            config: MapConfig::default(),
+            models: extractor.models(),
+        };
+        let store = store.as_ref().expect("a folder was given");
+        let source = StoredChunks { store, chunks: plan.chunks() };
+        written.push(write_streamed(&info, &source, compact_ivf_params(kept as usize), out).map_err(
+            |e| ScenarioError::Localize {
+                context: format!("compact floor map {}", out.display()),
+                source: e,
+            },
+        )?);
+    }
+    Ok(written)
 }

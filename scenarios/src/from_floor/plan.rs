@@ -1,0 +1,308 @@
+//! One floor-map build, prepared once: the world, the grid of views, the camera motion of a
+//! view, and one extractor per method. Each view is rendered once and every method that still
+//! needs its chunk extracts from it ([`Extractor::extract_many`], which runs a SEG network or a
+//! SIFT detection once for all the methods that share it), so several maps cost one rendering.
+//! Each method's chunks are kept in its own folder under its own key, so a method's map is the
+//! same bytes whether it was built alone or beside others.
+
+use std::path::{Path, PathBuf};
+
+use koala_localize::geometry::normalize;
+use koala_localize::{Extractor, MapSource, MapStats, Method, PixelCalibration, Pose2, RgbImageView};
+use koala_synth::ConstantVelocity;
+use koala_synth::camera::FrameRequest;
+use koala_synth::rng::derive_seed;
+use koala_synth::{RobotPose, dataset::RunKind};
+
+use super::chunks::{Chunk, ChunkKey, ChunkStore};
+use super::grid::{ViewGrid, holds};
+use super::{FloorMapOptions, VIEWS_PER_BATCH, mapping_region};
+use crate::error::{Result, ScenarioError};
+use crate::localization::{localize_err, pixel_calibration};
+use crate::render_pool::RenderPool;
+use crate::scenario::Scenario;
+use crate::synth::World;
+
+/// Where method `method`'s chunks of a build of `methods` are kept under `dir`: `dir` itself
+/// for a build of one method (so a one-method folder is what it always was), else its
+/// sub-folder named by the method (`dir/seg-sim-3`).
+pub fn method_folder(dir: &Path, methods: &[Method], method: Method) -> PathBuf {
+    if methods.len() == 1 { dir.to_owned() } else { dir.join(method.name()) }
+}
+
+/// Everything the views need, prepared once.
+pub(super) struct Plan<'a> {
+    scenario: &'a Scenario,
+    world: World,
+    floor: std::sync::Arc<koala_synth::Floor>,
+    pub(super) cal: PixelCalibration,
+    grid: ViewGrid,
+    /// One per method, in the order asked for.
+    pub(super) extractors: Vec<Extractor>,
+    heading_rad: f64,
+    speed_m_s: f64,
+    velocity_m_s: [f64; 2],
+    /// The camera's pose at frame 0's time for a robot starting at the origin.
+    offset: [f64; 3],
+    /// Seconds between image rows (0 without the rolling shutter).
+    line_s: f64,
+    /// The image row exposed at the frame's time.
+    centre_row: f64,
+    views_per_chunk: u64,
+}
+
+impl<'a> Plan<'a> {
+    /// The build of `methods` (at least one, each once). Errors name the option at fault.
+    pub(super) fn new(scenario: &'a Scenario, methods: &[Method], options: &FloorMapOptions) -> Result<Self> {
+        if methods.is_empty() {
+            return Err(ScenarioError::option("--method", "a floor map needs at least one method"));
+        }
+        if let Some(m) = methods.iter().enumerate().find_map(|(i, m)| methods[..i].contains(m).then_some(m)) {
+            return Err(ScenarioError::option("--method", format!("`{m}` is given twice")));
+        }
+        let (mapped, speed_m_s) = mapping_region(scenario).or_else(|e| match options.region_m {
+            // Without a mapping run the views are rendered at the paper's mapping speed.
+            Some(r) => Ok((r, 0.2)),
+            None => Err(e),
+        })?;
+        let region_m = options.region_m.unwrap_or(mapped);
+        let world = World::new(scenario)?;
+        let cal = pixel_calibration(&world.camera.calibration());
+        let grid = ViewGrid::new(region_m, &cal)?;
+        if options.views_per_chunk == 0 {
+            return Err(ScenarioError::option("--views-per-chunk", "must be at least 1"));
+        }
+        let extractor_options = options.extractor.clone().unwrap_or_default();
+        let extractors = methods
+            .iter()
+            .map(|&m| m.extractor_with(&cal, &extractor_options).map_err(|e| localize_err(m.name(), e)))
+            .collect::<Result<Vec<_>>>()?;
+        // The floor of the first mapping run (its wear), else the scenario's first run's.
+        let plans = scenario.runs()?;
+        let floor = match plans.iter().find(|p| p.kind == RunKind::Mapping).or(plans.first()) {
+            Some(plan) => world.floor_for(plan).clone(),
+            None => return Err(ScenarioError::input(format!("scenario `{}`", scenario.name), "has no runs")),
+        };
+        let heading_rad = 0.0f64;
+        let velocity_m_s = [speed_m_s * heading_rad.cos(), speed_m_s * heading_rad.sin()];
+        let offset =
+            world.camera.world_from_camera_at(&Self::motion_at([0.0, 0.0], heading_rad, velocity_m_s), 0);
+        // With the rolling shutter, image row y is exposed `(y - row_c) · line` after the
+        // frame's time (its centre row's): each keypoint is placed by the camera's pose at its
+        // own row's time, which the test bed knows exactly (a frame-built map instead averages
+        // the shear out over lanes driven both ways).
+        let config = world.camera.config();
+        let line_s = if config.effects.rolling_shutter { config.timing.line_time_s } else { 0.0 };
+        let centre_row = cal.cy_px - 0.5;
+        Ok(Self {
+            scenario,
+            world,
+            floor,
+            cal,
+            grid,
+            extractors,
+            heading_rad,
+            speed_m_s,
+            velocity_m_s,
+            offset,
+            line_s,
+            centre_row,
+            views_per_chunk: options.views_per_chunk,
+        })
+    }
+
+    fn motion_at(start: [f64; 2], heading_rad: f64, velocity_m_s: [f64; 2]) -> ConstantVelocity {
+        ConstantVelocity {
+            start: RobotPose::planar(start[0], start[1], heading_rad),
+            velocity_m_s,
+            yaw_rate_rad_s: 0.0,
+            duration_s: 1e6,
+        }
+    }
+
+    /// The methods, in the order asked for.
+    pub(super) fn methods(&self) -> Vec<Method> {
+        self.extractors.iter().map(Extractor::method).collect()
+    }
+
+    pub(super) fn chunks(&self) -> u64 {
+        self.grid.views().div_ceil(self.views_per_chunk)
+    }
+
+    fn key(&self, m: usize) -> ChunkKey<'_> {
+        let e = &self.extractors[m];
+        ChunkKey {
+            format: ChunkKey::format(),
+            koala: env!("CARGO_PKG_VERSION"),
+            scenario: self.scenario,
+            method: e.method().name(),
+            models: e.models(),
+            backends: e.backends(),
+            region_m: self.grid.region_m,
+            view_step_m: self.grid.step_m,
+            heading_rad: self.heading_rad,
+            speed_m_s: self.speed_m_s,
+            views_per_chunk: self.views_per_chunk,
+        }
+    }
+
+    /// Renders chunk `c`'s views once and extracts them with the extractors `need` (indices
+    /// into [`Plan::extractors`]), keeping each view's keypoints in its cell: one chunk per
+    /// entry of `need`, in its order.
+    fn render_chunk(
+        &self,
+        c: u64,
+        need: &[usize],
+        pool: &RenderPool<'_>,
+        progress: &dyn Fn(u64),
+    ) -> Result<Vec<Chunk>> {
+        let extractors: Vec<Extractor> = need.iter().map(|&m| self.extractors[m].clone()).collect();
+        let dims: Vec<usize> = extractors.iter().map(|e| e.method().descriptor_kind().dim()).collect();
+        let first = c * self.views_per_chunk;
+        let views: Vec<u64> = (first..(first + self.views_per_chunk).min(self.grid.views())).collect();
+        let camera = &self.world.camera;
+        type Kept = Vec<(u64, Vec<[f64; 2]>, Vec<f32>)>;
+        // Rendered a column of the chunk's rows at a time (see `ViewGrid::band_order`), so that
+        // the tile caches keep the floor the next column's views share; kept in view order.
+        let mut found: Vec<Option<Kept>> = vec![None; views.len()];
+        for batch in self.grid.band_order(&views).chunks(VIEWS_PER_BATCH) {
+            let results = pool.map(batch, |cache, v| {
+                let centre = self.grid.centre(v);
+                let start = [centre[0] - self.offset[0], centre[1] - self.offset[1]];
+                let motion = Self::motion_at(start, self.heading_rad, self.velocity_m_s);
+                let request = FrameRequest {
+                    index: 0,
+                    noise_seed: derive_seed(self.scenario.seed, "floor-map-view-noise", &[v]),
+                    labels: false,
+                };
+                let frame = camera.render(cache, &motion, &request);
+                let view =
+                    RgbImageView::new(frame.width_px, frame.height_px, &frame.rgb).ok_or_else(|| {
+                        ScenarioError::input(
+                            "floor map view",
+                            "the camera's frame does not match its own size",
+                        )
+                    })?;
+                let features = Extractor::extract_many(&extractors, view)
+                    .map_err(|e| localize_err(extractors[0].method().name(), e))?;
+                let [x, y, yaw] = frame.world_from_camera;
+                let pose = Pose2::new(nalgebra::Vector2::new(x, y), yaw);
+                let cell = self.grid.cell(v);
+                let mut kept: Kept = Vec::with_capacity(features.len());
+                for (f, &dim) in features.iter().zip(&dims) {
+                    let (mut positions, mut descriptors) = (Vec::new(), Vec::new());
+                    for (k, d) in f.keypoints.iter().zip(f.descriptors.data.chunks_exact(dim)) {
+                        let pc = self.cal.pixel_to_camera([k.x_px as f64, k.y_px as f64]);
+                        let p = pose * nalgebra::Point2::new(pc[0], pc[1]);
+                        let dt = (k.y_px as f64 - self.centre_row) * self.line_s;
+                        let p = [p.x + self.velocity_m_s[0] * dt, p.y + self.velocity_m_s[1] * dt];
+                        if holds(&cell, p) {
+                            positions.push(p);
+                            descriptors.extend_from_slice(d);
+                        }
+                    }
+                    kept.push((f.keypoints.len() as u64, positions, descriptors));
+                }
+                Ok(kept)
+            })?;
+            for (&v, r) in batch.iter().zip(results) {
+                found[(v - first) as usize] = Some(r);
+            }
+            progress(batch.len() as u64);
+        }
+        let mut chunks = vec![Chunk::default(); need.len()];
+        for view in found.into_iter().flatten() {
+            for ((chunk, (n, positions, mut d)), &dim) in chunks.iter_mut().zip(view).zip(&dims) {
+                chunk.detected += n;
+                d.chunks_exact_mut(dim).for_each(normalize);
+                chunk.positions.extend(positions);
+                chunk.descriptors.extend(d);
+            }
+        }
+        Ok(chunks)
+    }
+
+    /// Each method's chunk folder under `dir` ([`method_folder`]), opened under its key; none
+    /// without a folder.
+    pub(super) fn stores(&self, dir: Option<&Path>) -> Result<Vec<Option<ChunkStore>>> {
+        let methods = self.methods();
+        (0..self.extractors.len())
+            .map(|m| {
+                dir.map(|d| {
+                    let folder = method_folder(d, &methods, methods[m]);
+                    ChunkStore::open(&folder, &self.key(m), methods[m].descriptor_kind().dim())
+                })
+                .transpose()
+            })
+            .collect()
+    }
+
+    /// Chunk `c` of every method, each read from its store when kept there; the views are
+    /// rendered once for the methods whose chunk is not kept (and kept now). Each chunk comes
+    /// with whether it was kept from before.
+    fn chunk(
+        &self,
+        c: u64,
+        stores: &[Option<ChunkStore>],
+        pool: &RenderPool<'_>,
+        progress: &dyn Fn(u64),
+    ) -> Result<Vec<(Chunk, bool)>> {
+        let mut out: Vec<Option<(Chunk, bool)>> = Vec::with_capacity(stores.len());
+        for s in stores {
+            out.push(s.as_ref().map(|s| s.load(c)).transpose()?.flatten().map(|chunk| (chunk, true)));
+        }
+        let need: Vec<usize> = (0..out.len()).filter(|&m| out[m].is_none()).collect();
+        if need.is_empty() {
+            progress(self.views_in(c));
+        } else {
+            for (&m, chunk) in need.iter().zip(self.render_chunk(c, &need, pool, progress)?) {
+                if let Some(s) = &stores[m] {
+                    s.save(c, &chunk)?;
+                }
+                out[m] = Some((chunk, false));
+            }
+        }
+        Ok(out.into_iter().map(|c| c.expect("every method's chunk was loaded or rendered")).collect())
+    }
+
+    /// Chunks `chunks` in order, each method's read from its store when kept there, else
+    /// rendered (and kept), handed to `each` (one entry a method, with whether it was kept).
+    /// `progress(done, views)` follows the views of `chunks`.
+    pub(super) fn for_chunks(
+        &self,
+        chunks: &[u64],
+        stores: &[Option<ChunkStore>],
+        progress: &(dyn Fn(u64, u64) + Sync),
+        mut each: impl FnMut(u64, Vec<(Chunk, bool)>),
+    ) -> Result<()> {
+        let pool = RenderPool::new(&self.world.camera, &self.floor);
+        let total: u64 = chunks.iter().map(|&c| self.views_in(c)).sum();
+        let done = std::sync::atomic::AtomicU64::new(0);
+        let step = |n: u64| progress(done.fetch_add(n, std::sync::atomic::Ordering::Relaxed) + n, total);
+        progress(0, total);
+        for &c in chunks {
+            let found = self.chunk(c, stores, &pool, &step)?;
+            each(c, found);
+        }
+        Ok(())
+    }
+
+    /// The map's statistics: every view, the keypoints found in them, those kept.
+    pub(super) fn stats(&self, detected: u64, kept: u64) -> MapStats {
+        MapStats {
+            frames: self.grid.views(),
+            keypoints: detected,
+            clusters: kept,
+            source: MapSource::Floor {
+                region_m: self.grid.region_m,
+                view_step_m: self.grid.step_m,
+                heading_rad: self.heading_rad,
+                speed_m_s: self.speed_m_s,
+            },
+        }
+    }
+
+    fn views_in(&self, c: u64) -> u64 {
+        (self.grid.views() - c * self.views_per_chunk).min(self.views_per_chunk)
+    }
+}
