@@ -1,6 +1,7 @@
 //! End-to-end tests of the `koala` binary: one test binary, one module per area.
 
 mod bench;
+mod chart;
 mod from_floor;
 mod golden;
 mod localize;

@@ -26,12 +26,13 @@ const LEGEND_ROW_H: f64 = 18.0;
 /// any), a bar per method with its TSR written above it, and a legend. A method without a
 /// figure for an area gets no bar there.
 pub fn tsr_chart_svg(reports: &[Report]) -> String {
-    let mut areas: Vec<&str> = Vec::new();
-    for g in reports.iter().flat_map(|r| &r.groups) {
-        if !areas.contains(&g.name.as_str()) {
-            areas.push(&g.name);
-        }
-    }
+    let scenario = reports.first().map(|r| r.scenario.as_str()).unwrap_or("");
+    tsr_chart_svg_titled(reports, &format!("{scenario}: TSR per method and area"))
+}
+
+/// [`tsr_chart_svg`] under its own title.
+pub fn tsr_chart_svg_titled(reports: &[Report], title: &str) -> String {
+    let mut areas = Report::area_groups(reports);
     let pooled = areas.is_empty();
     if pooled {
         areas.push("all");
@@ -43,13 +44,12 @@ pub fn tsr_chart_svg(reports: &[Report]) -> String {
             r.groups.iter().find(|g| g.name == area).map(|g| g.metrics.tsr)
         }
     };
-    let scenario = reports.first().map(|r| r.scenario.as_str()).unwrap_or("");
     let n = reports.len().max(1) as f64;
     let group_w = n * BAR_W + GAP_W;
     // Wide enough for the bars, the title and the longest legend entry (about 7 px a letter).
     let text_w = |t: &str| 7.0 * t.chars().count() as f64;
     let legend_w = reports.iter().map(|r| LEFT + 18.0 + text_w(&r.method)).fold(0.0, f64::max);
-    let title_w = LEFT + text_w(scenario) + 200.0;
+    let title_w = LEFT + 8.0 * title.chars().count() as f64 + 20.0; // 13 px type
     let width = (LEFT + areas.len() as f64 * group_w + 20.0).max(legend_w + 20.0).max(title_w);
     let legend_top = TOP + PLOT_H + 40.0;
     let height = legend_top + reports.len() as f64 * LEGEND_ROW_H + 10.0;
@@ -60,11 +60,7 @@ pub fn tsr_chart_svg(reports: &[Report]) -> String {
         r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width:.0}" height="{height:.0}" viewBox="0 0 {width:.0} {height:.0}" font-family="sans-serif" font-size="11">"#
     );
     let _ = writeln!(s, r#"<rect width="100%" height="100%" fill="white"/>"#);
-    let _ = writeln!(
-        s,
-        r#"<text x="{LEFT}" y="20" font-size="13">{}: TSR per method and area</text>"#,
-        escape(scenario)
-    );
+    let _ = writeln!(s, r#"<text x="{LEFT}" y="20" font-size="13">{}</text>"#, escape(title));
     for k in 0..=5 {
         let v = f64::from(k) * 0.2;
         let y = y_of(v);
@@ -132,6 +128,36 @@ pub fn tsr_chart_svg(reports: &[Report]) -> String {
     s
 }
 
+/// The chart's figures as one markdown table under `# title`: a row per report, with its
+/// frames, pooled TSR and PSR, and each area group's TSR and PSR (— where it has none), then
+/// the map each report used where it says.
+pub fn tsr_table_markdown(reports: &[Report], title: &str) -> String {
+    let areas = Report::area_groups(reports);
+    let mut s = format!("# {title}\n\n| method | frames | TSR | PSR |");
+    for a in &areas {
+        let _ = write!(s, " TSR {a} | PSR {a} |");
+    }
+    s.push_str(" map |\n|---|---:|---:|---:|");
+    s.push_str(&"---:|---:|".repeat(areas.len()));
+    s.push_str("---|\n");
+    let pct = |v: f64| format!("{:.1} %", 100.0 * v);
+    for r in reports {
+        let m = &r.overall.metrics;
+        let _ = write!(s, "| {} | {} | {} | {} |", r.method, m.frames, pct(m.tsr), pct(m.psr));
+        for a in &areas {
+            match r.groups.iter().find(|g| g.name == *a) {
+                Some(g) => {
+                    let _ = write!(s, " {} | {} |", pct(g.metrics.tsr), pct(g.metrics.psr));
+                }
+                None => s.push_str(" — | — |"),
+            }
+        }
+        let map = r.map.as_ref().map(|m| format!("{} clusters, from {}", m.clusters, m.source));
+        let _ = writeln!(s, " {} |", map.as_deref().unwrap_or("—"));
+    }
+    s
+}
+
 /// Text for SVG: `&`, `<`, `>` and quotes escaped.
 fn escape(text: &str) -> String {
     text.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
@@ -178,6 +204,13 @@ mod tests {
         for area in ["4m2", "36m2", "144m2"] {
             assert!(svg.contains(&format!(">{area}</text>")), "{area}");
         }
+        // Area names go from the smallest area up whatever order the reports give them in;
+        // other group names keep their order.
+        let svg = tsr_chart_svg(&[report("a", &[("144m2", 0.1), ("4m2", 0.3), ("36m2", 0.2)])]);
+        let at = |area: &str| svg.find(&format!(">{area}</text>")).unwrap();
+        assert!(at("4m2") < at("36m2") && at("36m2") < at("144m2"), "{svg}");
+        let named = [report("a", &[("west", 0.1), ("east", 0.3)])];
+        assert_eq!(Report::area_groups(&named), ["west", "east"]);
         // Without area groups, one group of the pooled TSR.
         let svg = tsr_chart_svg(&[report("a", &[])]);
         assert!(svg.contains("<title>a all: 50.0 %</title>"), "{svg}");

@@ -59,6 +59,9 @@ pub enum Command {
     /// missed by how much, and where the time goes); `koala bench knn` compares kNN indexes
     /// (build time, latency, recall).
     Bench(BenchArgs),
+    /// The paper's Figure 8 from reports already written: TSR per method and area as grouped
+    /// bars (SVG), and the same reports as one markdown table.
+    Chart(ChartArgs),
     /// List the detector-descriptor methods and the model files each needs.
     Methods(ModelArgs),
     /// Train the SEG or a SIM network on synthetic data (export, then the `train/` Python
@@ -341,6 +344,22 @@ pub struct EvalArgs {
     /// Also write the report as JSON here, and as markdown beside it (`.md`).
     #[arg(long)]
     pub out: Option<PathBuf>,
+}
+
+/// `koala chart`.
+#[derive(Debug, Args)]
+pub struct ChartArgs {
+    /// Reports, each `[NAME=]FILE`: a `koala eval --out` report, a `koala run` report.json, or
+    /// a summary.json of several methods. NAME labels a file's one report (default: its
+    /// method, else the file's name without `.json`). Bars and rows keep this order.
+    #[arg(required = true, value_name = "[NAME=]FILE")]
+    pub reports: Vec<String>,
+    /// The SVG chart; the markdown table is written beside it (`.md`).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The chart's and the table's title (default: the first report's scenario).
+    #[arg(long)]
+    pub title: Option<String>,
 }
 
 /// `koala run`.

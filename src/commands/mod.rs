@@ -1,6 +1,7 @@
 //! One module per subcommand.
 
 mod bench;
+mod chart;
 mod localize;
 mod map;
 mod models;
@@ -26,6 +27,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Sweep(args) => sweep::run(&args, cli.json),
         Command::Bench(args) => bench::run(&args, cli.json),
         Command::Train(cmd) => train::run(&cmd, cli.json),
+        Command::Chart(args) => chart::run(&args, cli.json),
         Command::Methods(args) => localize::methods(&args, cli.json),
     }
 }

@@ -3,6 +3,7 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
+use std::path::Path;
 
 use koala_localize::Pose2;
 use koala_localize::geometry::{ConfidenceCurve, MAX_WRONG_POINTS, Metrics, MetricsConfig};
@@ -271,17 +272,47 @@ impl Report {
         s
     }
 
-    /// One markdown table comparing several methods' reports of one scenario: a row per
-    /// method with the pooled metrics and the map size, then each area group's TSR.
-    pub fn comparison_markdown(reports: &[Report]) -> String {
-        let scenario = reports.first().map(|r| r.scenario.as_str()).unwrap_or("");
-        // Every report's area groups, in the order they first appear.
+    /// The reports in a JSON file that koala wrote: one report (`koala eval --out`, `koala
+    /// run`'s `report.json`) or an array of them (`summary.json`).
+    pub fn read(path: &Path) -> Result<Vec<Report>> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ScenarioError::Read { path: path.to_path_buf(), source })?;
+        let parse = |message: String| ScenarioError::Parse { path: path.to_path_buf(), message };
+        let value: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| parse(format!("not JSON: {e}")))?;
+        let not_a_report = |e: serde_json::Error| {
+            parse(format!("not a koala report (`koala eval --out`, report.json or summary.json): {e}"))
+        };
+        if value.is_array() {
+            serde_json::from_value(value).map_err(not_a_report)
+        } else {
+            serde_json::from_value(value).map(|r| vec![r]).map_err(not_a_report)
+        }
+    }
+
+    /// Every report's area groups, in the order they first appear, except that names that are
+    /// all areas (`4m2`, `36m2`, `144m2`) go from the smallest up, as the paper's nested areas.
+    pub fn area_groups(reports: &[Report]) -> Vec<&str> {
         let mut groups: Vec<&str> = Vec::new();
         for g in reports.iter().flat_map(|r| &r.groups) {
             if !groups.contains(&g.name.as_str()) {
                 groups.push(&g.name);
             }
         }
+        let area = |name: &str| {
+            name.strip_suffix("m2").and_then(|n| n.parse::<f64>().ok()).filter(|a| a.is_finite())
+        };
+        if groups.iter().all(|g| area(g).is_some()) {
+            groups.sort_by(|a, b| area(a).unwrap_or(0.0).total_cmp(&area(b).unwrap_or(0.0)));
+        }
+        groups
+    }
+
+    /// One markdown table comparing several methods' reports of one scenario: a row per
+    /// method with the pooled metrics and the map size, then each area group's TSR.
+    pub fn comparison_markdown(reports: &[Report]) -> String {
+        let scenario = reports.first().map(|r| r.scenario.as_str()).unwrap_or("");
+        let groups = Report::area_groups(reports);
         let mut s = format!("# {scenario}: {} methods\n\n", reports.len());
         s.push_str("| method | frames | TSR | PSR | position error | angle error | map clusters | extract |");
         for g in &groups {
