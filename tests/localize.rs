@@ -285,9 +285,12 @@ fn map_localize_eval_on_datasets_and_bad_inputs() {
         &s(&preds),
         "--dataset",
         &s(&eval),
+        "--method",
+        "sift-sift",
     ]))
     .unwrap();
     assert_eq!(json["overall"]["metrics"]["frames"], 6);
+    assert_eq!(json["method"], "sift-sift", "--method names the report");
 
     // An output onto an input is refused before anything is written (it used to turn the
     // 2.3 MB MCAP into a 629-byte CSV), for every command that writes one.

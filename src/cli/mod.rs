@@ -344,6 +344,10 @@ pub struct EvalArgs {
     /// Also write the report as JSON here, and as markdown beside it (`.md`).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// The method the predictions came from, as the report names it (its title, and the
+    /// label `koala chart` gives it); free text, not checked against the predictions.
+    #[arg(long, default_value = "")]
+    pub method: String,
 }
 
 /// `koala chart`.

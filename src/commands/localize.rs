@@ -157,7 +157,7 @@ pub fn eval(args: &EvalArgs, json: bool) -> anyhow::Result<()> {
     }
     let rows = read_predictions(&args.predictions)?;
     let truth = truth_from_datasets(&args.dataset)?;
-    let report = evaluate("datasets", "", None, &rows, &truth)?;
+    let report = evaluate("datasets", &args.method, None, &rows, &truth)?;
     emit(&report, args.out.as_deref(), json)
 }
 
