@@ -130,16 +130,17 @@ pub fn tsr_chart_svg_titled(reports: &[Report], title: &str) -> String {
 
 /// The chart's figures as one markdown table under `# title`: a row per report, with its
 /// frames, pooled TSR and PSR, and each area group's TSR and PSR (— where it has none), then
-/// the map each report used where it says.
+/// the map each report used where any says (`koala eval`'s reports do not).
 pub fn tsr_table_markdown(reports: &[Report], title: &str) -> String {
     let areas = Report::area_groups(reports);
+    let maps = reports.iter().any(|r| r.map.is_some());
     let mut s = format!("# {title}\n\n| method | frames | TSR | PSR |");
     for a in &areas {
         let _ = write!(s, " TSR {a} | PSR {a} |");
     }
-    s.push_str(" map |\n|---|---:|---:|---:|");
+    s.push_str(if maps { " map |\n|---|---:|---:|---:|" } else { "\n|---|---:|---:|---:|" });
     s.push_str(&"---:|---:|".repeat(areas.len()));
-    s.push_str("---|\n");
+    s.push_str(if maps { "---|\n" } else { "\n" });
     let pct = |v: f64| format!("{:.1} %", 100.0 * v);
     for r in reports {
         let m = &r.overall.metrics;
@@ -152,8 +153,11 @@ pub fn tsr_table_markdown(reports: &[Report], title: &str) -> String {
                 None => s.push_str(" — | — |"),
             }
         }
-        let map = r.map.as_ref().map(|m| format!("{} clusters, from {}", m.clusters, m.source));
-        let _ = writeln!(s, " {} |", map.as_deref().unwrap_or("—"));
+        if maps {
+            let map = r.map.as_ref().map(|m| format!("{} clusters, from {}", m.clusters, m.source));
+            let _ = write!(s, " {} |", map.as_deref().unwrap_or("—"));
+        }
+        s.push('\n');
     }
     s
 }
@@ -211,6 +215,14 @@ mod tests {
         assert!(at("4m2") < at("36m2") && at("36m2") < at("144m2"), "{svg}");
         let named = [report("a", &[("west", 0.1), ("east", 0.3)])];
         assert_eq!(Report::area_groups(&named), ["west", "east"]);
+        // The table: a row per report, TSR and PSR per area, no map column without maps.
+        let table = tsr_table_markdown(&reports, "T");
+        assert!(
+            table.starts_with("# T\n\n| method | frames | TSR | PSR | TSR 4m2 | PSR 4m2 | TSR 36m2 |"),
+            "{table}"
+        );
+        assert!(table.contains("| sift<sift> | 0 | 50.0 % |") && !table.contains(" map |"), "{table}");
+        assert!(table.contains("| 40.0 % |") && table.contains(" — | — |"), "{table}");
         // Without area groups, one group of the pooled TSR.
         let svg = tsr_chart_svg(&[report("a", &[])]);
         assert!(svg.contains("<title>a all: 50.0 %</title>"), "{svg}");
