@@ -26,8 +26,13 @@ const LEGEND_ROW_H: f64 = 18.0;
 /// any), a bar per method with its TSR written above it, and a legend. A method without a
 /// figure for an area gets no bar there.
 pub fn tsr_chart_svg(reports: &[Report]) -> String {
+    tsr_chart_svg_titled(reports, &default_title(reports))
+}
+
+/// The chart's title unless given one: the first report's scenario.
+pub fn default_title(reports: &[Report]) -> String {
     let scenario = reports.first().map(|r| r.scenario.as_str()).unwrap_or("");
-    tsr_chart_svg_titled(reports, &format!("{scenario}: TSR per method and area"))
+    format!("{scenario}: TSR per method and area")
 }
 
 /// [`tsr_chart_svg`] under its own title.

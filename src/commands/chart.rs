@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use koala_scenarios::chart::{tsr_chart_svg_titled, tsr_table_markdown};
+use koala_scenarios::chart::{default_title, tsr_chart_svg_titled, tsr_table_markdown};
 use koala_scenarios::localization::Report;
 use koala_scenarios::outputs::{check_distinct, check_output, write_atomic};
 
@@ -42,10 +42,7 @@ pub fn run(args: &ChartArgs, json: bool) -> anyhow::Result<()> {
             r.method
         );
     }
-    let title = match &args.title {
-        Some(t) => t.clone(),
-        None => format!("{}: TSR per method and area", reports[0].scenario),
-    };
+    let title = args.title.clone().unwrap_or_else(|| default_title(&reports));
     write_atomic(&args.out, tsr_chart_svg_titled(&reports, &title).as_bytes())?;
     let table = tsr_table_markdown(&reports, &title);
     write_atomic(&md, table.as_bytes())?;

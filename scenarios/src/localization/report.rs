@@ -302,10 +302,14 @@ impl Report {
         let area = |name: &str| {
             name.strip_suffix("m2").and_then(|n| n.parse::<f64>().ok()).filter(|a| a.is_finite())
         };
-        if groups.iter().all(|g| area(g).is_some()) {
-            groups.sort_by(|a, b| area(a).unwrap_or(0.0).total_cmp(&area(b).unwrap_or(0.0)));
+        let areas: Option<Vec<(f64, &str)>> = groups.iter().map(|g| area(g).map(|a| (a, *g))).collect();
+        match areas {
+            Some(mut areas) => {
+                areas.sort_by(|a, b| a.0.total_cmp(&b.0));
+                areas.into_iter().map(|(_, g)| g).collect()
+            }
+            None => groups,
         }
-        groups
     }
 
     /// One markdown table comparing several methods' reports of one scenario: a row per
