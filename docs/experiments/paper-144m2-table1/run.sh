@@ -1,12 +1,11 @@
 #!/bin/bash
 # Every row of the paper's Table 1 and both ablations at 144 m² (issue 15), resumable: run it
 # again, after a kill or in a later session, and it goes on where it stopped. Each step is
-# skipped when its output is already there; the map passes keep their finished chunks of views
-# under out/f144/ and render only the chunks that are missing.
+# skipped when its output is already there; the one pass over the views keeps its finished
+# chunks under out/f144/chunks/METHOD/ and renders only the chunks that are missing.
 #
-#   bash docs/experiments/paper-144m2-table1/run.sh            # everything
-#   bash docs/experiments/paper-144m2-table1/run.sh seg        # SEG-SIM-1/2/3, SEG-SIFT, ablations
-#   bash docs/experiments/paper-144m2-table1/run.sh sift       # SIFT-SIFT, SIFT-SIM-3, CenSure-SIFT
+#   bash docs/experiments/paper-144m2-table1/run.sh          # everything
+#   bash docs/experiments/paper-144m2-table1/run.sh views    # only the views' chunks (the long part)
 #
 # KOALA names the koala command (default: `cargo run -q --`), for example a copied binary, so
 # that rebuilding the tree does not stop a pass: KOALA=out/koala-bin bash …/run.sh
@@ -43,49 +42,44 @@ localize_eval() {
     $KOALA eval --method "$m" --predictions "$OUT/pred-$m.csv" --dataset $DATASETS --out "$OUT/eval-$m.json"
 }
 
-seg() {
-  # One pass: each view rendered once, SEG run once for all six (436 chunks of 507 views).
+# One pass fills the chunks of all nine maps (`--shard 0/1`: no map is assembled): each view is
+# rendered once, SEG runs once for the seven methods that use it and SIFT detection once for
+# SIFT-SIFT and SIFT-SIM-3. 436 chunks of 507 views; a chunk kept for some methods is rendered
+# again only for the others.
+views() {
   local all=1
-  for m in $SEG; do [ -f "$OUT/maps/$m.koalamap" ] || all=0; done
+  for m in $SEG $SIFT; do [ -f "$OUT/maps/$m.koalamap" ] || all=0; done
   if [ $all = 0 ]; then
     /usr/bin/time -v $KOALA map --from-floor --scenario paper-144m2 --region 0,0,12,12 \
-      --method "${SEG// /,}" --views-per-chunk 507 --checkpoints "$OUT/chunks" --out "$OUT/maps" \
-      >> "$OUT/map-seg.log" 2>&1
+      --method "$(echo $SEG $SIFT | tr ' ' ,)" --views-per-chunk 507 --shard 0/1 --out "$OUT/chunks" \
+      >> "$OUT/map-views.log" 2>&1
   fi
-  for m in $SEG; do localize_eval "$m" "$OUT/maps/$m.koalamap"; done
 }
 
-sift() {
-  # One pass fills the chunks of all three (SIFT detected once for SIFT-SIFT and SIFT-SIM-3);
-  # each map is then assembled alone from its own chunks, so that the three are never in memory
-  # together. CenSure-SIFT's map (about 20 M 128-d points, over 30 GB to localize as a full
-  # map) is written compact (i8 codes, memory-mapped); the other two are full maps.
-  local c="$OUT/chunks-sift"
-  if [ ! -f "$OUT/maps-sift/sift-sift.koalamap" ] || [ ! -f "$OUT/maps-sift/sift-sim-3.koalamap" ] ||
-     [ ! -f "$OUT/maps-sift/censure-sift.koalamap" ]; then
-    /usr/bin/time -v $KOALA map --from-floor --scenario paper-144m2 --region 0,0,12,12 \
-      --method "${SIFT// /,}" --views-per-chunk 507 --shard 0/1 --out "$c" >> "$OUT/map-sift.log" 2>&1
-  fi
-  mkdir -p "$OUT/maps-sift"
-  for m in sift-sift sift-sim-3; do
-    [ -f "$OUT/maps-sift/$m.koalamap" ] ||
-      /usr/bin/time -v $KOALA map --from-floor --scenario paper-144m2 --region 0,0,12,12 --method "$m" \
-        --views-per-chunk 507 --checkpoints "$c/$m" --out "$OUT/maps-sift/$m.koalamap" >> "$OUT/map-sift.log" 2>&1
-  done
-  [ -f "$OUT/maps-sift/censure-sift.koalamap" ] ||
-    /usr/bin/time -v $KOALA map --from-floor --scenario paper-144m2 --region 0,0,12,12 --method censure-sift \
-      --views-per-chunk 507 --checkpoints "$c/censure-sift" --compact --out "$OUT/maps-sift/censure-sift.koalamap" \
-      >> "$OUT/map-sift.log" 2>&1
-  for m in $SIFT; do localize_eval "$m" "$OUT/maps-sift/$m.koalamap"; done
+# Assembles method $1's map alone from its own chunks (no view is rendered: they are all kept),
+# so that the nine maps are never in memory together. CenSure-SIFT's (about 20 M 128-d points:
+# at the 36 m² localization's 1.56 kB a point, over 30 GB to localize as a full map, more than
+# this machine's 23 GB) is written compact (IVF-SQ8 codes, memory-mapped); the others are full.
+assemble() {
+  local m=$1 compact=""
+  [ "$m" = censure-sift ] && compact=--compact
+  mkdir -p "$OUT/maps"
+  [ -f "$OUT/maps/$m.koalamap" ] ||
+    /usr/bin/time -v $KOALA map --from-floor --scenario paper-144m2 --region 0,0,12,12 --method "$m" \
+      --views-per-chunk 507 --checkpoints "$OUT/chunks/$m" $compact --out "$OUT/maps/$m.koalamap" \
+      >> "$OUT/map-assemble.log" 2>&1
+}
+
+finish() {
+  for m in "$@"; do assemble "$m"; localize_eval "$m" "$OUT/maps/$m.koalamap"; done
 }
 
 # Parsed whole before it runs, so that editing this file cannot change a pass under way.
 main() {
   case "${1:-all}" in
-    seg) datasets; seg ;;
-    sift) datasets; sift ;;
-    all) datasets; seg; sift ;;
-    *) echo "usage: $0 [seg|sift|all]" >&2; exit 2 ;;
+    all) datasets; views; finish $SEG $SIFT ;;
+    views) datasets; views ;;
+    *) echo "usage: $0 [all|views]" >&2; exit 2 ;;
   esac
 }
 main "$@"; exit $?
