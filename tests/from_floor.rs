@@ -226,8 +226,17 @@ fn floor_maps_shard_and_resume_to_the_same_bytes() {
     let _ = child.wait();
     let kept = chunk_files();
     assert!(kept >= 2, "{kept} chunks kept before the kill");
-    koala_ok(&run_args);
+    let out = koala(&run_args);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(std::fs::read(&resumed).unwrap(), whole, "resumed after {kept} of 9 chunks");
+    // It says what it resumed from, and its rate leaves out the views read back.
+    let log = String::from_utf8_lossy(&out.stderr);
+    let said = format!(
+        "resuming: {kept} of 9 views are in chunks kept from before and are read back; {} views to render",
+        9 - kept
+    );
+    assert!(log.contains(&said), "{log}");
+    assert!(log.contains(&format!("{kept} kept from before")), "{log}");
 
     // Another map's folder is refused, naming what differs.
     let e = koala_err(&[

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use koala_localize::{CompactMap, Map, MapConfig, MapSource, compact_ivf_params, compact_nprobe};
 use koala_scenarios::from_floor::{
-    FloorMapOptions, build_floor_compacts, build_floor_maps, build_floor_shard,
+    FloorMapOptions, FloorProgress, build_floor_compacts, build_floor_maps, build_floor_shard,
 };
 use koala_scenarios::localization::{
     MapOptions, MapSummary, build_map_from_datasets, build_shard, merge_shards,
@@ -86,9 +86,19 @@ fn map_from_floor(args: &MapArgs, out: &Path, json: bool) -> anyhow::Result<()> 
     };
     let scenario = koala_scenarios::load(args.scenario.as_deref().context("--scenario is required")?)?;
     let bar = std::sync::OnceLock::new();
-    let progress = |done, total| {
-        bar.get_or_init(|| super::progress::Bar::new(json, "floor map views", 16, total, "views"))
-            .set_position(done);
+    let progress = |p: FloorProgress| {
+        let b = bar.get_or_init(|| {
+            if p.resumed > 0 && !json {
+                eprintln!(
+                    "resuming: {} of {} views are in chunks kept from before and are read back; {} views to render",
+                    p.resumed,
+                    p.total,
+                    p.total - p.resumed
+                );
+            }
+            super::progress::Bar::new(json, "floor map views", 16, p.total, "views")
+        });
+        b.set_progress(p.done, p.kept);
     };
     let finish = || {
         if let Some(b) = bar.get() {

@@ -1,5 +1,6 @@
 //! Progress on stderr: a bar on a terminal, a plain line every tenth of the work otherwise
-//! (a CI log, `nohup`, a pipe), so that long runs never go silent.
+//! (a CI log, `nohup`, a pipe), and at least every [`LOG_EVERY_S`] seconds, so that long runs
+//! never go silent.
 
 use std::io::IsTerminal;
 use std::sync::Mutex;
@@ -10,6 +11,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use koala_localize::geometry::OutlierMethod;
 use koala_scenarios::localization::Stage;
 
+/// The longest a log bar stays silent while its work advances, seconds.
+const LOG_EVERY_S: u64 = 300;
+
 /// One unit of progress: a bar when stderr is a terminal, log lines when it is not.
 pub struct Bar {
     kind: Kind,
@@ -17,22 +21,41 @@ pub struct Bar {
 
 enum Kind {
     Hidden,
-    Terminal(ProgressBar),
+    /// The bar, and the units it was last told were done before (see [`Bar::set_progress`]).
+    Terminal(ProgressBar, AtomicU64),
     Log(LogBar),
 }
 
-/// The plain-line form: prints when the position crosses each tenth of the total.
+/// The plain-line form: prints when the position crosses each tenth of the total, or when
+/// [`LOG_EVERY_S`] have passed since the last line.
 struct LogBar {
     prefix: String,
     unit: &'static str,
     total: u64,
     pos: AtomicU64,
+    /// Of `pos`, the units done before this run (read back, not worked): left out of the rate.
+    kept: AtomicU64,
     /// The next tenth (1..=10) to report.
     next_tenth: AtomicU64,
+    /// Whole seconds after `started` when the last line was printed.
+    last_line_s: AtomicU64,
     started: Instant,
 }
 
 impl LogBar {
+    fn new(prefix: String, unit: &'static str, total: u64) -> Self {
+        Self {
+            prefix,
+            unit,
+            total,
+            pos: AtomicU64::new(0),
+            kept: AtomicU64::new(0),
+            next_tenth: AtomicU64::new(1),
+            last_line_s: AtomicU64::new(0),
+            started: Instant::now(),
+        }
+    }
+
     fn set_position(&self, pos: u64) {
         self.pos.store(pos, Ordering::Relaxed);
         self.report(pos);
@@ -43,27 +66,47 @@ impl LogBar {
         self.report(self.pos.fetch_add(1, Ordering::Relaxed) + 1);
     }
 
-    /// Prints a line if `pos` reached a tenth not printed yet.
+    /// Prints a line if `pos` reached a tenth not printed yet, or the last line is
+    /// [`LOG_EVERY_S`] old.
     fn report(&self, pos: u64) {
         let reached = tenths(pos, self.total);
         let mut next = self.next_tenth.load(Ordering::Relaxed);
         while next <= reached {
             match self.next_tenth.compare_exchange(next, reached + 1, Ordering::Relaxed, Ordering::Relaxed) {
-                Ok(_) => {
-                    eprintln!("{}", self.line(pos));
-                    return;
-                }
+                Ok(_) => return self.print(pos),
                 Err(current) => next = current,
             }
         }
+        let now = self.started.elapsed().as_secs();
+        let last = self.last_line_s.load(Ordering::Relaxed);
+        if now >= last + LOG_EVERY_S
+            && self.last_line_s.compare_exchange(last, now, Ordering::Relaxed, Ordering::Relaxed).is_ok()
+        {
+            eprintln!("{}", self.line(pos, self.started.elapsed().as_secs_f64()));
+        }
     }
 
-    fn line(&self, pos: u64) -> String {
+    fn print(&self, pos: u64) {
         let secs = self.started.elapsed().as_secs_f64();
-        let rate = if secs > 0.0 { pos as f64 / secs } else { 0.0 };
+        self.last_line_s.store(secs as u64, Ordering::Relaxed);
+        eprintln!("{}", self.line(pos, secs));
+    }
+
+    /// `prefix pos/total unit (pct%)[, K kept from before], rate/s, secs s[, eta …]`: the rate
+    /// and the ETA count only the units done in this run.
+    fn line(&self, pos: u64, secs: f64) -> String {
+        let kept = self.kept.load(Ordering::Relaxed).min(pos);
+        let rate = if secs > 0.0 { (pos - kept) as f64 / secs } else { 0.0 };
         let unit = if self.unit.is_empty() { String::new() } else { format!(" {}", self.unit) };
+        let kept_note = if kept > 0 { format!(", {kept} kept from before") } else { String::new() };
+        let left = self.total.saturating_sub(pos);
+        let eta = if left > 0 && rate > 0.0 {
+            format!(", eta {}", duration(left as f64 / rate))
+        } else {
+            String::new()
+        };
         format!(
-            "{} {pos}/{}{unit} ({}%), {rate:.1}/s, {secs:.0} s",
+            "{} {pos}/{}{unit} ({}%){kept_note}, {rate:.1}/s, {secs:.0} s{eta}",
             self.prefix,
             self.total,
             (pos * 100).checked_div(self.total).unwrap_or(100)
@@ -91,16 +134,9 @@ impl Bar {
                 b.set_style(style.progress_chars("=> "));
             }
             b.set_prefix(prefix.to_owned());
-            Kind::Terminal(b)
+            Kind::Terminal(b, AtomicU64::new(0))
         } else {
-            Kind::Log(LogBar {
-                prefix: format!("{prefix:>width$}"),
-                unit,
-                total,
-                pos: AtomicU64::new(0),
-                next_tenth: AtomicU64::new(1),
-                started: Instant::now(),
-            })
+            Kind::Log(LogBar::new(format!("{prefix:>width$}"), unit, total))
         };
         Self { kind }
     }
@@ -108,22 +144,41 @@ impl Bar {
     pub fn set_position(&self, pos: u64) {
         match &self.kind {
             Kind::Hidden => {}
-            Kind::Terminal(b) => b.set_position(pos),
+            Kind::Terminal(b, _) => b.set_position(pos),
             Kind::Log(l) => l.set_position(pos),
+        }
+    }
+
+    /// `pos` units done, `kept` of them done before this run (read back from a checkpoint, not
+    /// worked): the rate and the ETA leave those out.
+    pub fn set_progress(&self, pos: u64, kept: u64) {
+        match &self.kind {
+            Kind::Hidden => {}
+            Kind::Terminal(b, last_kept) => {
+                b.set_position(pos);
+                // indicatif's ETA follows the recent steps: start it again after a jump.
+                if last_kept.swap(kept, Ordering::Relaxed) != kept {
+                    b.reset_eta();
+                }
+            }
+            Kind::Log(l) => {
+                l.kept.store(kept, Ordering::Relaxed);
+                l.set_position(pos);
+            }
         }
     }
 
     pub fn inc(&self) {
         match &self.kind {
             Kind::Hidden => {}
-            Kind::Terminal(b) => b.inc(1),
+            Kind::Terminal(b, _) => b.inc(1),
             Kind::Log(l) => l.inc(),
         }
     }
 
     /// Clears the bar (a terminal) or does nothing more (the last tenth was logged).
     pub fn finish(&self) {
-        if let Kind::Terminal(b) = &self.kind {
+        if let Kind::Terminal(b, _) = &self.kind {
             b.finish_and_clear();
         }
     }
@@ -284,14 +339,7 @@ mod tests {
 
     #[test]
     fn log_bar_reports_each_tenth_once() {
-        let l = LogBar {
-            prefix: "map".into(),
-            unit: "frames",
-            total: 20,
-            pos: AtomicU64::new(0),
-            next_tenth: AtomicU64::new(1),
-            started: Instant::now(),
-        };
+        let l = LogBar::new("map".into(), "frames", 20);
         l.set_position(1);
         assert_eq!(l.next_tenth.load(Ordering::Relaxed), 1, "no tenth reached yet");
         l.set_position(2);
@@ -300,19 +348,27 @@ mod tests {
         assert_eq!(l.next_tenth.load(Ordering::Relaxed), 2, "the same tenth is not logged twice");
         l.set_position(11);
         assert_eq!(l.next_tenth.load(Ordering::Relaxed), 6, "skipped tenths make one line");
-        assert!(l.line(11).starts_with("map 11/20 frames (55%)"), "{}", l.line(11));
+        assert!(
+            l.line(11, 1.0).starts_with("map 11/20 frames (55%), 11.0/s, 1 s, eta"),
+            "{}",
+            l.line(11, 1.0)
+        );
+    }
+
+    #[test]
+    fn log_bar_rates_and_etas_leave_out_the_work_kept_from_before() {
+        let l = LogBar::new("floor map views".into(), "views", 100);
+        l.kept.store(40, Ordering::Relaxed);
+        // 60 done, 40 of them read back: 20 worked in 10 s, 40 left at 2 a second.
+        let line = l.line(60, 10.0);
+        assert_eq!(line, "floor map views 60/100 views (60%), 40 kept from before, 2.0/s, 10 s, eta 20 s");
+        assert!(!l.line(100, 10.0).contains("eta"), "no eta once done");
+        assert!(!LogBar::new("x".into(), "", 5).line(0, 0.0).contains("eta"), "no eta without a rate");
     }
 
     #[test]
     fn log_bar_counts_every_inc_from_many_threads() {
-        let l = LogBar {
-            prefix: "bench".into(),
-            unit: "",
-            total: 4000,
-            pos: AtomicU64::new(0),
-            next_tenth: AtomicU64::new(1),
-            started: Instant::now(),
-        };
+        let l = LogBar::new("bench".into(), "", 4000);
         std::thread::scope(|s| {
             for _ in 0..4 {
                 s.spawn(|| (0..1000).for_each(|_| l.inc()));

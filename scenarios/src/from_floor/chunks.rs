@@ -97,6 +97,11 @@ impl ChunkStore {
         self.dir.join(format!("views.{chunk:08}.koalachunk"))
     }
 
+    /// Whether chunk `chunk`'s file is here (whole or not: [`Self::load`] checks it).
+    pub(crate) fn has(&self, chunk: u64) -> bool {
+        self.path(chunk).is_file()
+    }
+
     /// Chunk `chunk`, when it is kept here.
     pub(crate) fn load(&self, chunk: u64) -> Result<Option<Chunk>> {
         let path = self.path(chunk);

@@ -11,9 +11,9 @@ use koala_localize::{
     compact_ivf_params, write_streamed,
 };
 
-use super::FloorMapOptions;
 use super::chunks::ChunkStore;
 use super::plan::Plan;
+use super::{FloorMapOptions, FloorProgress};
 use crate::error::{Result, ScenarioError};
 use crate::scenario::Scenario;
 
@@ -45,13 +45,13 @@ impl KeypointBatches for StoredChunks<'_> {
 /// Builds `method`'s floor map of the scenario (as [`super::build_floor_map`]) and writes it
 /// to `out` as a compact map with the default index ([`compact_ivf_params`]). The chunks are
 /// kept in `options.checkpoints` (a build that resumes), else in a temporary folder beside
-/// `out`, removed at the end. `progress(done, views)` follows the views.
+/// `out`, removed at the end. `progress` follows the views ([`FloorProgress`]).
 pub fn build_floor_compact(
     scenario: &Scenario,
     method: Method,
     options: &FloorMapOptions,
     out: &Path,
-    progress: &(dyn Fn(u64, u64) + Sync),
+    progress: &(dyn Fn(FloorProgress) + Sync),
 ) -> Result<StreamedMap> {
     let mut maps = build_floor_compacts(scenario, &[method], options, &[out.to_owned()], progress)?;
     Ok(maps.pop().expect("one map a method"))
@@ -66,7 +66,7 @@ pub fn build_floor_compacts(
     methods: &[Method],
     options: &FloorMapOptions,
     outs: &[PathBuf],
-    progress: &(dyn Fn(u64, u64) + Sync),
+    progress: &(dyn Fn(FloorProgress) + Sync),
 ) -> Result<Vec<StreamedMap>> {
     assert_eq!(methods.len(), outs.len(), "one output a method");
     let plan = Plan::new(scenario, methods, options)?;

@@ -62,6 +62,22 @@ pub(crate) const VIEWS_PER_BATCH: usize = 4 * FRAMES_PER_TASK;
 /// divide (about a minute of work on 2 cores).
 pub const DEFAULT_VIEWS_PER_CHUNK: u64 = 1024;
 
+/// Where a floor-map build stands, for its progress display: handed to the build's `progress`
+/// callback as views are done.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct FloorProgress {
+    /// Views done so far: rendered and extracted now, or read back from kept chunks.
+    pub done: u64,
+    /// Of `done`, the views read back from chunks kept from before (nothing rendered), so a
+    /// rate and an ETA can count only the views rendered now.
+    pub kept: u64,
+    /// Views in chunks that every method had kept when the build started: what this build
+    /// resumes from (known before the first view; `kept` reaches it as they are read back).
+    pub resumed: u64,
+    /// Views of the whole build (of the shard's chunks, for a shard).
+    pub total: u64,
+}
+
 /// What to build.
 #[derive(Clone, Debug)]
 pub struct FloorMapOptions {
@@ -110,12 +126,12 @@ pub(crate) fn mapping_region(scenario: &Scenario) -> Result<([f64; 4], f64)> {
 
 /// Builds `method`'s map of the scenario's floor from rendered views (see the module docs).
 /// With `options.checkpoints`, finished chunks of views are kept there and read back instead
-/// of rendered again. `progress(done, views)` follows the views.
+/// of rendered again. `progress` follows the views ([`FloorProgress`]).
 pub fn build_floor_map(
     scenario: &Scenario,
     method: Method,
     options: &FloorMapOptions,
-    progress: &(dyn Fn(u64, u64) + Sync),
+    progress: &(dyn Fn(FloorProgress) + Sync),
 ) -> Result<Map> {
     let mut maps = build_floor_maps(scenario, &[method], options, progress)?;
     Ok(maps.pop().expect("one map a method"))
@@ -128,7 +144,7 @@ pub fn build_floor_maps(
     scenario: &Scenario,
     methods: &[Method],
     options: &FloorMapOptions,
-    progress: &(dyn Fn(u64, u64) + Sync),
+    progress: &(dyn Fn(FloorProgress) + Sync),
 ) -> Result<Vec<Map>> {
     let plan = Plan::new(scenario, methods, options)?;
     let stores = plan.stores(options.checkpoints.as_deref())?;
@@ -185,7 +201,7 @@ pub fn build_floor_shard(
     options: &FloorMapOptions,
     shard: Shard,
     dir: &Path,
-    progress: &(dyn Fn(u64, u64) + Sync),
+    progress: &(dyn Fn(FloorProgress) + Sync),
 ) -> Result<FloorShardSummary> {
     let plan = Plan::new(scenario, methods, options)?;
     let stores = plan.stores(Some(dir))?;

@@ -16,7 +16,7 @@ use koala_synth::{RobotPose, dataset::RunKind};
 
 use super::chunks::{Chunk, ChunkKey, ChunkStore};
 use super::grid::{ViewGrid, holds};
-use super::{FloorMapOptions, VIEWS_PER_BATCH, mapping_region};
+use super::{FloorMapOptions, FloorProgress, VIEWS_PER_BATCH, mapping_region};
 use crate::error::{Result, ScenarioError};
 use crate::localization::{localize_err, pixel_calibration};
 use crate::render_pool::RenderPool;
@@ -240,12 +240,13 @@ impl<'a> Plan<'a> {
     /// Chunk `c` of every method, each read from its store when kept there; the views are
     /// rendered once for the methods whose chunk is not kept (and kept now). Each chunk comes
     /// with whether it was kept from before.
+    /// `progress(views, kept)` counts the views done, `kept` when they were read back.
     fn chunk(
         &self,
         c: u64,
         stores: &[Option<ChunkStore>],
         pool: &RenderPool<'_>,
-        progress: &dyn Fn(u64),
+        progress: &dyn Fn(u64, bool),
     ) -> Result<Vec<(Chunk, bool)>> {
         let mut out: Vec<Option<(Chunk, bool)>> = Vec::with_capacity(stores.len());
         for s in stores {
@@ -253,9 +254,10 @@ impl<'a> Plan<'a> {
         }
         let need: Vec<usize> = (0..out.len()).filter(|&m| out[m].is_none()).collect();
         if need.is_empty() {
-            progress(self.views_in(c));
+            progress(self.views_in(c), true);
         } else {
-            for (&m, chunk) in need.iter().zip(self.render_chunk(c, &need, pool, progress)?) {
+            let rendered = |n: u64| progress(n, false);
+            for (&m, chunk) in need.iter().zip(self.render_chunk(c, &need, pool, &rendered)?) {
                 if let Some(s) = &stores[m] {
                     s.save(c, &chunk)?;
                 }
@@ -267,19 +269,30 @@ impl<'a> Plan<'a> {
 
     /// Chunks `chunks` in order, each method's read from its store when kept there, else
     /// rendered (and kept), handed to `each` (one entry a method, with whether it was kept).
-    /// `progress(done, views)` follows the views of `chunks`.
+    /// `progress` follows the views of `chunks` ([`FloorProgress`]).
     pub(super) fn for_chunks(
         &self,
         chunks: &[u64],
         stores: &[Option<ChunkStore>],
-        progress: &(dyn Fn(u64, u64) + Sync),
+        progress: &(dyn Fn(FloorProgress) + Sync),
         mut each: impl FnMut(u64, Vec<(Chunk, bool)>),
     ) -> Result<()> {
+        use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
         let pool = RenderPool::new(&self.world.camera, &self.floor);
         let total: u64 = chunks.iter().map(|&c| self.views_in(c)).sum();
-        let done = std::sync::atomic::AtomicU64::new(0);
-        let step = |n: u64| progress(done.fetch_add(n, std::sync::atomic::Ordering::Relaxed) + n, total);
-        progress(0, total);
+        // Kept for every method: read back, never rendered (a chunk file that turns out
+        // damaged is refused when it is read).
+        let resumed: u64 = chunks
+            .iter()
+            .filter(|&&c| stores.iter().all(|s| s.as_ref().is_some_and(|s| s.has(c))))
+            .map(|&c| self.views_in(c))
+            .sum();
+        let (done, kept) = (AtomicU64::new(0), AtomicU64::new(0));
+        let step = |n: u64, was_kept: bool| {
+            let kept = if was_kept { kept.fetch_add(n, Relaxed) + n } else { kept.load(Relaxed) };
+            progress(FloorProgress { done: done.fetch_add(n, Relaxed) + n, kept, resumed, total });
+        };
+        progress(FloorProgress { done: 0, kept: 0, resumed, total });
         for &c in chunks {
             let found = self.chunk(c, stores, &pool, &step)?;
             each(c, found);
