@@ -10,7 +10,9 @@
 //! nearest centroid (highest dot product, ties to the lower centroid). Search: each query scans
 //! the rows of its `nprobe` nearest lists (exactly with f32 rows; with i8 codes approximately,
 //! then re-ranks the best candidates exactly) and keeps the top k by the same score and tie
-//! rule as [`BruteForceIndex`](super::BruteForceIndex).
+//! rule as [`BruteForceIndex`](super::BruteForceIndex). The queries of one call (a frame's
+//! keypoints) are scanned together, list by list ([`scan`]), with the results of a scan query
+//! by query.
 //!
 //! Scores come from the same kernel as the exact index (the sequential sum over dimensions of
 //! the same normalised values), so with f32 rows and `nprobe = nlist` the results equal the
@@ -23,9 +25,9 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::knn::{KnnIndex, Neighbor, TopK, max_score, normalize, to_tiles};
-use super::pq4::{Lut, Pq4, block_sums_best, pq4_rerank_candidates};
-use super::sq8::{Candidates, Codes, Sq8, rerank_candidates};
+use super::knn::{KnnIndex, Neighbor, normalize, to_tiles};
+use super::pq4::Pq4;
+use super::sq8::{Codes, Sq8};
 use crate::error::{LocalizeError, Result};
 use crate::mapped::Slab;
 
@@ -45,8 +47,9 @@ pub const MAX_NLIST: usize = 1 << 20;
 pub(crate) const IVF_TILE: usize = 32;
 /// Rows per parallel assignment task, fixed so the split does not depend on the thread count.
 const ASSIGN_CHUNK: usize = 512;
-/// Queries per parallel search task.
-const QUERY_CHUNK: usize = 8;
+/// Queries per parallel search task, scanned together list by list ([`scan`]): a frame's
+/// keypoints (up to about a hundred) are one task.
+const QUERY_BATCH: usize = 128;
 /// Marks a padding slot of a list.
 pub(crate) const PAD: u32 = u32::MAX;
 
@@ -272,185 +275,9 @@ impl IvfIndex {
         }
         let nprobe = nprobe.clamp(1, self.nlist);
         Ok(queries
-            .par_chunks(QUERY_CHUNK * dim)
-            .flat_map_iter(|chunk| {
-                let mut scores = Vec::with_capacity(self.centroid_tiles.len() / dim);
-                let mut order: Vec<u32> = Vec::with_capacity(self.nlist);
-                let mut keys: Vec<u64> = Vec::with_capacity(self.nlist);
-                let mut q = vec![0.0f32; dim];
-                let mut w = Vec::with_capacity(dim);
-                let mut lut = Lut::default();
-                chunk
-                    .chunks_exact(dim)
-                    .map(|raw| {
-                        q.copy_from_slice(raw);
-                        normalize(&mut q);
-                        self.probe(&q, nprobe, &mut scores, &mut keys, &mut order);
-                        match (&self.sq8, &self.pq4) {
-                            (Some(sq8), Some(pq4)) => {
-                                let r = candidates.unwrap_or_else(|| pq4_rerank_candidates(k)).min(self.len);
-                                self.scan_pq4(pq4, sq8, &q, k, r, &order, &scores, &mut lut)
-                            }
-                            (Some(sq8), None) => {
-                                let r = candidates.unwrap_or_else(|| rerank_candidates(k)).min(self.len);
-                                self.scan_i8(sq8, &q, k, r, &order, &mut w)
-                            }
-                            _ => self.scan_f32(&q, k, &order),
-                        }
-                    })
-                    .collect::<Vec<_>>()
-            })
+            .par_chunks(QUERY_BATCH * dim)
+            .flat_map_iter(|batch| self.search_batch(batch, k, nprobe, candidates))
             .collect())
-    }
-
-    /// The `nprobe` best lists of a normalised query, into `order`, best first (by higher
-    /// score, then lower list; `keys` is scratch).
-    fn probe(
-        &self,
-        q: &[f32],
-        nprobe: usize,
-        scores: &mut Vec<f32>,
-        keys: &mut Vec<u64>,
-        order: &mut Vec<u32>,
-    ) {
-        centroid_scores(&self.centroid_tiles, self.dim, q, scores);
-        // One u64 a list whose ascending order is (higher score, lower list), so that the
-        // selection compares plain integers: the score's bits mapped to an unsigned key in
-        // `f32::total_cmp`'s order, inverted, above the list.
-        keys.clear();
-        keys.extend(scores[..self.nlist].iter().zip(0u32..).map(|(&s, l)| {
-            let bits = s.to_bits();
-            let ordered = if bits >> 31 == 1 { !bits } else { bits | 1 << 31 };
-            u64::from(!ordered) << 32 | u64::from(l)
-        }));
-        if nprobe < self.nlist {
-            keys.select_nth_unstable(nprobe - 1);
-            keys.truncate(nprobe);
-        }
-        // Nearest lists first: the best candidates come early, so the scans' floors rise
-        // soon and fewer rows are pushed. (The results do not depend on the order: the
-        // candidates and neighbours kept are the best under a total order.)
-        keys.sort_unstable();
-        order.clear();
-        order.extend(keys.iter().map(|&k| k as u32));
-    }
-
-    /// The slot ranges of the tiles of the probed lists.
-    fn probed_tiles<'a>(&'a self, order: &'a [u32]) -> impl Iterator<Item = usize> + 'a {
-        order.iter().flat_map(move |&l| {
-            (self.list_starts[l as usize]..self.list_starts[l as usize + 1]).step_by(IVF_TILE)
-        })
-    }
-
-    /// Scans the probed lists' f32 rows exactly.
-    fn scan_f32(&self, q: &[f32], k: usize, order: &[u32]) -> Vec<Neighbor> {
-        let dim = self.dim;
-        let mut top = TopK::new(k);
-        let mut tile_score = [0.0f32; IVF_TILE];
-        let ids: &[u32] = &self.ids;
-        for t0 in self.probed_tiles(order) {
-            crate::geometry::knn::tile_scores_best(
-                &self.tiles[t0 * dim..(t0 + IVF_TILE) * dim],
-                q,
-                &mut tile_score,
-            );
-            // Padding rows can only raise the maximum, so the skip never drops a neighbour.
-            if max_score(&tile_score) < top.floor() {
-                continue;
-            }
-            for (&id, &s) in ids[t0..t0 + IVF_TILE].iter().zip(&tile_score) {
-                if id != PAD {
-                    top.push(id, s);
-                }
-            }
-        }
-        top.into_neighbors()
-    }
-
-    /// Scans the probed lists' i8 codes for [`rerank_candidates`] candidates (by slot), then
-    /// re-ranks them exactly (or by their decoded codes, without f32 rows).
-    fn scan_i8(
-        &self,
-        sq8: &Sq8,
-        q: &[f32],
-        k: usize,
-        r: usize,
-        order: &[u32],
-        w: &mut Vec<i16>,
-    ) -> Vec<Neighbor> {
-        sq8.weights(q, w);
-        let mut candidates = Candidates::new(r.max(k));
-        let mut tile_score = [0i32; IVF_TILE];
-        let ids: &[u32] = &self.ids;
-        let codes: &[i8] = &sq8.tiles;
-        for t0 in self.probed_tiles(order) {
-            crate::geometry::sq8::tile_scores_i8_best(
-                Sq8::tile::<IVF_TILE>(codes, sq8.padded, t0),
-                w,
-                &mut tile_score,
-            );
-            // Scores are integers; as f32 they keep their order (ties stay ties or merge, and
-            // merged ties go to the lower index, deterministically).
-            let best = tile_score.iter().copied().max().unwrap_or(i32::MIN) as f32;
-            if best < candidates.floor() {
-                continue;
-            }
-            for (slot, (&id, &s)) in (t0 as u32..).zip(ids[t0..t0 + IVF_TILE].iter().zip(&tile_score)) {
-                if id != PAD {
-                    candidates.push(slot, s as f32);
-                }
-            }
-        }
-        sq8.rerank::<IVF_TILE>(q, candidates, ids, k)
-    }
-
-    /// Scans the probed lists' 4-bit codes for `r` candidates (by slot), then re-ranks them
-    /// exactly (or by their i8 codes, without f32 rows). `scores` are the query's centroid
-    /// scores.
-    #[allow(clippy::too_many_arguments)]
-    fn scan_pq4(
-        &self,
-        pq4: &Pq4,
-        sq8: &Sq8,
-        q: &[f32],
-        k: usize,
-        r: usize,
-        order: &[u32],
-        scores: &[f32],
-        lut: &mut Lut,
-    ) -> Vec<Neighbor> {
-        pq4.lut(q, lut);
-        let mut candidates = Candidates::new(r.max(k));
-        let mut sums = [0u16; IVF_TILE];
-        let ids: &[u32] = &self.ids;
-        for &l in order {
-            let base = scores[l as usize] + lut.bias;
-            let (start, end) = (self.list_starts[l as usize], self.list_starts[l as usize + 1]);
-            for t0 in (start..end).step_by(IVF_TILE) {
-                // The sums that can reach the floor, one below for rounding: `push` decides on
-                // the score itself.
-                let floor = candidates.floor();
-                // A margin of a few ulps of the scores' size keeps a row whose computed score
-                // equals the floor whatever the rounding of `floor − base` (the skip must not
-                // depend on when the floor rose, i.e. on the scan order).
-                let least = if floor == f32::NEG_INFINITY {
-                    0
-                } else {
-                    let tol = 8.0 * f32::EPSILON * (floor.abs() + base.abs() + lut.delta * 65535.0);
-                    (((floor - base - tol) / lut.delta).ceil().clamp(1.0, 65536.0) - 1.0) as u16
-                };
-                let mut pass = block_sums_best(pq4.block(t0 / IVF_TILE), &lut.bytes, least, &mut sums);
-                while pass != 0 {
-                    let i = pass.trailing_zeros() as usize;
-                    pass &= pass - 1;
-                    let id = ids[t0 + i];
-                    if id != PAD {
-                        candidates.push((t0 + i) as u32, base + lut.delta * f32::from(sums[i]));
-                    }
-                }
-            }
-        }
-        sq8.rerank::<1>(q, candidates, ids, k)
     }
 }
 
@@ -601,6 +428,7 @@ pub(crate) fn lists_of(labels: &[u32], nlist: usize) -> Result<(Vec<usize>, Vec<
 }
 
 mod parts;
+mod scan;
 #[cfg(test)]
 mod tests;
 

@@ -106,6 +106,36 @@ fn identical_for_any_thread_count() {
     }
 }
 
+/// Queries scanned together, list by list, get exactly what each gets alone: in batches of
+/// every size, for each kind of codes, with and without the f32 rows kept for re-ranking (a
+/// compact map's index has none). The queries sit near the data, as a frame's do, so that
+/// several probe one list.
+#[test]
+fn a_batch_of_queries_gets_what_each_query_gets_alone() {
+    let dim = 30;
+    let data = clustered(20_000, dim, 40, 0.1, 41);
+    let queries = clustered(300, dim, 40, 0.1, 41 ^ 0x77);
+    for codes in [Codes::F32, Codes::I8, Codes::Pq4] {
+        for drop in [false, true] {
+            let mut ivf = IvfIndex::new(&data, dim, IvfParams::new(141, 12).with_codes(codes)).unwrap();
+            if drop {
+                ivf.drop_rows();
+            }
+            let alone: Vec<Vec<Neighbor>> =
+                queries.chunks_exact(dim).flat_map(|q| ivf.search(q, 20).unwrap()).collect();
+            for size in [2, 7, 128, 300] {
+                let together: Vec<Vec<Neighbor>> =
+                    queries.chunks(size * dim).flat_map(|b| ivf.search(b, 20).unwrap()).collect();
+                assert_eq!(
+                    bits(&together),
+                    bits(&alone),
+                    "{codes:?}, rows dropped {drop}, batches of {size}"
+                );
+            }
+        }
+    }
+}
+
 #[test]
 fn i8_and_pq4_codes_rerank_to_exact_scores_and_keep_the_recall() {
     let (n, dim) = (30_000, 30);
