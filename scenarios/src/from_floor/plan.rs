@@ -239,8 +239,8 @@ impl<'a> Plan<'a> {
 
     /// Chunk `c` of every method, each read from its store when kept there; the views are
     /// rendered once for the methods whose chunk is not kept (and kept now). Each chunk comes
-    /// with whether it was kept from before.
-    /// `progress(views, kept)` counts the views done, `kept` when they were read back.
+    /// with whether it was kept from before. `progress(views, kept)` counts the views done,
+    /// with `kept` when they were read back rather than rendered.
     fn chunk(
         &self,
         c: u64,
