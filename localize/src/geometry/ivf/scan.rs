@@ -4,7 +4,8 @@
 //! batch is then scanned list by list: each probed list's tiles are read once for every query
 //! of the batch that probes it, so a tile is scored against those queries while it is in L1.
 //! A frame's keypoints come from one patch of floor, so their probe sets overlap (on a 36 m²
-//! SEG-SIM-3 map a frame's 40 queries probe each of their lists 1.8 times on average): the scan
+//! SEG-SIM-3 map a frame's 40 queries probe each of their lists 1.8 times on average,
+//! `docs/bench/knn-batch/probe_overlap.py`): the scan
 //! reads the lists' memory about that much less often than query by query.
 //!
 //! The results equal a scan query by query, bit for bit. Each query keeps the best entries
@@ -86,8 +87,9 @@ impl IvfIndex {
             keys.select_nth_unstable(nprobe - 1);
             keys.truncate(nprobe);
         }
-        // Nearest lists first: the best candidates come early, so the scans' floors rise
-        // soon and fewer rows are pushed. (The results do not depend on the order: the
+        // Nearest lists first, for the PQ4 scan, which goes query by query: the best
+        // candidates come early, so its floor rises soon and fewer rows are pushed. The batched
+        // scans regroup the probes by list. (The results do not depend on the order: the
         // candidates and neighbours kept are the best under a total order.)
         keys.sort_unstable();
         order.clear();
