@@ -86,7 +86,13 @@ fn map_from_floor(args: &MapArgs, out: &Path, json: bool) -> anyhow::Result<()> 
     };
     let scenario = koala_scenarios::load(args.scenario.as_deref().context("--scenario is required")?)?;
     let bar = std::sync::OnceLock::new();
+    let last = std::sync::Mutex::new(FloorProgress::default());
     let progress = |p: FloorProgress| {
+        if let Ok(mut l) = last.lock()
+            && p.done >= l.done
+        {
+            *l = p;
+        }
         let b = bar.get_or_init(|| {
             if p.resumed > 0 && !json {
                 eprintln!(
@@ -103,6 +109,15 @@ fn map_from_floor(args: &MapArgs, out: &Path, json: bool) -> anyhow::Result<()> 
     let finish = || {
         if let Some(b) = bar.get() {
             b.finish();
+        }
+        let p = *last.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let rendered = p.done - p.kept;
+        if rendered > 0 && !json {
+            eprintln!(
+                "floor tiles: {} drawn for {rendered} views rendered, {:.2} a view",
+                p.tiles_drawn,
+                p.tiles_drawn as f64 / rendered as f64
+            );
         }
     };
     if let Some(shard) = args.shard {

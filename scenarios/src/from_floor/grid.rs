@@ -82,6 +82,26 @@ impl ViewGrid {
         order
     }
 
+    /// [`ViewGrid::band_order`] of `views`, cut into its columns: the views of one grid
+    /// column each, in the order to render them.
+    pub fn band_columns(&self, views: &[u64]) -> Vec<Vec<u64>> {
+        let cols = self.cells[0];
+        let mut columns: Vec<Vec<u64>> = Vec::new();
+        for v in self.band_order(views) {
+            match columns.last_mut() {
+                Some(c) if c[0] % cols == v % cols => c.push(v),
+                _ => columns.push(vec![v]),
+            }
+        }
+        columns
+    }
+
+    /// The most views of one grid column among `views_per_chunk` consecutive views (row-major):
+    /// how many rows a column of a chunk spans.
+    pub fn rows_per_chunk_column(&self, views_per_chunk: u64) -> u64 {
+        views_per_chunk.div_ceil(self.cells[0].max(1)).min(self.cells[1]).max(1)
+    }
+
     /// The centre of view `v`'s full (unclipped) cell.
     pub fn centre(&self, v: u64) -> [f64; 2] {
         let (i, j) = ((v % self.cells[0]) as f64, (v / self.cells[0]) as f64);
@@ -130,6 +150,18 @@ mod tests {
         let mut sorted = order.clone();
         sorted.sort_unstable();
         assert_eq!(sorted, (2..9).collect::<Vec<_>>(), "a permutation");
+    }
+
+    #[test]
+    fn band_columns_cut_the_band_order_at_each_column() {
+        let grid = ViewGrid { region_m: [0.0, 0.0, 4.0, 3.0], step_m: [1.0, 1.0], cells: [4, 3] };
+        let views: Vec<u64> = (2..9).collect();
+        let columns = grid.band_columns(&views);
+        assert_eq!(columns, vec![vec![4, 8], vec![5], vec![2, 6], vec![7, 3]]);
+        assert_eq!(columns.concat(), grid.band_order(&views));
+        assert_eq!(grid.rows_per_chunk_column(7), 2);
+        assert_eq!(grid.rows_per_chunk_column(1), 1);
+        assert_eq!(grid.rows_per_chunk_column(100), 3);
     }
 
     #[test]

@@ -26,8 +26,9 @@
 //! as its build alone ([`plan`]).
 //!
 //! Determinism: a view's pose and noise stream depend on its index only, and the views are
-//! rendered [`FRAMES_PER_TASK`] at a time with per-worker tile caches (which change speed,
-//! never values), so the map's bytes do not depend on the thread count.
+//! rendered a grid column at a time, each worker along its own strip of columns with its own
+//! tile cache (which changes speed, never values; [`strips`]), so the map's bytes do not
+//! depend on the thread count.
 
 use std::path::{Path, PathBuf};
 
@@ -36,7 +37,6 @@ use koala_synth::dataset::RunKind;
 use serde::Serialize;
 
 use crate::error::{Result, ScenarioError};
-use crate::render_pool::FRAMES_PER_TASK;
 use crate::scenario::{RunPath, Scenario};
 use crate::synth::Shard;
 
@@ -44,6 +44,7 @@ pub mod chunks;
 mod compact;
 mod grid;
 mod plan;
+mod strips;
 
 pub use compact::{build_floor_compact, build_floor_compacts};
 pub use grid::ViewGrid;
@@ -55,8 +56,6 @@ use plan::Plan;
 pub const VIEW_OVERLAP: f64 = 0.1;
 /// The most views one floor map may take.
 pub const MAX_VIEWS: u64 = u32::MAX as u64;
-/// Views rendered and extracted between two progress reports (and held in memory at once).
-pub(crate) const VIEWS_PER_BATCH: usize = 4 * FRAMES_PER_TASK;
 
 /// Views a chunk holds by default: the unit a build keeps and resumes from, and that shards
 /// divide (about a minute of work on 2 cores).
@@ -76,6 +75,10 @@ pub struct FloorProgress {
     pub resumed: u64,
     /// Views of the whole build (of the shard's chunks, for a shard).
     pub total: u64,
+    /// Floor tiles drawn so far for the views rendered now (`done - kept` of them). Tiles a
+    /// view tell how well the render order reuses them: the least is the view step's area
+    /// over a tile's (about 11.7 with the paper's camera).
+    pub tiles_drawn: u64,
 }
 
 /// What to build.

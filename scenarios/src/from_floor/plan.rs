@@ -16,10 +16,10 @@ use koala_synth::{RobotPose, dataset::RunKind};
 
 use super::chunks::{Chunk, ChunkKey, ChunkStore};
 use super::grid::{ViewGrid, holds};
-use super::{FloorMapOptions, FloorProgress, VIEWS_PER_BATCH, mapping_region};
+use super::strips::StripPool;
+use super::{FloorMapOptions, FloorProgress, mapping_region};
 use crate::error::{Result, ScenarioError};
 use crate::localization::{localize_err, pixel_calibration};
-use crate::render_pool::RenderPool;
 use crate::scenario::Scenario;
 use crate::synth::World;
 
@@ -153,8 +153,8 @@ impl<'a> Plan<'a> {
         &self,
         c: u64,
         need: &[usize],
-        pool: &RenderPool<'_>,
-        progress: &dyn Fn(u64),
+        pool: &StripPool<'_>,
+        progress: &(dyn Fn(u64) + Sync),
     ) -> Result<Vec<Chunk>> {
         let extractors: Vec<Extractor> = need.iter().map(|&m| self.extractors[m].clone()).collect();
         let dims: Vec<usize> = extractors.iter().map(|e| e.method().descriptor_kind().dim()).collect();
@@ -162,11 +162,14 @@ impl<'a> Plan<'a> {
         let views: Vec<u64> = (first..(first + self.views_per_chunk).min(self.grid.views())).collect();
         let camera = &self.world.camera;
         type Kept = Vec<(u64, Vec<[f64; 2]>, Vec<f32>)>;
-        // Rendered a column of the chunk's rows at a time (see `ViewGrid::band_order`), so that
-        // the tile caches keep the floor the next column's views share; kept in view order.
+        // Rendered a column of the chunk's rows at a time (see `ViewGrid::band_order`), each
+        // worker along its own strip of columns (`strips`), so that its tile cache keeps the
+        // floor the next column's views share; kept in view order.
+        let columns = self.grid.band_columns(&views);
         let mut found: Vec<Option<Kept>> = vec![None; views.len()];
-        for batch in self.grid.band_order(&views).chunks(VIEWS_PER_BATCH) {
-            let results = pool.map(batch, |cache, v| {
+        let results = pool.map(
+            &columns,
+            |cache, v| {
                 let centre = self.grid.centre(v);
                 let start = [centre[0] - self.offset[0], centre[1] - self.offset[1]];
                 let motion = Self::motion_at(start, self.heading_rad, self.velocity_m_s);
@@ -204,11 +207,13 @@ impl<'a> Plan<'a> {
                     kept.push((f.keypoints.len() as u64, positions, descriptors));
                 }
                 Ok(kept)
-            })?;
-            for (&v, r) in batch.iter().zip(results) {
+            },
+            progress,
+        )?;
+        for (column, kept) in columns.iter().zip(results) {
+            for (&v, r) in column.iter().zip(kept) {
                 found[(v - first) as usize] = Some(r);
             }
-            progress(batch.len() as u64);
         }
         let mut chunks = vec![Chunk::default(); need.len()];
         for view in found.into_iter().flatten() {
@@ -245,8 +250,8 @@ impl<'a> Plan<'a> {
         &self,
         c: u64,
         stores: &[Option<ChunkStore>],
-        pool: &RenderPool<'_>,
-        progress: &dyn Fn(u64, bool),
+        pool: &StripPool<'_>,
+        progress: &(dyn Fn(u64, bool) + Sync),
     ) -> Result<Vec<(Chunk, bool)>> {
         let mut out: Vec<Option<(Chunk, bool)>> = Vec::with_capacity(stores.len());
         for s in stores {
@@ -278,7 +283,8 @@ impl<'a> Plan<'a> {
         mut each: impl FnMut(u64, Vec<(Chunk, bool)>),
     ) -> Result<()> {
         use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
-        let pool = RenderPool::new(&self.world.camera, &self.floor);
+        let rows = self.grid.rows_per_chunk_column(self.views_per_chunk);
+        let pool = StripPool::new(&self.world.camera, &self.floor, self.grid.step_m, rows);
         let total: u64 = chunks.iter().map(|&c| self.views_in(c)).sum();
         // Kept for every method: read back, never rendered (a chunk file that turns out
         // damaged is refused when it is read).
@@ -290,9 +296,10 @@ impl<'a> Plan<'a> {
         let (done, kept) = (AtomicU64::new(0), AtomicU64::new(0));
         let step = |n: u64, was_kept: bool| {
             let kept = if was_kept { kept.fetch_add(n, Relaxed) + n } else { kept.load(Relaxed) };
-            progress(FloorProgress { done: done.fetch_add(n, Relaxed) + n, kept, resumed, total });
+            let done = done.fetch_add(n, Relaxed) + n;
+            progress(FloorProgress { done, kept, resumed, total, tiles_drawn: pool.tiles_drawn() });
         };
-        progress(FloorProgress { done: 0, kept: 0, resumed, total });
+        progress(FloorProgress { done: 0, kept: 0, resumed, total, tiles_drawn: 0 });
         for &c in chunks {
             let found = self.chunk(c, stores, &pool, &step)?;
             each(c, found);

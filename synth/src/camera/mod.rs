@@ -313,6 +313,15 @@ impl Camera {
     /// readout at [`CACHE_SIZING_SPEED_M_S`], plus one more strip of tiles for the next frame.
     /// With the defaults that is 110 tiles of ≈ 0.8 MB (≈ 87 MB per cache, per worker).
     pub fn tile_cache(&self, floor: Arc<Floor>) -> TileCache {
+        self.tile_cache_spanning(floor, [0.0, 0.0])
+    }
+
+    /// [`Camera::tile_cache`] with room for frames whose centres sweep a rectangle of
+    /// `extent_m` (x, y metres) instead of one point: for renderers that visit a block of
+    /// views and want every tile the block shares kept until the block is done (the floor
+    /// map renders a column of views, then its neighbour). Each side grows by its extent's
+    /// tiles; a negative or non-finite extent counts as 0.
+    pub fn tile_cache_spanning(&self, floor: Arc<Floor>, extent_m: [f64; 2]) -> TileCache {
         let texel_m = self.texel_m();
         let g = &self.config.geometry;
         let t = &self.config.timing;
@@ -320,8 +329,12 @@ impl Camera {
         let motion_m = CACHE_SIZING_SPEED_M_S * (t.line_time_s * f64::from(g.height_px) + t.exposure_s);
         let side_m = diag_m + motion_m;
         let tile_m = texel_m * TILE_PX as f64;
-        let per_side = (side_m / tile_m).ceil() as usize + 1;
-        TileCache::new(floor, texel_m, TILE_PX, per_side * (per_side + 1))
+        let tiles = |extent: f64| {
+            let extent = if extent.is_finite() { extent.max(0.0) } else { 0.0 };
+            ((side_m + extent) / tile_m).ceil() as usize + 1
+        };
+        let (per_x, per_y) = (tiles(extent_m[0]), tiles(extent_m[1]));
+        TileCache::new(floor, texel_m, TILE_PX, per_x.saturating_mul(per_y + 1))
     }
 
     /// Texel size the camera samples the floor with, metres.
