@@ -16,11 +16,11 @@ pub(crate) struct MatrixRun {
     features: [Feature; 9],
     y: f64,
     /// Smoothstep of the row's fraction in its noise cell.
-    sy: f32,
-    inv_noise_m: f64,
+    pub(super) sy: f32,
+    pub(super) inv_noise_m: f64,
     seam_width_m: f64,
     seam_factor: f32,
-    noise_factor: f32,
+    pub(super) noise_factor: f32,
 }
 
 impl MatrixRun {

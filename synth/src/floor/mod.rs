@@ -16,6 +16,7 @@ mod distributions;
 mod grain;
 mod matrix;
 mod model;
+mod noise_row;
 mod raster;
 mod shape;
 mod tiles;
@@ -26,7 +27,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SynthError};
 use crate::validate::check_range;
-pub(crate) use matrix::{MatrixRun, NoiseRow, apply_noise_row};
 use model::Model;
 use shape::MAX_VERTICES;
 pub use tiles::TileCache;

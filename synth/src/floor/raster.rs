@@ -8,11 +8,12 @@
 use rayon::prelude::*;
 
 use super::grain::Grain;
+use super::matrix::{MatrixRun, NoiseRow};
 use super::model::{Feature, Model};
+use super::noise_row::apply_noise_row_best;
 use super::shape::{self, MAX_VERTICES};
 use super::wear::Mark;
 use super::{FloorClass, FloorRaster, FloorWindow};
-use super::{MatrixRun, NoiseRow, apply_noise_row};
 
 /// Subsamples per pixel along each axis (4 × 4 = 16 bits of a `u16` coverage mask).
 const SUB: usize = 4;
@@ -203,7 +204,7 @@ fn render_rows(model: &Model, m: f64, xs: &[f64], ys: &[f64]) -> (Vec<[f32; 3]>,
                     hi.push(cache.noise(k, ky.wrapping_add(1)));
                 }
                 let noise_row = NoiseRow { k0: k_first, lo: &lo, hi: &hi };
-                apply_noise_row(run, &noise_row, xs, &mut t);
+                apply_noise_row_best(run, &noise_row, xs, &mut t);
             }
             for (px, &t) in row.iter_mut().zip(&t) {
                 *px = [base[0] * t, base[1] * t, base[2] * t];
