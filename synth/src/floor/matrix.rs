@@ -45,11 +45,69 @@ impl MatrixRun {
 /// The Worley part of the texture factor (grain brightness and seam) of each texel centre
 /// `xs[i]` of the run into `out[i]`: the safe loop that [`worley_run_best`]
 /// dispatches. [`apply_noise`] completes it.
+///
+/// Only the features that can be the nearest or the second nearest of some texel of the run
+/// are scanned ([`candidates`]), in their order, so the result is the nine features' bit for
+/// bit; each count has its own unrolled loop, which the compiler vectorises across texels.
 #[inline(always)]
 pub(crate) fn worley_run(run: &MatrixRun, xs: &[f64], out: &mut [f32]) {
-    for (&x, o) in xs.iter().zip(out.iter_mut()) {
-        *o = worley(run, x);
+    let (features, n) = candidates(run, xs);
+    macro_rules! scan {
+        ($($n:literal)*) => {
+            match n {
+                $($n => {
+                    let f: &[Feature; $n] = features[..$n].try_into().expect("n features");
+                    for (&x, o) in xs.iter().zip(out.iter_mut()) {
+                        *o = worley(run, f, x);
+                    }
+                })*
+                _ => {
+                    for (&x, o) in xs.iter().zip(out.iter_mut()) {
+                        *o = worley(run, &run.features, x);
+                    }
+                }
+            }
+        };
     }
+    scan!(1 2 3 4 5 6 7 8);
+}
+
+/// The features of `run` that are the nearest or the second nearest of some point of row
+/// `run.y` between the least and the greatest of `xs`, in their order, and how many. A feature
+/// is left out when two others are nearer than it to every point of that span by a margin
+/// (relative 10⁻⁶ and 10⁻¹² m²) far above the rounding of a squared distance, so it is never
+/// among the two nearest of a texel, and the scan of the rest finds the same two (the first
+/// nearest and the first second-nearest in the features' order, ties included).
+#[inline]
+fn candidates(run: &MatrixRun, xs: &[f64]) -> ([Feature; 9], usize) {
+    let (lo, hi) = xs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| (lo.min(x), hi.max(x)));
+    // No texels, or a NaN among them: scan every feature.
+    if xs.is_empty() || lo.is_nan() || hi.is_nan() || lo > hi {
+        return (run.features, run.features.len());
+    }
+    let y = run.y;
+    // The least and the greatest squared distance from the span to each feature.
+    let bounds = run.features.map(|f| {
+        let dy = y - f.p[1];
+        let (a, b) = ((lo - f.p[0]).abs(), (hi - f.p[0]).abs());
+        let near = if f.p[0] >= lo && f.p[0] <= hi { 0.0 } else { a.min(b) };
+        let far = a.max(b);
+        (near * near + dy * dy, far * far + dy * dy)
+    });
+    let mut kept = run.features;
+    let mut n = 0;
+    for (i, f) in run.features.iter().enumerate() {
+        let nearer = bounds
+            .iter()
+            .enumerate()
+            .filter(|&(j, &(_, far))| j != i && far * (1.0 + 1e-6) + 1e-12 < bounds[i].0)
+            .count();
+        if nearer < 2 {
+            kept[n] = *f;
+            n += 1;
+        }
+    }
+    (kept, n)
 }
 
 /// Multiplies the Worley values `out` of texel centres `xs` (all in the noise cell whose
@@ -101,12 +159,13 @@ pub(crate) fn apply_noise_row(run: &MatrixRun, row: &NoiseRow<'_>, xs: &[f64], o
 }
 
 /// The grain brightness and seam of [`Model::texture_from`] at `(x, run.y)`, without branches.
+/// `features` are the run's, or those of them that [`candidates`] keeps.
 #[inline(always)]
-fn worley(run: &MatrixRun, x: f64) -> f32 {
+fn worley<const N: usize>(run: &MatrixRun, features: &[Feature; N], x: f64) -> f32 {
     let y = run.y;
     let (mut best_d, mut best_x, mut best_y, mut best_b) = (f64::INFINITY, 0.0_f64, 0.0_f64, 1.0_f32);
     let (mut second_d, mut second_x, mut second_y) = (f64::INFINITY, 0.0_f64, 0.0_f64);
-    for f in &run.features {
+    for f in features {
         let (dx, dy) = (x - f.p[0], y - f.p[1]);
         let d2 = dx * dx + dy * dy;
         let (nearer, second) = (d2 < best_d, d2 < second_d);
@@ -191,6 +250,43 @@ mod tests {
                 i = e;
             }
         }
+    }
+
+    /// Scanning only the candidates gives the nine features' bits, on the runs of a real
+    /// floor's rows (seams on) and on spans cut anywhere, and leaves out some features.
+    #[test]
+    fn the_candidates_give_the_nine_features_bits() {
+        let model = Model::new(14, FloorRecipe::default());
+        let m = 2.9e-5;
+        let (mut scanned, mut texels, mut runs) = (0usize, 0usize, 0usize);
+        for row in 0..80 {
+            let y = 4.0 + row as f64 * 3.3 * m;
+            let xs: Vec<f64> = (0..600).map(|i| -0.002 + i as f64 * m).collect();
+            let mut i = 0;
+            while i < xs.len() {
+                let c = model.matrix_cell([xs[i], y]);
+                let mut e = i + 1;
+                while e < xs.len() && model.matrix_cell([xs[e], y]) == c {
+                    e += 1;
+                }
+                let run = MatrixRun::new(&model, y, model.features_around(c, |a, b| model.feature(a, b)));
+                // The run itself, and parts of it from one texel up.
+                for (a, b) in [(i, e), (i, i + 1), (i + (e - i) / 3, e), (i, (i + 3).min(e))] {
+                    let mut got = vec![0.0; b - a];
+                    worley_run_best(&run, &xs[a..b], &mut got);
+                    for (x, g) in xs[a..b].iter().zip(&got) {
+                        let want = worley(&run, &run.features, *x);
+                        assert_eq!(g.to_bits(), want.to_bits(), "({x}, {y}): {g} against {want}");
+                    }
+                }
+                scanned += candidates(&run, &xs[i..e]).1 * (e - i);
+                texels += e - i;
+                runs += 1;
+                i = e;
+            }
+        }
+        let mean = scanned as f64 / texels as f64;
+        assert!(mean < 6.5, "{mean} features a texel over {runs} runs");
     }
 
     /// The whole-row noise pass gives the per-cell pass's bits, across noise-cell borders.
