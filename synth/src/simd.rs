@@ -1,8 +1,9 @@
 //! Run-time CPU dispatch for koala-synth's hot loops: [`force_baseline`], the AVX2 check and
 //! the [`dispatched!`] macro that the loops' owners (`floor::matrix`, `camera::noise`,
 //! `camera::develop`) instantiate next to their safe loops. The hand-written AVX2 gathers of
-//! the exposure live with the loop they copy, in `floor::view::gather`. Those two files hold
-//! koala-synth's only `unsafe`.
+//! the exposure live with the loop they copy, in `floor::view::gather`, and those of the matrix
+//! texture's fine noise in `floor::noise_row`. Those three files hold koala-synth's only
+//! `unsafe`.
 //!
 //! A dispatched loop is compiled twice: for the baseline target, and inside a function with
 //! AVX2 enabled, which the compiler vectorises wider. Both copies do the same IEEE

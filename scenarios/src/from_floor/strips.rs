@@ -6,7 +6,7 @@
 //! which is sized to hold two columns' tiles. A worker whose strip is done takes columns from
 //! the far end of the strip with the most columns left, walking back towards its owner, so the
 //! columns it renders stay neighbours. The caches persist across chunks: worker `w` starts
-//! each chunk on strip `w`, the same stretch of floor it left the chunk before.
+//! each chunk on strip `w`, near the stretch of floor it rendered in the chunk before.
 //!
 //! A cache changes speed, never values, so which worker renders which view does not show in
 //! the results: they come back in the columns' order.
@@ -19,9 +19,11 @@ use koala_synth::{Floor, TileCache};
 
 use crate::error::Result;
 
-/// The tallest span of view centres a cache is sized for, metres: about 21 rows of the paper
-/// camera's views (18.4 mm apart), 0.9 GB of tiles a worker. A chunk's column taller than
-/// this still renders, reusing fewer of the previous column's tiles.
+/// The tallest span of view centres the caches of two workers are sized for, metres: about 21
+/// rows of the paper camera's views (18.4 mm apart), under 1 GB of tiles a worker. With more
+/// workers each cache gets its share of twice this, so the caches stay under about 2 GB
+/// together. A chunk's column taller than its span still renders, reusing fewer of the
+/// previous column's tiles.
 pub(super) const MAX_SPAN_M: f64 = 0.4;
 
 /// Tile caches, one per worker of the current rayon pool, kept across calls.
@@ -39,7 +41,8 @@ impl<'a> StripPool<'a> {
     /// Caches for views `step_m` apart whose chunks hold up to `rows` views of one column.
     pub(super) fn new(camera: &'a Camera, floor: &'a Arc<Floor>, step_m: [f64; 2], rows: u64) -> Self {
         let threads = rayon::current_num_threads().max(1);
-        let span_y = (rows.saturating_sub(1) as f64 * step_m[1]).min(MAX_SPAN_M);
+        let span_y =
+            (rows.saturating_sub(1) as f64 * step_m[1]).min(MAX_SPAN_M * 2.0 / threads.max(2) as f64);
         Self {
             camera,
             floor,
@@ -56,9 +59,10 @@ impl<'a> StripPool<'a> {
 
     /// `render(cache, view)` of every view of `columns` (each a grid column's views in the
     /// order to render them, the columns in band order), one result a view in the same layout.
-    /// `done(n)` is called as each column's `n` views are done. The error returned is that of
-    /// the first failing column in `columns`' order that ran; after a failure no new column
-    /// starts.
+    /// `done(n)` is called as each column's `n` views are done. After a failure the workers
+    /// stop taking columns (one taken at that moment still renders), and the error returned is
+    /// that of the first failing column, in `columns`' order, among those that ran: with two
+    /// failing columns, which one ran can depend on the scheduling.
     pub(super) fn map<T: Send>(
         &self,
         columns: &[Vec<u64>],

@@ -81,8 +81,10 @@ pub(crate) fn worley_run(run: &MatrixRun, xs: &[f64], out: &mut [f32]) {
 #[inline]
 fn candidates(run: &MatrixRun, xs: &[f64]) -> ([Feature; 9], usize) {
     let (lo, hi) = xs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| (lo.min(x), hi.max(x)));
-    // No texels, or a NaN among them: scan every feature.
-    if xs.is_empty() || lo.is_nan() || hi.is_nan() || lo > hi {
+    // `min` and `max` pass over NaN texels, which is safe: a NaN texel's distances are all NaN,
+    // so no feature is ever its nearest, whichever are scanned. No texel, or only NaN ones:
+    // scan every feature.
+    if lo > hi {
         return (run.features, run.features.len());
     }
     let y = run.y;
@@ -124,7 +126,7 @@ pub(crate) fn apply_noise(run: &MatrixRun, noise: &[f32; 4], xs: &[f64], out: &m
         let n1 = noise[2] + (noise[3] - noise[2]) * sx;
         let n = n0 + (n1 - n0) * run.sy;
         *value *= 1.0 + run.noise_factor * n;
-        *value = value.max(0.0);
+        *value = clamp_at_zero(*value);
     }
 }
 
@@ -154,8 +156,16 @@ pub(crate) fn apply_noise_row(run: &MatrixRun, row: &NoiseRow<'_>, xs: &[f64], o
         let n1 = n01 + (n11 - n01) * sx;
         let n = n0 + (n1 - n0) * run.sy;
         *value *= 1.0 + run.noise_factor * n;
-        *value = value.max(0.0);
+        *value = clamp_at_zero(*value);
     }
+}
+
+/// `v` where it is above 0, else +0 (NaN and -0 included): what `maxss v, 0` gives, spelled
+/// out so that the safe loops, the point query and the AVX2 copy agree whatever the compiler
+/// does with `f32::max`'s unspecified sign of zero.
+#[inline(always)]
+pub(super) fn clamp_at_zero(v: f32) -> f32 {
+    if v > 0.0 { v } else { 0.0 }
 }
 
 /// The grain brightness and seam of [`Model::texture_from`] at `(x, run.y)`, without branches.

@@ -273,7 +273,7 @@ impl Model {
         let n1 = noise[2] + (noise[3] - noise[2]) * sx;
         let n = n0 + (n1 - n0) * sy;
         value *= 1.0 + r.matrix_fine_noise_ratio * r.matrix_texture_contrast * n;
-        value.max(0.0)
+        super::matrix::clamp_at_zero(value)
     }
 
     /// The matrix reflectance at a point, with wear marks (point-sampled).

@@ -6,8 +6,9 @@
 //! kept the compiler from vectorising it. This copy takes the floor with `vroundpd`, which gives
 //! the same integer as the safe loop's for every coordinate of a floor (|x| < 2⁵³ noise cells),
 //! reads each texel's two pairs of lattice values with two 64-bit loads, and does the rest in
-//! four f32 lanes: the same IEEE operations in the same order, so the same bits (tested below).
-//! Its lattice indices are clamped to the row, so each read is in bounds whatever its inputs.
+//! four f32 lanes: the same IEEE operations in the same order, so the same bits (tested below)
+//! wherever the safe loop's own indices are in bounds (the row's contract). Its lattice indices
+//! are clamped to the row, so each read is in bounds whatever its inputs.
 //! With `crate::simd` and `floor::view::gather`, the only `unsafe` of koala-synth.
 
 use super::matrix::{MatrixRun, NoiseRow, apply_noise_row};
@@ -80,8 +81,8 @@ mod x86 {
             let n1 = _mm_add_ps(n01, _mm_mul_ps(_mm_sub_ps(n11, n01), sx));
             let noise = _mm_add_ps(n0, _mm_mul_ps(_mm_sub_ps(n1, n0), sy));
             let value = _mm_mul_ps(value, _mm_add_ps(one, _mm_mul_ps(factor, noise)));
-            // `maxps value, 0`: 0 where value is not above it (NaN included), as the safe
-            // loop's `max(0.0)` compiles (`maxss value, 0`).
+            // `maxps value, 0`: value where it is above 0, else +0 (NaN and -0 included), as
+            // the safe loop's `clamp_at_zero`.
             let value = _mm_max_ps(value, zero);
             // SAFETY: as the load above.
             unsafe { _mm_storeu_ps(out.as_mut_ptr().add(j), value) };
@@ -98,13 +99,12 @@ mod x86 {
     #[target_feature(enable = "avx2")]
     #[inline]
     unsafe fn pairs(v: *const f32, at: &[usize; 4]) -> (__m128, __m128) {
-        // SAFETY: the caller's condition; the loads need no alignment.
-        unsafe {
-            let p = |t: usize| v.add(at[t]).cast::<f64>();
-            let l = _mm_castpd_ps(_mm_loadh_pd(_mm_load_sd(p(0)), p(1)));
-            let h = _mm_castpd_ps(_mm_loadh_pd(_mm_load_sd(p(2)), p(3)));
-            (_mm_shuffle_ps::<0b10_00_10_00>(l, h), _mm_shuffle_ps::<0b11_01_11_01>(l, h))
-        }
+        // SAFETY: the caller's condition; `_mm_loadu_si64` reads 8 bytes at any alignment
+        // (the pairs of a `[f32]` start at 4-byte boundaries).
+        let pair = |t: usize| unsafe { _mm_loadu_si64(v.add(at[t]).cast::<u8>()) };
+        let l = _mm_castsi128_ps(_mm_unpacklo_epi64(pair(0), pair(1)));
+        let h = _mm_castsi128_ps(_mm_unpacklo_epi64(pair(2), pair(3)));
+        (_mm_shuffle_ps::<0b10_00_10_00>(l, h), _mm_shuffle_ps::<0b11_01_11_01>(l, h))
     }
 }
 
