@@ -225,8 +225,43 @@ crate::simd::dispatched!(
     (run: &MatrixRun, xs: &[f64], out: &mut [f32])
 );
 
+/// Test helpers the matrix's and the noise row's tests share.
+#[cfg(test)]
+pub(super) mod testing {
+    use super::super::model::Model;
+    use super::MatrixRun;
+
+    /// The runs `[i, e)` of `xs` (increasing) on row `y` that share a Worley cell, each with
+    /// its [`MatrixRun`].
+    pub(in crate::floor) fn cell_runs(model: &Model, xs: &[f64], y: f64) -> Vec<(usize, usize, MatrixRun)> {
+        let mut runs = Vec::new();
+        let mut i = 0;
+        while i < xs.len() {
+            let c = model.matrix_cell([xs[i], y]);
+            let mut e = i + 1;
+            while e < xs.len() && model.matrix_cell([xs[e], y]) == c {
+                e += 1;
+            }
+            runs.push((i, e, MatrixRun::new(model, y, model.features_around(c, |a, b| model.feature(a, b)))));
+            i = e;
+        }
+        runs
+    }
+
+    /// The noise lattice row under `xs` (non-empty, increasing) on row `y`: its first column
+    /// and the values of its two lattice rows, one column past the last texel's.
+    pub(in crate::floor) fn noise_lattice(model: &Model, xs: &[f64], y: f64) -> (i64, Vec<f32>, Vec<f32>) {
+        let (k0, ky) = model.noise_cell([xs[0], y]);
+        let k1 = model.noise_cell([xs[xs.len() - 1], y]).0;
+        let lo = (k0..=k1 + 1).map(|k| model.noise_value(k, ky)).collect();
+        let hi = (k0..=k1 + 1).map(|k| model.noise_value(k, ky + 1)).collect();
+        (k0, lo, hi)
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    use super::testing::{cell_runs, noise_lattice};
     use super::*;
     use crate::floor::FloorRecipe;
 
@@ -239,15 +274,8 @@ mod tests {
         for row in 0..40 {
             let y = -3.0 + row as f64 * 7.7 * m;
             let xs: Vec<f64> = (0..400).map(|i| 12.0 + i as f64 * m).collect();
-            let mut i = 0;
-            while i < xs.len() {
-                let c = model.matrix_cell([xs[i], y]);
-                let mut e = i + 1;
-                while e < xs.len() && model.matrix_cell([xs[e], y]) == c {
-                    e += 1;
-                }
-                let features = model.features_around(c, |a, b| model.feature(a, b));
-                let run = MatrixRun::new(&model, y, features);
+            for (i, e, run) in cell_runs(&model, &xs, y) {
+                let features = run.features;
                 let mut out = vec![0.0; e - i];
                 worley_run_best(&run, &xs[i..e], &mut out);
                 for (x, t) in xs[i..e].iter().zip(&mut out) {
@@ -257,7 +285,6 @@ mod tests {
                     let want = model.texture_from([*x, y], &features, &noise);
                     assert_eq!(t.to_bits(), want.to_bits(), "({x}, {y})");
                 }
-                i = e;
             }
         }
     }
@@ -272,14 +299,7 @@ mod tests {
         for row in 0..80 {
             let y = 4.0 + row as f64 * 3.3 * m;
             let xs: Vec<f64> = (0..600).map(|i| -0.002 + i as f64 * m).collect();
-            let mut i = 0;
-            while i < xs.len() {
-                let c = model.matrix_cell([xs[i], y]);
-                let mut e = i + 1;
-                while e < xs.len() && model.matrix_cell([xs[e], y]) == c {
-                    e += 1;
-                }
-                let run = MatrixRun::new(&model, y, model.features_around(c, |a, b| model.feature(a, b)));
+            for (i, e, run) in cell_runs(&model, &xs, y) {
                 // The run itself, and parts of it from one texel up.
                 for (a, b) in [(i, e), (i, i + 1), (i + (e - i) / 3, e), (i, (i + 3).min(e))] {
                     let mut got = vec![0.0; b - a];
@@ -292,7 +312,6 @@ mod tests {
                 scanned += candidates(&run, &xs[i..e]).1 * (e - i);
                 texels += e - i;
                 runs += 1;
-                i = e;
             }
         }
         let mean = scanned as f64 / texels as f64;
@@ -310,10 +329,7 @@ mod tests {
             let c = model.matrix_cell([xs[0], y]);
             let run = MatrixRun::new(&model, y, model.features_around(c, |a, b| model.feature(a, b)));
             let start: Vec<f32> = (0..xs.len()).map(|i| 0.8 + (i % 13) as f32 * 0.03).collect();
-            let (k0, ky) = model.noise_cell([xs[0], y]);
-            let k1 = model.noise_cell([xs[xs.len() - 1], y]).0;
-            let lo: Vec<f32> = (k0..=k1 + 1).map(|k| model.noise_value(k, ky)).collect();
-            let hi: Vec<f32> = (k0..=k1 + 1).map(|k| model.noise_value(k, ky + 1)).collect();
+            let (k0, lo, hi) = noise_lattice(&model, &xs, y);
             let mut whole = start.clone();
             apply_noise_row(&run, &NoiseRow { k0, lo: &lo, hi: &hi }, &xs, &mut whole);
             for (i, &x) in xs.iter().enumerate() {

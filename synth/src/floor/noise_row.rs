@@ -112,6 +112,7 @@ mod x86 {
 mod tests {
     use super::*;
     use crate::floor::FloorRecipe;
+    use crate::floor::matrix::testing::noise_lattice;
     use crate::floor::model::Model;
 
     /// The best copy gives the safe loop's bits on rows of a real floor: every length up to
@@ -131,10 +132,7 @@ mod tests {
             let run = MatrixRun::new(&model, y, model.features_around(c, |a, b| model.feature(a, b)));
             let start: Vec<f32> =
                 (0..len).map(|i| 0.6 + (i % 17) as f32 * 0.05 - (i % 29 == 3) as u8 as f32).collect();
-            let (k0, ky) = model.noise_cell([first, y]);
-            let k1 = model.noise_cell([xs[len - 1], y]).0;
-            let lo: Vec<f32> = (k0..=k1 + 1).map(|k| model.noise_value(k, ky)).collect();
-            let hi: Vec<f32> = (k0..=k1 + 1).map(|k| model.noise_value(k, ky + 1)).collect();
+            let (k0, lo, hi) = noise_lattice(&model, &xs, y);
             let noise_row = NoiseRow { k0, lo: &lo, hi: &hi };
             let (mut safe, mut best) = (start.clone(), start.clone());
             apply_noise_row(&run, &noise_row, &xs, &mut safe);
