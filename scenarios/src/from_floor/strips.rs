@@ -198,6 +198,8 @@ mod tests {
         let span = |lo: f64, hi: f64| (hi / tile_m).floor() - (lo / tile_m).floor() + 1.0;
         let (first, last) = (grid.centre(0), grid.centre(grid.views() - 1));
         let least = span(first[0] - half[0], last[0] + half[0]) * span(first[1] - half[1], last[1] + half[1]);
+        // The figure docs/from-floor-maps.md quotes (`-- a_tall_chunk --nocapture`).
+        eprintln!("{drawn} tiles drawn, {least} under the views, {:.3}×", drawn as f64 / least);
         assert!(
             (drawn as f64) <= 1.12 * least,
             "{drawn} tiles drawn for {} views, {least} under their footprints",

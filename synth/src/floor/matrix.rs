@@ -315,6 +315,8 @@ mod tests {
             }
         }
         let mean = scanned as f64 / texels as f64;
+        // The figure docs/perf-camera.md quotes (`-- the_candidates --nocapture`).
+        eprintln!("{mean:.2} of 9 features scanned a texel over {runs} runs");
         assert!(mean < 6.5, "{mean} features a texel over {runs} runs");
     }
 
