@@ -8,7 +8,7 @@
 //! [`crate::simd`] runs the loop on an AVX2 copy when the CPU has it. The fine noise, whose
 //! cells are ten times smaller, is applied afterwards per noise cell ([`apply_noise`]).
 
-use super::model::{Feature, Model};
+use super::model::{Feature, Model, clamp_at_zero};
 
 /// Everything a run shares: its row, its features, and the recipe's factors.
 #[derive(Clone, Copy, Debug)]
@@ -158,14 +158,6 @@ pub(crate) fn apply_noise_row(run: &MatrixRun, row: &NoiseRow<'_>, xs: &[f64], o
         *value *= 1.0 + run.noise_factor * n;
         *value = clamp_at_zero(*value);
     }
-}
-
-/// `v` where it is above 0, else +0 (NaN and -0 included): what `maxss v, 0` gives, spelled
-/// out so that the safe loops, the point query and the AVX2 copy agree whatever the compiler
-/// does with `f32::max`'s unspecified sign of zero.
-#[inline(always)]
-pub(super) fn clamp_at_zero(v: f32) -> f32 {
-    if v > 0.0 { v } else { 0.0 }
 }
 
 /// The grain brightness and seam of [`Model::texture_from`] at `(x, run.y)`, without branches.

@@ -273,7 +273,7 @@ impl Model {
         let n1 = noise[2] + (noise[3] - noise[2]) * sx;
         let n = n0 + (n1 - n0) * sy;
         value *= 1.0 + r.matrix_fine_noise_ratio * r.matrix_texture_contrast * n;
-        super::matrix::clamp_at_zero(value)
+        clamp_at_zero(value)
     }
 
     /// The matrix reflectance at a point, with wear marks (point-sampled).
@@ -311,6 +311,14 @@ pub(super) fn max_radius_bound(r: &FloorRecipe) -> f64 {
     let max_scale = 0.5 * r.granule_sieve_max_m * (PI / min_unit_area).sqrt();
     // 1 % slack for rounding.
     1.01 * max_scale * (1.0 + j) * r.granule_max_aspect.sqrt()
+}
+
+/// `v` where it is above 0, else +0 (NaN and -0 included): what `maxss v, 0` gives, spelled
+/// out so that the safe loops, the point query and the AVX2 copy agree whatever the compiler
+/// does with `f32::max`'s unspecified sign of zero.
+#[inline(always)]
+pub(super) fn clamp_at_zero(v: f32) -> f32 {
+    if v > 0.0 { v } else { 0.0 }
 }
 
 #[cfg(test)]
