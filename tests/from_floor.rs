@@ -252,14 +252,40 @@ fn floor_maps_shard_and_resume_to_the_same_bytes() {
         s(&assembled),
     ]);
     assert!(e.contains("key.json") && e.contains("views_per_chunk"), "{e}");
-    // A damaged chunk is refused, naming the file.
+    // A whole chunk (its checksum right) whose keypoints this binary does not give again, as
+    // from a renderer changed since, is refused by the audit, naming the file.
     let first = chunks.join("views.00000000.koalachunk");
+    let kept_bytes = std::fs::read(&first).unwrap();
+    std::fs::write(&first, resigned_with_another_descriptor(&kept_bytes)).unwrap();
+    let e = koala_err(&[&args[..], &["--out", s(&assembled)]].concat());
+    assert!(e.contains("views.00000000.koalachunk") && e.contains("another renderer"), "{e}");
+    assert!(e.contains("another descriptor"), "{e}");
+    std::fs::write(&first, &kept_bytes).unwrap();
+    koala_ok(&[&args[..], &["--out", s(&assembled)]].concat());
+    assert_eq!(std::fs::read(&assembled).unwrap(), whole);
+    // A damaged chunk is refused, naming the file.
     let mut bytes = std::fs::read(&first).unwrap();
     let mid = bytes.len() / 2;
     bytes[mid] ^= 1;
     std::fs::write(&first, bytes).unwrap();
     let e = koala_err(&[&args[..], &["--out", s(&assembled)]].concat());
     assert!(e.contains("views.00000000.koalachunk") && e.contains("checksum"), "{e}");
+}
+
+/// A chunk file's bytes with the last bit of its first descriptor value flipped and its
+/// checksum made right again (the layout of `ChunkStore::save`: magic, header length, JSON
+/// header, f64 positions, f32 descriptors, SHA-256).
+fn resigned_with_another_descriptor(bytes: &[u8]) -> Vec<u8> {
+    use sha2::Digest;
+    let header_len = u64::from_le_bytes(bytes[8..16].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[16..16 + header_len]).unwrap();
+    let kept = header["kept"].as_u64().unwrap() as usize;
+    assert!(kept > 0, "chunk 0 keeps keypoints: {header}");
+    let mut body = bytes[..bytes.len() - 32].to_vec();
+    body[16 + header_len + kept * 16] ^= 1;
+    let sum = sha2::Sha256::digest(&body);
+    body.extend_from_slice(&sum);
+    body
 }
 
 /// Several methods in one pass (`--method seg-sim-1,sift-sift,seg-sim-3`): one map each in the

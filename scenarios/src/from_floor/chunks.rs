@@ -93,18 +93,19 @@ impl ChunkStore {
         &self.dir
     }
 
-    fn path(&self, chunk: u64) -> PathBuf {
+    /// The file of chunk `chunk`.
+    pub(crate) fn file(&self, chunk: u64) -> PathBuf {
         self.dir.join(format!("views.{chunk:08}.koalachunk"))
     }
 
     /// Whether chunk `chunk`'s file is here (whole or not: [`Self::load`] checks it).
     pub(crate) fn has(&self, chunk: u64) -> bool {
-        self.path(chunk).is_file()
+        self.file(chunk).is_file()
     }
 
     /// Chunk `chunk`, when it is kept here.
     pub(crate) fn load(&self, chunk: u64) -> Result<Option<Chunk>> {
-        let path = self.path(chunk);
+        let path = self.file(chunk);
         let bytes = match std::fs::read(&path) {
             Ok(b) => b,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
@@ -169,7 +170,7 @@ impl ChunkStore {
         }
         let sum = Sha256::digest(&out);
         out.extend_from_slice(&sum);
-        write_atomic(&self.path(chunk), &out)
+        write_atomic(&self.file(chunk), &out)
     }
 }
 

@@ -40,6 +40,7 @@ use crate::error::{Result, ScenarioError};
 use crate::scenario::{RunPath, Scenario};
 use crate::synth::Shard;
 
+mod audit;
 pub mod chunks;
 mod compact;
 mod grid;

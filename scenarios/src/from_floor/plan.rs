@@ -14,6 +14,7 @@ use koala_synth::camera::FrameRequest;
 use koala_synth::rng::derive_seed;
 use koala_synth::{RobotPose, dataset::RunKind};
 
+use super::audit;
 use super::chunks::{Chunk, ChunkKey, ChunkStore};
 use super::grid::{ViewGrid, holds};
 use super::strips::StripPool;
@@ -146,20 +147,26 @@ impl<'a> Plan<'a> {
         }
     }
 
-    /// Renders chunk `c`'s views once and extracts them with the extractors `need` (indices
-    /// into [`Plan::extractors`]), keeping each view's keypoints in its cell: one chunk per
-    /// entry of `need`, in its order.
-    fn render_chunk(
+    /// Chunk `c`'s views, in view order.
+    fn views_of(&self, c: u64) -> std::ops::Range<u64> {
+        let first = c * self.views_per_chunk;
+        first..(first + self.views_per_chunk).min(self.grid.views())
+    }
+
+    /// Renders `views` (consecutive, ascending) once and extracts them with the extractors
+    /// `need` (indices into [`Plan::extractors`]), keeping each view's keypoints in its cell:
+    /// one chunk per entry of `need`, in its order, its keypoints in view order.
+    pub(super) fn render_views(
         &self,
-        c: u64,
+        views: std::ops::Range<u64>,
         need: &[usize],
         pool: &StripPool<'_>,
         progress: &(dyn Fn(u64) + Sync),
     ) -> Result<Vec<Chunk>> {
         let extractors: Vec<Extractor> = need.iter().map(|&m| self.extractors[m].clone()).collect();
         let dims: Vec<usize> = extractors.iter().map(|e| e.method().descriptor_kind().dim()).collect();
-        let first = c * self.views_per_chunk;
-        let views: Vec<u64> = (first..(first + self.views_per_chunk).min(self.grid.views())).collect();
+        let first = views.start;
+        let views: Vec<u64> = views.collect();
         let camera = &self.world.camera;
         type Kept = Vec<(u64, Vec<[f64; 2]>, Vec<f32>)>;
         // Rendered a column of the chunk's rows at a time (see `ViewGrid::band_order`), each
@@ -245,24 +252,31 @@ impl<'a> Plan<'a> {
     /// Chunk `c` of every method, each read from its store when kept there; the views are
     /// rendered once for the methods whose chunk is not kept (and kept now). Each chunk comes
     /// with whether it was kept from before. `progress(views, kept)` counts the views done,
-    /// with `kept` when they were read back rather than rendered.
+    /// with `kept` when they were read back rather than rendered. The first chunk read back
+    /// while `audited` is false is checked against views rendered again now ([`Self::audit`]),
+    /// and `audited` set.
     fn chunk(
         &self,
         c: u64,
         stores: &[Option<ChunkStore>],
         pool: &StripPool<'_>,
         progress: &(dyn Fn(u64, bool) + Sync),
+        audited: &mut bool,
     ) -> Result<Vec<(Chunk, bool)>> {
         let mut out: Vec<Option<(Chunk, bool)>> = Vec::with_capacity(stores.len());
         for s in stores {
             out.push(s.as_ref().map(|s| s.load(c)).transpose()?.flatten().map(|chunk| (chunk, true)));
+        }
+        if !*audited && out.iter().any(Option::is_some) {
+            *audited = true;
+            self.audit(c, stores, &out)?;
         }
         let need: Vec<usize> = (0..out.len()).filter(|&m| out[m].is_none()).collect();
         if need.is_empty() {
             progress(self.views_in(c), true);
         } else {
             let rendered = |n: u64| progress(n, false);
-            for (&m, chunk) in need.iter().zip(self.render_chunk(c, &need, pool, &rendered)?) {
+            for (&m, chunk) in need.iter().zip(self.render_views(self.views_of(c), &need, pool, &rendered)?) {
                 if let Some(s) = &stores[m] {
                     s.save(c, &chunk)?;
                 }
@@ -300,11 +314,46 @@ impl<'a> Plan<'a> {
             progress(FloorProgress { done, kept, resumed, total, tiles_drawn: pool.tiles_drawn() });
         };
         progress(FloorProgress { done: 0, kept: 0, resumed, total, tiles_drawn: 0 });
+        let mut audited = false;
         for &c in chunks {
-            let found = self.chunk(c, stores, &pool, &step)?;
+            let found = self.chunk(c, stores, &pool, &step, &mut audited)?;
             each(c, found);
         }
         Ok(())
+    }
+
+    /// Checks the chunks `kept` holds for chunk `c` (one entry a method, `None` where it was
+    /// not kept) against this binary: the chunk's first views are rendered again and their
+    /// keypoints must be the first of the chunk's, bit for bit ([`audit`]). A chunk's key
+    /// names what its views were made from but not the code that made them, so this is what
+    /// refuses chunks from a renderer or an extractor that has changed since. Errors name
+    /// the chunk file.
+    fn audit(&self, c: u64, stores: &[Option<ChunkStore>], kept: &[Option<(Chunk, bool)>]) -> Result<()> {
+        let methods: Vec<usize> = (0..kept.len()).filter(|&m| kept[m].is_some()).collect();
+        let views = self.views_of(c);
+        // A cache of its own, so that the build's tile count covers its own views only.
+        let pool = StripPool::new(&self.world.camera, &self.floor, self.grid.step_m, 1);
+        let mut n = 1;
+        loop {
+            let end = (views.start + n).min(views.end);
+            let again = self.render_views(views.start..end, &methods, &pool, &|_| {})?;
+            let mut vacuous = false;
+            for (&m, now) in methods.iter().zip(&again) {
+                let (was, _) = kept[m].as_ref().expect("a kept chunk");
+                let dim = self.extractors[m].method().descriptor_kind().dim();
+                if let Some(why) = audit::prefix_difference(was, now, dim) {
+                    let file = stores[m]
+                        .as_ref()
+                        .map_or_else(|| format!("chunk {c}"), |s| s.file(c).display().to_string());
+                    return Err(ScenarioError::input(file, audit::refusal(end - views.start, &why)));
+                }
+                vacuous |= now.positions.is_empty();
+            }
+            if !vacuous || end == views.end || n >= audit::MAX_VIEWS {
+                return Ok(());
+            }
+            n *= 2;
+        }
     }
 
     /// The map's statistics: every view, the keypoints found in them, those kept.
