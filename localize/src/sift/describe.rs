@@ -58,6 +58,7 @@ pub(crate) fn descriptor(img: &Plane, x: f32, y: f32, ori_deg: f32, scl: f32, ds
     // Every sample does OpenCV's operations in OpenCV's order, so the bins get the bits the
     // one-pass loop gave.
     let mut row = RowSamples::with_capacity((2 * radius + 1).max(0) as usize);
+    let mut guess = [0i32; 4];
     for i in -radius..=radius {
         let r = py + i;
         if !(r > 0 && r < rows - 1) {
@@ -67,23 +68,9 @@ pub(crate) fn descriptor(img: &Plane, x: f32, y: f32, ori_deg: f32, scl: f32, ds
         // rbin and cbin are monotone in j (each an f32 product by a fixed factor plus fixed
         // terms, and rounding is monotone), so the columns inside the grid and the image are
         // one interval: find its ends, then fill it without a test per sample.
-        let inside = |j: i32| {
-            let c_rot = j as f32 * cos_t - i as f32 * sin_t;
-            let r_rot = j as f32 * sin_t + i as f32 * cos_t;
-            let (rbin, cbin, c) = (r_rot + half, c_rot + half, px + j);
-            rbin > -1.0 && rbin < D as f32 && cbin > -1.0 && cbin < D as f32 && c > 0 && c < cols - 1
-        };
-        let mut j_lo = -radius;
-        while j_lo <= radius && !inside(j_lo) {
-            j_lo += 1;
-        }
-        if j_lo > radius {
+        let Some((j_lo, j_hi)) = inside_columns(i, radius, [cos_t, sin_t], half, px, cols, &mut guess) else {
             continue;
-        }
-        let mut j_hi = radius;
-        while j_hi > j_lo && !inside(j_hi) {
-            j_hi -= 1;
-        }
+        };
         let n = (j_hi - j_lo + 1) as usize;
         let (ru, c_lo) = (r as usize, (px + j_lo) as usize);
         let at = |y: usize, dc: isize| {
@@ -187,6 +174,70 @@ pub(crate) fn descriptor(img: &Plane, x: f32, y: f32, ori_deg: f32, scl: f32, ds
     for v in dst.iter_mut() {
         *v = (*v * scale).round_ties_even().clamp(0.0, 255.0);
     }
+}
+
+/// The columns `j` in `-radius..=radius` of window row `i` whose sample is inside the
+/// descriptor grid (`−1 < rbin, cbin < 4`, `rbin` and `cbin` computed as the sample loop
+/// does) and inside the image (`0 < px + j < cols − 1`), as the interval `(first, last)`;
+/// `None` when there are none. `trig` is `(cos θ, sin θ)` over the cell width.
+///
+/// Each of the four grid bounds is where a predicate monotone in `j` turns true, found by
+/// walking from `guess` (the row before's, updated here), so the ends are those a test of
+/// every column finds, whatever the guess; from one row to the next they move by about
+/// `|tan θ|`, so a window costs a few tests a row instead of its width. Where `trig` is not
+/// finite (a keypoint of size 0), every column is tested.
+#[inline(always)]
+fn inside_columns(
+    i: i32,
+    radius: i32,
+    trig: [f32; 2],
+    half: f32,
+    px: i32,
+    cols: i32,
+    guess: &mut [i32; 4],
+) -> Option<(i32, i32)> {
+    const D: f32 = DESCR_WIDTH as f32;
+    let [cos_t, sin_t] = trig;
+    let rbin = |j: i32| (j as f32 * sin_t + i as f32 * cos_t) + half;
+    let cbin = |j: i32| (j as f32 * cos_t - i as f32 * sin_t) + half;
+    let (lo, hi) = (-radius, radius);
+    if !(cos_t.is_finite() && sin_t.is_finite()) {
+        let inside = |j: i32| {
+            let (r, c) = (rbin(j), cbin(j));
+            r > -1.0 && r < D && c > -1.0 && c < D && px + j > 0 && px + j < cols - 1
+        };
+        let first = (lo..=hi).find(|&j| inside(j))?;
+        let last = (first..=hi).rev().find(|&j| inside(j))?;
+        return Some((first, last));
+    }
+    // `j·s` rounds monotonically whatever the sign of zero, so `s ≥ 0` (−0 included) rises;
+    // the values are finite here, so `≥` is the negation of `<`.
+    let (r_up, c_up) = (sin_t >= 0.0, cos_t >= 0.0);
+    let r_lo = first_true(lo, hi, &mut guess[0], |j| if r_up { rbin(j) > -1.0 } else { rbin(j) < D });
+    let r_end = first_true(lo, hi, &mut guess[1], |j| if r_up { rbin(j) >= D } else { rbin(j) <= -1.0 });
+    let c_lo = first_true(lo, hi, &mut guess[2], |j| if c_up { cbin(j) > -1.0 } else { cbin(j) < D });
+    let c_end = first_true(lo, hi, &mut guess[3], |j| if c_up { cbin(j) >= D } else { cbin(j) <= -1.0 });
+    let first = r_lo.max(c_lo).max(1 - px).max(lo);
+    let last = (r_end - 1).min(c_end - 1).min(cols - 2 - px).min(hi);
+    (first <= last).then_some((first, last))
+}
+
+/// The least `j` in `lo..=hi + 1` where `p` holds (`hi + 1` standing for "nowhere"), for `p`
+/// false and then true over `lo..=hi`: walked to from `*guess`, which is set to the answer.
+#[inline(always)]
+fn first_true(lo: i32, hi: i32, guess: &mut i32, p: impl Fn(i32) -> bool) -> i32 {
+    let mut g = (*guess).clamp(lo, hi + 1);
+    if g == hi + 1 || p(g) {
+        while g > lo && p(g - 1) {
+            g -= 1;
+        }
+    } else {
+        while g <= hi && !p(g) {
+            g += 1;
+        }
+    }
+    *guess = g;
+    g
 }
 
 /// One window row's samples inside the descriptor grid, as parallel columns.
@@ -369,13 +420,63 @@ mod tests {
         let img = noise_plane(131, 97, 5);
         for k in 0..120 {
             let (x, y) = ((k * 37 % 150) as f32 - 10.0 + 0.41, (k * 23 % 115) as f32 - 9.0 + 0.77);
-            let ori = if k % 11 == 0 { 361.0 } else { k as f32 * 3.07 };
+            let ori = match k {
+                _ if k % 11 == 0 => 361.0,
+                // Axis-aligned: cos or sin zero, or a rounding's width from it.
+                _ if k % 7 == 0 => (k / 7 % 5) as f32 * 90.0,
+                _ => k as f32 * 3.07,
+            };
             let scl = 0.8 + (k % 13) as f32 * 1.9;
             let (mut a, mut b) = ([0f32; DESCR_LEN], [0f32; DESCR_LEN]);
             one_pass_descriptor(&img, x, y, ori, scl, &mut a);
             descriptor(&img, x, y, ori, scl, &mut b);
             assert!(a.iter().zip(&b).all(|(p, q)| p.to_bits() == q.to_bits()), "keypoint {k}");
         }
+    }
+
+    /// The walked bounds give the interval a test of every column finds, at every
+    /// orientation class (axis-aligned, OpenCV's 361°, arbitrary), scale and border case.
+    #[test]
+    fn inside_columns_are_those_every_column_test_finds() {
+        let half = (DESCR_WIDTH / 2) as f32 - 0.5;
+        let d = DESCR_WIDTH as f32;
+        let mut checked = 0;
+        for k in 0..400 {
+            let ori = match k % 5 {
+                0 => (k / 5 % 5) as f32 * 90.0,
+                1 => 361.0,
+                _ => k as f32 * 0.917,
+            };
+            let hist_width = 3.0 * (0.6 + (k % 17) as f32 * 2.3);
+            let rad = ori * (std::f64::consts::PI / 180.0) as f32;
+            let (cos_t, sin_t) = (rad.cos() / hist_width, rad.sin() / hist_width);
+            let radius = round_ties_even_i32(hist_width * std::f32::consts::SQRT_2 * (d + 1.0) * 0.5);
+            let (px, cols) = ((k * 13 % 90) - 20, 70);
+            let mut guess = [0i32; 4];
+            for i in -radius..=radius {
+                let inside = |j: i32| {
+                    let c_rot = j as f32 * cos_t - i as f32 * sin_t;
+                    let r_rot = j as f32 * sin_t + i as f32 * cos_t;
+                    let (rbin, cbin, c) = (r_rot + half, c_rot + half, px + j);
+                    rbin > -1.0 && rbin < d && cbin > -1.0 && cbin < d && c > 0 && c < cols - 1
+                };
+                let all: Vec<i32> = (-radius..=radius).filter(|&j| inside(j)).collect();
+                let want = all.first().map(|&a| (a, *all.last().unwrap()));
+                if let Some((a, b)) = want {
+                    assert_eq!(all.len() as i32, b - a + 1, "one interval: keypoint {k} row {i}");
+                    checked += 1;
+                }
+                // From the row before's guesses, as `descriptor` walks, and from stale ones.
+                let got = inside_columns(i, radius, [cos_t, sin_t], half, px, cols, &mut guess);
+                assert_eq!(got, want, "keypoint {k} row {i}");
+                let mut stale = [-radius - 5, radius + 7, (k * 7919 % 61) - 30, i];
+                let got = inside_columns(i, radius, [cos_t, sin_t], half, px, cols, &mut stale);
+                assert_eq!(got, want, "keypoint {k} row {i}, stale guesses");
+            }
+        }
+        assert!(checked > 10_000, "{checked} rows with samples");
+        // Not finite (a keypoint of size 0): every column is tested.
+        assert_eq!(inside_columns(0, 0, [f32::INFINITY, 0.0], half, 5, 70, &mut [0; 4]), None);
     }
 
     /// The dispatched copy (AVX2 where the CPU has it) gives the baseline's bits, at keypoints

@@ -204,8 +204,15 @@ impl Sift {
         &self.config
     }
 
-    fn build_pyramid(&self, gray: &Plane, double_size: bool, n_octaves: Option<usize>) -> GaussianPyramid {
-        GaussianPyramid::build(gray, double_size, n_octaves, self.config.n_octave_layers, self.config.sigma)
+    fn build_pyramid(
+        &self,
+        gray: &Plane,
+        double_size: bool,
+        n_octaves: Option<usize>,
+        last_layers: Option<usize>,
+    ) -> GaussianPyramid {
+        let c = &self.config;
+        GaussianPyramid::build(gray, double_size, n_octaves, c.n_octave_layers, c.sigma, last_layers)
     }
 
     fn detect_in(&self, pyr: &GaussianPyramid) -> Vec<Keypoint> {
@@ -270,7 +277,7 @@ impl Sift {
         image: RgbImageView<'_>,
     ) -> (Vec<Keypoint>, (Vec<Keypoint>, DescriptorSet)) {
         let gray = pyramid::gray_from_rgb(image);
-        let pyr = self.build_pyramid(&gray, true, None);
+        let pyr = self.build_pyramid(&gray, true, None, None);
         let kps = self.detect_in(&pyr);
         let described = self.describe_in(&pyr, &kps);
         (kps, described)
@@ -280,7 +287,7 @@ impl Sift {
 impl Detector for Sift {
     fn detect(&self, image: RgbImageView<'_>) -> Vec<Keypoint> {
         let gray = pyramid::gray_from_rgb(image);
-        let pyr = self.build_pyramid(&gray, true, None);
+        let pyr = self.build_pyramid(&gray, true, None, None);
         self.detect_in(&pyr)
     }
 }
@@ -312,9 +319,18 @@ impl Describer for Sift {
         let octaves = usable.iter().map(|k| unpack_octave(k.octave).0);
         let first = octaves.clone().min().unwrap_or(0).min(0);
         let last = octaves.max().unwrap_or(0);
+        // The top octave only up to the highest layer a keypoint there reads (layer 0 for
+        // keypoints of other detectors: the base image alone).
+        let top_layer = usable
+            .iter()
+            .map(|k| unpack_octave(k.octave))
+            .filter(|&(o, _, _)| o == last)
+            .map(|(_, l, _)| l.max(0) as usize)
+            .max()
+            .unwrap_or(0);
         let gray = pyramid::gray_from_rgb(image);
         let n = (last - first + 1) as usize;
-        let pyr = self.build_pyramid(&gray, first < 0, Some(n));
+        let pyr = self.build_pyramid(&gray, first < 0, Some(n), Some(top_layer + 1));
         self.describe_in(&pyr, &usable)
     }
 }

@@ -301,7 +301,8 @@ fn horizontal_taps(out: &mut [f32], pad: &[f32], kernel: &[f32]) {
     }
 }
 
-/// The Gaussian scale space: `n_octaves` octaves of `n_layers + 3` images each.
+/// The Gaussian scale space: `n_octaves` octaves of `n_layers + 3` images each (the last one
+/// cut short when [`GaussianPyramid::build`] is asked for fewer of its layers).
 pub(crate) struct GaussianPyramid {
     /// Octave of the first image (−1 when the base is the doubled image, else 0).
     pub first_octave: i32,
@@ -312,13 +313,17 @@ pub(crate) struct GaussianPyramid {
 impl GaussianPyramid {
     /// Builds the pyramid for `gray` as OpenCV's `createInitialImage` and
     /// `buildGaussianPyramid` do. `n_octaves = None` uses OpenCV's count for detection:
-    /// `cvRound(log2(min(w, h)) − 2) − first_octave`, from the base image.
+    /// `cvRound(log2(min(w, h)) − 2) − first_octave`, from the base image. `last_layers`:
+    /// the layers of the last octave to build (at least 1), every one when `None`: a describer
+    /// that reads only the first layers leaves out the blurs it never reads, and the layers it
+    /// reads are the same bits (each layer is blurred from the one before).
     pub fn build(
         gray: &Plane,
         double_size: bool,
         n_octaves: Option<usize>,
         n_layers: usize,
         sigma: f64,
+        last_layers: Option<usize>,
     ) -> Self {
         let sigma_f = sigma as f32;
         let mut scratch = BlurScratch::default();
@@ -344,18 +349,25 @@ impl GaussianPyramid {
             .collect();
         let mut octaves: Vec<Vec<Plane>> = Vec::with_capacity(n_octaves);
         let mut next_base = Some(base);
-        for _ in 0..n_octaves {
+        for o in 0..n_octaves {
             let Some(b) = next_base.take() else { break };
             if b.width == 0 || b.height == 0 {
                 break;
             }
-            let mut layers = Vec::with_capacity(n_layers + 3);
+            let last = o + 1 == n_octaves;
+            let blurs = match last_layers {
+                Some(n) if last => n.clamp(1, n_layers + 3) - 1,
+                _ => kernels.len(),
+            };
+            let mut layers = Vec::with_capacity(blurs + 1);
             layers.push(b);
-            for kernel in &kernels {
+            for kernel in &kernels[..blurs] {
                 let img = blur_best(&layers[layers.len() - 1], kernel, &mut scratch);
                 layers.push(img);
             }
-            next_base = Some(downsample_nearest(&layers[n_layers]));
+            if !last {
+                next_base = Some(downsample_nearest(&layers[n_layers]));
+            }
             octaves.push(layers);
         }
         Self { first_octave, octaves }
@@ -440,6 +452,36 @@ mod tests {
             let (mut s1, mut s2) = (BlurScratch::default(), BlurScratch::default());
             let (a, b) = (blur(&src, &k, &mut s1), blur_best(&src, &k, &mut s2));
             assert!(a.data.iter().zip(&b.data).all(|(p, q)| p.to_bits() == q.to_bits()), "sigma {sigma}");
+        }
+    }
+
+    /// A pyramid whose last octave is cut short holds the full pyramid's layers, bit for bit,
+    /// as far as it goes.
+    #[test]
+    fn a_short_last_octave_keeps_the_full_pyramids_bits() {
+        let mut seed = 3u64;
+        let data = (0..97 * 71)
+            .map(|_| {
+                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((seed >> 40) % 256) as f32
+            })
+            .collect();
+        let gray = Plane { width: 97, height: 71, data };
+        for (double, octaves) in [(false, 1), (true, 3), (false, 2)] {
+            let full = GaussianPyramid::build(&gray, double, Some(octaves), 3, 1.6, None);
+            assert!(full.octaves.iter().all(|o| o.len() == 6));
+            for layers in [1, 2, 6, 9] {
+                let short = GaussianPyramid::build(&gray, double, Some(octaves), 3, 1.6, Some(layers));
+                assert_eq!(short.first_octave, full.first_octave);
+                assert_eq!(short.octaves.len(), octaves);
+                assert_eq!(short.octaves[octaves - 1].len(), layers.min(6), "{layers} layers");
+                for (a, b) in short.octaves.iter().zip(&full.octaves) {
+                    assert!(a.len() == 6 || std::ptr::eq(a, &short.octaves[octaves - 1]));
+                    for (p, q) in a.iter().zip(b) {
+                        assert!(p.data.iter().zip(&q.data).all(|(x, y)| x.to_bits() == y.to_bits()));
+                    }
+                }
+            }
         }
     }
 
