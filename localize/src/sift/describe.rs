@@ -288,17 +288,6 @@ crate::simd::dispatched!(
 mod tests {
     use super::*;
 
-    fn noise_plane(w: usize, h: usize, seed: u64) -> Plane {
-        let mut s = seed;
-        let data = (0..w * h)
-            .map(|_| {
-                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                ((s >> 40) % 256) as f32
-            })
-            .collect();
-        Plane { width: w, height: h, data }
-    }
-
     /// OpenCV's one-pass `calcSIFTDescriptor` loop, as koala ran it before the row passes: the
     /// reference the four-pass [`descriptor`] must equal bit for bit.
     fn one_pass_descriptor(img: &Plane, x: f32, y: f32, ori_deg: f32, scl: f32, dst: &mut [f32; DESCR_LEN]) {
@@ -417,7 +406,7 @@ mod tests {
     /// OpenCV's 361° orientation.
     #[test]
     fn the_row_passes_give_the_one_pass_bits() {
-        let img = noise_plane(131, 97, 5);
+        let img = Plane::noise(131, 97, 5);
         for k in 0..120 {
             let (x, y) = ((k * 37 % 150) as f32 - 10.0 + 0.41, (k * 23 % 115) as f32 - 9.0 + 0.77);
             let ori = match k {
@@ -483,7 +472,7 @@ mod tests {
     /// inside and across the border, of several scales, and with OpenCV's 361° orientation.
     #[test]
     fn the_dispatched_descriptor_gives_the_baseline_bits() {
-        let img = noise_plane(97, 83, 11);
+        let img = Plane::noise(97, 83, 11);
         for k in 0..60 {
             let (x, y) = ((k * 29 % 110) as f32 - 6.0 + 0.3, (k * 41 % 95) as f32 - 6.0 + 0.7);
             let ori = if k % 9 == 0 { 361.0 } else { k as f32 * 6.1 };
@@ -497,7 +486,7 @@ mod tests {
 
     #[test]
     fn descriptor_is_clamped_and_scaled_like_opencv() {
-        let img = noise_plane(64, 64, 7);
+        let img = Plane::noise(64, 64, 7);
         let mut d = [0f32; DESCR_LEN];
         descriptor(&img, 32.0, 32.0, 30.0, 3.0, &mut d);
         assert!(d.iter().all(|&v| v == v.round() && (0.0..=255.0).contains(&v)));
@@ -513,7 +502,7 @@ mod tests {
         // Rotate by 90° (transpose + flip) and add 90° to the orientation: the sampled grid maps
         // onto itself, so descriptors agree up to float rounding.
         let (n, c) = (65, 32);
-        let img = noise_plane(n, n, 3);
+        let img = Plane::noise(n, n, 3);
         let mut rot = Plane::zeros(n, n);
         for y in 0..n {
             for x in 0..n {

@@ -51,6 +51,19 @@ impl Drop for Plane {
 }
 
 impl Plane {
+    /// A `width × height` plane of whole values in 0..256 from a seeded LCG (test images).
+    #[cfg(test)]
+    pub fn noise(width: usize, height: usize, seed: u64) -> Self {
+        let mut s = seed;
+        let data = (0..width * height)
+            .map(|_| {
+                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((s >> 40) % 256) as f32
+            })
+            .collect();
+        Self { width, height, data }
+    }
+
     #[cfg(test)]
     pub fn zeros(width: usize, height: usize) -> Self {
         let mut p = Self::scratch(width, height);
@@ -439,14 +452,7 @@ mod tests {
     /// of several widths on a plane narrower than some of them.
     #[test]
     fn the_dispatched_blur_gives_the_baseline_bits() {
-        let mut seed = 9u64;
-        let data = (0..61 * 37)
-            .map(|_| {
-                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                ((seed >> 40) % 256) as f32
-            })
-            .collect();
-        let src = Plane { width: 61, height: 37, data };
+        let src = Plane::noise(61, 37, 9);
         for sigma in [0.7, 1.6, 2.3, 3.2, 6.0] {
             let k = gaussian_kernel(sigma);
             let (mut s1, mut s2) = (BlurScratch::default(), BlurScratch::default());
@@ -459,14 +465,7 @@ mod tests {
     /// as far as it goes.
     #[test]
     fn a_short_last_octave_keeps_the_full_pyramids_bits() {
-        let mut seed = 3u64;
-        let data = (0..97 * 71)
-            .map(|_| {
-                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                ((seed >> 40) % 256) as f32
-            })
-            .collect();
-        let gray = Plane { width: 97, height: 71, data };
+        let gray = Plane::noise(97, 71, 3);
         for (double, octaves) in [(false, 1), (true, 3), (false, 2)] {
             let full = GaussianPyramid::build(&gray, double, Some(octaves), 3, 1.6, None);
             assert!(full.octaves.iter().all(|o| o.len() == 6));
