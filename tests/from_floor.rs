@@ -253,7 +253,8 @@ fn floor_maps_shard_and_resume_to_the_same_bytes() {
     ]);
     assert!(e.contains("key.json") && e.contains("views_per_chunk"), "{e}");
     // A whole chunk (its checksum right) whose keypoints this binary does not give again, as
-    // from a renderer changed since, is refused by the audit, naming the file.
+    // from a renderer changed since, is refused by the audit of every chunk read back, naming
+    // the file.
     let first = chunks.join("views.00000000.koalachunk");
     let kept_bytes = std::fs::read(&first).unwrap();
     std::fs::write(&first, resigned_with_another_descriptor(&kept_bytes)).unwrap();
@@ -261,6 +262,13 @@ fn floor_maps_shard_and_resume_to_the_same_bytes() {
     assert!(e.contains("views.00000000.koalachunk") && e.contains("another renderer"), "{e}");
     assert!(e.contains("another descriptor"), "{e}");
     std::fs::write(&first, &kept_bytes).unwrap();
+    // Every chunk read back is checked, not only the first: chunk 1, made by the other shard.
+    let second = chunks.join("views.00000001.koalachunk");
+    let second_bytes = std::fs::read(&second).unwrap();
+    std::fs::write(&second, resigned_with_another_descriptor(&second_bytes)).unwrap();
+    let e = koala_err(&[&args[..], &["--out", s(&assembled)]].concat());
+    assert!(e.contains("views.00000001.koalachunk") && e.contains("another renderer"), "{e}");
+    std::fs::write(&second, &second_bytes).unwrap();
     koala_ok(&[&args[..], &["--out", s(&assembled)]].concat());
     assert_eq!(std::fs::read(&assembled).unwrap(), whole);
     // A damaged chunk is refused, naming the file.

@@ -217,8 +217,9 @@ fn inside_columns(
     let r_end = first_true(lo, hi, &mut guess[1], |j| if r_up { rbin(j) >= D } else { rbin(j) <= -1.0 });
     let c_lo = first_true(lo, hi, &mut guess[2], |j| if c_up { cbin(j) > -1.0 } else { cbin(j) < D });
     let c_end = first_true(lo, hi, &mut guess[3], |j| if c_up { cbin(j) >= D } else { cbin(j) <= -1.0 });
-    let first = r_lo.max(c_lo).max(1 - px).max(lo);
-    let last = (r_end - 1).min(c_end - 1).min(cols - 2 - px).min(hi);
+    // Saturating: a keypoint far outside the image has no columns, never an overflow.
+    let first = r_lo.max(c_lo).max(1i32.saturating_sub(px)).max(lo);
+    let last = (r_end - 1).min(c_end - 1).min((cols - 2).saturating_sub(px)).min(hi);
     (first <= last).then_some((first, last))
 }
 

@@ -3,23 +3,33 @@
 //! A chunk folder's key names everything its views were made from (the scenario, the region,
 //! the models, the chunk size), but not the code that rendered and extracted them: a renderer
 //! or an extractor that changes the keypoints without a new chunk format would otherwise be
-//! mixed, silently, with chunks of the old one in a build that resumes. So the first chunk a
-//! build reads back has its first views rendered again, and their keypoints must be the first
-//! of the chunk's, bit for bit (a chunk keeps its views' keypoints in view order). A change of
-//! the code shows in every view that has keypoints, so one chunk checked a run is enough, and
-//! costs a view or two against the chunk's hundreds. Damage to a file is the checksum's job
-//! ([`super::chunks`]).
+//! mixed, silently, with chunks of the old one in a build that resumes, or in one assembled
+//! from shards made by different binaries. So every chunk a build reads back has its first
+//! view rendered again (and the next, while a method's views hold no keypoint), and their
+//! keypoints must be the first of the chunk's, bit for bit (a chunk keeps its views'
+//! keypoints in view order); once every view of the chunk is rendered, all of them. A change
+//! of the code shows in every view that has keypoints, and a view costs a thousandth of a
+//! default chunk (1 024 views). Damage to a file is the checksum's job ([`super::chunks`]).
 
 use super::chunks::Chunk;
 
-/// The most views of a chunk rendered again to find keypoints to compare (from 1, doubling
+/// The most views of a chunk rendered again to find keypoints to compare (one at a time
 /// while some method's views have none).
 pub(super) const MAX_VIEWS: u64 = 16;
 
 /// Where `now`, the keypoints of a chunk's first views rendered again, are not the first of
-/// `kept`'s (descriptors of `dim` values), bit for bit: `None` when they are.
-pub(super) fn prefix_difference(kept: &Chunk, now: &Chunk, dim: usize) -> Option<String> {
+/// `kept`'s (descriptors of `dim` values), bit for bit, or with `whole` (every view rendered)
+/// not all of them: `None` when they are.
+pub(super) fn prefix_difference(kept: &Chunk, now: &Chunk, dim: usize, whole: bool) -> Option<String> {
     let n = now.positions.len();
+    if whole && (n != kept.positions.len() || now.detected != kept.detected) {
+        return Some(format!(
+            "all its views give {n} keypoints ({} found) where the chunk holds {} ({} found)",
+            now.detected,
+            kept.positions.len(),
+            kept.detected
+        ));
+    }
     if n > kept.positions.len() || now.detected > kept.detected {
         return Some(format!(
             "they give {n} keypoints ({} found), more than the chunk's {} ({} found)",
@@ -69,12 +79,12 @@ mod tests {
     #[test]
     fn the_first_views_must_give_the_chunks_first_keypoints_bit_for_bit() {
         let kept = chunk(&[[0.1, 0.2], [0.3, 0.4], [0.5, 0.6]], 5);
-        assert_eq!(prefix_difference(&kept, &chunk(&[[0.1, 0.2], [0.3, 0.4]], 3), 3), None);
-        assert_eq!(prefix_difference(&kept, &chunk(&[], 0), 3), None);
-        assert_eq!(prefix_difference(&kept, &kept, 3), None);
+        assert_eq!(prefix_difference(&kept, &chunk(&[[0.1, 0.2], [0.3, 0.4]], 3), 3, false), None);
+        assert_eq!(prefix_difference(&kept, &chunk(&[], 0), 3, false), None);
+        assert_eq!(prefix_difference(&kept, &kept, 3, true), None);
         // A position one ulp away.
         let moved = chunk(&[[0.1, f64::from_bits(0.2f64.to_bits() + 1)]], 1);
-        let why = prefix_difference(&kept, &moved, 3).unwrap();
+        let why = prefix_difference(&kept, &moved, 3, false).unwrap();
         assert!(why.contains("keypoint 0 lies at"), "{why}");
         // The same place, another descriptor (-0 against +0 counts).
         let mut other = chunk(&[[0.1, 0.2], [0.3, 0.4]], 2);
@@ -82,12 +92,20 @@ mod tests {
         other.descriptors[2] = 1.0;
         let mut zero = kept.clone();
         zero.descriptors[5] = 0.0;
-        let why = prefix_difference(&zero, &other, 3).unwrap();
+        let why = prefix_difference(&zero, &other, 3, false).unwrap();
         assert!(why.contains("keypoint 1") && why.contains("another descriptor"), "{why}");
         // More than the chunk holds, or more found.
-        let why = prefix_difference(&chunk(&[[0.1, 0.2]], 1), &kept, 3).unwrap();
+        let why = prefix_difference(&chunk(&[[0.1, 0.2]], 1), &kept, 3, false).unwrap();
         assert!(why.contains("more than the chunk's 1"), "{why}");
-        assert!(prefix_difference(&chunk(&[[0.1, 0.2]], 1), &chunk(&[[0.1, 0.2]], 2), 3).is_some());
+        assert!(prefix_difference(&chunk(&[[0.1, 0.2]], 1), &chunk(&[[0.1, 0.2]], 2), 3, false).is_some());
+        // Every view rendered: a prefix is not enough, the counts must match too.
+        let fewer = chunk(&[[0.1, 0.2], [0.3, 0.4]], 5);
+        assert_eq!(prefix_difference(&kept, &fewer, 3, false), None);
+        let why = prefix_difference(&kept, &fewer, 3, true).unwrap();
+        assert!(why.contains("give 2 keypoints") && why.contains("holds 3"), "{why}");
+        assert!(
+            prefix_difference(&kept, &chunk(&[[0.1, 0.2], [0.3, 0.4], [0.5, 0.6]], 4), 3, true).is_some()
+        );
         assert!(refusal(2, "x").contains("first 2 view(s)"));
     }
 }

@@ -252,24 +252,22 @@ impl<'a> Plan<'a> {
     /// Chunk `c` of every method, each read from its store when kept there; the views are
     /// rendered once for the methods whose chunk is not kept (and kept now). Each chunk comes
     /// with whether it was kept from before. `progress(views, kept)` counts the views done,
-    /// with `kept` when they were read back rather than rendered. The first chunk read back
-    /// while `audited` is false is checked against views rendered again now ([`Self::audit`]),
-    /// and `audited` set.
+    /// with `kept` when they were read back rather than rendered. A chunk read back is first
+    /// checked against views rendered again now ([`Self::audit`], on `audit_pool`'s caches).
     fn chunk(
         &self,
         c: u64,
         stores: &[Option<ChunkStore>],
         pool: &StripPool<'_>,
         progress: &(dyn Fn(u64, bool) + Sync),
-        audited: &mut bool,
+        audit_pool: &StripPool<'_>,
     ) -> Result<Vec<(Chunk, bool)>> {
         let mut out: Vec<Option<(Chunk, bool)>> = Vec::with_capacity(stores.len());
         for s in stores {
             out.push(s.as_ref().map(|s| s.load(c)).transpose()?.flatten().map(|chunk| (chunk, true)));
         }
-        if !*audited && out.iter().any(Option::is_some) {
-            *audited = true;
-            self.audit(c, stores, &out)?;
+        if out.iter().any(Option::is_some) {
+            self.audit(c, stores, &out, audit_pool)?;
         }
         let need: Vec<usize> = (0..out.len()).filter(|&m| out[m].is_none()).collect();
         if need.is_empty() {
@@ -314,34 +312,47 @@ impl<'a> Plan<'a> {
             progress(FloorProgress { done, kept, resumed, total, tiles_drawn: pool.tiles_drawn() });
         };
         progress(FloorProgress { done: 0, kept: 0, resumed, total, tiles_drawn: 0 });
-        let mut audited = false;
+        // The audits' own caches, so that the build's tile count covers its own views only.
+        let audit_pool = StripPool::new(&self.world.camera, &self.floor, self.grid.step_m, 1);
         for &c in chunks {
-            let found = self.chunk(c, stores, &pool, &step, &mut audited)?;
+            let found = self.chunk(c, stores, &pool, &step, &audit_pool)?;
             each(c, found);
         }
         Ok(())
     }
 
     /// Checks the chunks `kept` holds for chunk `c` (one entry a method, `None` where it was
-    /// not kept) against this binary: the chunk's first views are rendered again and their
-    /// keypoints must be the first of the chunk's, bit for bit ([`audit`]). A chunk's key
+    /// not kept) against this binary: the chunk's first view is rendered again (and the next,
+    /// one at a time, while a method's hold no keypoint) and their keypoints must be the first
+    /// of the chunk's, bit for bit, all of them once every view is rendered ([`audit`]). A chunk's key
     /// names what its views were made from but not the code that made them, so this is what
     /// refuses chunks from a renderer or an extractor that has changed since. Errors name
     /// the chunk file.
-    fn audit(&self, c: u64, stores: &[Option<ChunkStore>], kept: &[Option<(Chunk, bool)>]) -> Result<()> {
+    fn audit(
+        &self,
+        c: u64,
+        stores: &[Option<ChunkStore>],
+        kept: &[Option<(Chunk, bool)>],
+        pool: &StripPool<'_>,
+    ) -> Result<()> {
         let methods: Vec<usize> = (0..kept.len()).filter(|&m| kept[m].is_some()).collect();
         let views = self.views_of(c);
-        // A cache of its own, so that the build's tile count covers its own views only.
-        let pool = StripPool::new(&self.world.camera, &self.floor, self.grid.step_m, 1);
-        let mut n = 1;
+        // The views rendered again so far, one chunk a method, a view at a time while some
+        // method's hold no keypoint (up to `audit::MAX_VIEWS`).
+        let mut again = vec![Chunk::default(); methods.len()];
+        let mut end = views.start;
         loop {
-            let end = (views.start + n).min(views.end);
-            let again = self.render_views(views.start..end, &methods, &pool, &|_| {})?;
+            let next = self.render_views(end..end + 1, &methods, pool, &|_| {})?;
+            end += 1;
+            let whole = end == views.end;
             let mut vacuous = false;
-            for (&m, now) in methods.iter().zip(&again) {
+            for ((&m, now), view) in methods.iter().zip(&mut again).zip(next) {
+                now.detected += view.detected;
+                now.positions.extend(view.positions);
+                now.descriptors.extend(view.descriptors);
                 let (was, _) = kept[m].as_ref().expect("a kept chunk");
                 let dim = self.extractors[m].method().descriptor_kind().dim();
-                if let Some(why) = audit::prefix_difference(was, now, dim) {
+                if let Some(why) = audit::prefix_difference(was, now, dim, whole) {
                     let file = stores[m]
                         .as_ref()
                         .map_or_else(|| format!("chunk {c}"), |s| s.file(c).display().to_string());
@@ -349,10 +360,9 @@ impl<'a> Plan<'a> {
                 }
                 vacuous |= now.positions.is_empty();
             }
-            if !vacuous || end == views.end || n >= audit::MAX_VIEWS {
+            if !vacuous || whole || end - views.start >= audit::MAX_VIEWS {
                 return Ok(());
             }
-            n *= 2;
         }
     }
 
