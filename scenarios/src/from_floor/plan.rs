@@ -381,7 +381,9 @@ impl<'a> Plan<'a> {
         }
     }
 
+    /// How many views chunk `c` holds ([`Self::views_of`]).
     fn views_in(&self, c: u64) -> u64 {
-        (self.grid.views() - c * self.views_per_chunk).min(self.views_per_chunk)
+        let views = self.views_of(c);
+        views.end - views.start
     }
 }
